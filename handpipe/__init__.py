@@ -1,0 +1,37 @@
+"""handpipe: tendon-driven anthropomorphic robot hands, from YAML to URDF, physics, pictures and CAN.
+
+The Python API mirrors the MATLAB Robot Hand Toolbox (Finger, Hand, Solid,
+translation, drive); the CLI (``handpipe``) runs the same code as batch stages.
+Attributes are imported on first use so that ``import handpipe`` stays light.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+__version__ = "0.1.0"
+
+_EXPORTS = {
+    "Finger": "handpipe.api",
+    "Hand": "handpipe.api",
+    "Solid": "handpipe.geometry",
+    "translation": "handpipe.kinematics",
+    "rotation": "handpipe.kinematics",
+    "load_hand": "handpipe.resolve",
+    "build": "handpipe.build",
+    "HandSpec": "handpipe.resolve",
+    "FingerSpec": "handpipe.resolve",
+    "PinocchioHand": "handpipe.kinematics",
+    "HandpipeError": "handpipe.errors",
+    "ConfigError": "handpipe.errors",
+    "BuildError": "handpipe.errors",
+}
+
+__all__ = sorted(_EXPORTS) + ["__version__"]
+
+
+def __getattr__(name: str) -> Any:
+    if name in _EXPORTS:
+        return getattr(importlib.import_module(_EXPORTS[name]), name)
+    raise AttributeError(f"module 'handpipe' has no attribute {name!r}")

@@ -1,0 +1,152 @@
+"""The build stage: HandSpec -> a folder of artifacts.
+
+``hand.urdf``, ``meshes/<link>.stl`` (visual) and ``meshes/<link>_collision.stl``
+(convex), ``resolved.yaml`` (the config in SI with every default filled in)
+and ``build.json`` (input hash, versions, counts, DH tables, masses). The
+folder is assembled under a temporary name and swapped in whole, so a failed
+build leaves the previous output (or nothing) behind.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import platform
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from handpipe import __version__, atomic
+from handpipe.compile.urdf import LinkGeometry, urdf_text
+from handpipe.errors import BuildError
+from handpipe.resolve import HandSpec, config_to_plain, resolved_config
+
+URDF_NAME = "hand.urdf"
+MESH_DIR = "meshes"
+RESOLVED_NAME = "resolved.yaml"
+BUILD_JSON = "build.json"
+
+
+@dataclass(frozen=True)
+class BuildArtifacts:
+    """Where a build put its files, and what it counted."""
+
+    out_dir: Path
+    urdf: Path
+    resolved: Path
+    build_json: Path
+    meshes: tuple[Path, ...]
+    summary: dict
+
+    @property
+    def mesh_dir(self) -> Path:
+        return self.out_dir / MESH_DIR
+
+
+def link_meshes(hand: HandSpec) -> dict[str, "object"]:
+    """Visual mesh of every palm and finger link, in its link frame [m]."""
+    from handpipe.geometry import link_mesh, palm_mesh
+
+    meshes: dict[str, object] = {hand.palm_link: palm_mesh(hand)}
+    for f in hand.fingers:
+        entry = hand.styles.get(f.style)
+        for k, link in enumerate(f.link_names):
+            meshes[link] = link_mesh(f, k, entry)
+    return meshes
+
+
+def input_hash(hand: HandSpec) -> str:
+    """SHA-256 over the resolved config and the bytes of every STL it uses."""
+    h = hashlib.sha256()
+    h.update(json.dumps(config_to_plain(resolved_config(hand)), sort_keys=True).encode())
+    for name in sorted(hand.styles):
+        for key, path in sorted(hand.styles[name].files.items()):
+            h.update(f"{name}/{key}".encode())
+            h.update(path.read_bytes())
+    return h.hexdigest()
+
+
+def build(hand: HandSpec, out_dir: Path) -> BuildArtifacts:
+    """Compile ``hand`` into ``out_dir`` (replaced atomically as a whole).
+
+    Raises:
+        BuildError: a mesh, inertia or the URDF could not be made, or ``out_dir``
+            holds something that is not an earlier build.
+    """
+    from handpipe.geometry import collision_mesh, inertial, stl_bytes
+
+    out_dir = Path(out_dir)
+    meshes = link_meshes(hand)
+    geometry: dict[str, LinkGeometry] = {}
+    files: dict[str, bytes] = {}
+    masses = {}
+    for link, mesh in meshes.items():
+        visual, collision = f"{MESH_DIR}/{link}.stl", f"{MESH_DIR}/{link}_collision.stl"
+        try:
+            props = inertial(mesh, hand.density)  # type: ignore[arg-type]
+        except BuildError as e:
+            raise BuildError(f"link {link!r}: {e}") from e
+        geometry[link] = LinkGeometry(visual=visual, collision=collision, inertial=props)
+        files[visual] = stl_bytes(mesh)  # type: ignore[arg-type]
+        files[collision] = stl_bytes(collision_mesh(mesh))  # type: ignore[arg-type]
+        masses[link] = props.mass
+    files[URDF_NAME] = urdf_text(hand, geometry).encode()
+    resolved = config_to_plain(resolved_config(hand))
+    files[RESOLVED_NAME] = (
+        "# The hand config with every default filled in, in SI units (m, rad). Written by handpipe build.\n"
+        + yaml.safe_dump(resolved, sort_keys=False, width=120)
+    ).encode()
+    summary = _summary(hand, masses, files)
+    files[BUILD_JSON] = (json.dumps(summary, indent=2) + "\n").encode()
+    try:
+        with atomic.staged_dir(out_dir, BUILD_JSON) as tmp:
+            for rel, data in files.items():
+                path = tmp / rel
+                path.parent.mkdir(parents=True, exist_ok=True)
+                path.write_bytes(data)
+    except (OSError, FileExistsError) as e:
+        raise BuildError(f"cannot write the build to {out_dir}: {e}") from e
+    return BuildArtifacts(
+        out_dir=out_dir,
+        urdf=out_dir / URDF_NAME,
+        resolved=out_dir / RESOLVED_NAME,
+        build_json=out_dir / BUILD_JSON,
+        meshes=tuple(sorted(out_dir / rel for rel in files if rel.startswith(MESH_DIR))),
+        summary=summary,
+    )
+
+
+def _summary(hand: HandSpec, masses: dict[str, float], files: dict[str, bytes]) -> dict:
+    import trimesh
+
+    n_links = 1 + sum(f.n_joints + 1 for f in hand.fingers)
+    return {
+        "hand": hand.name,
+        "handpipe_version": __version__,
+        "input_sha256": input_hash(hand),
+        "source": str(hand.source) if hand.source else None,
+        "versions": {"python": platform.python_version(), "numpy": np.__version__, "trimesh": trimesh.__version__},
+        "counts": {
+            "fingers": len(hand.fingers),
+            "joints": hand.n_joints,
+            "links": n_links,
+            "tip_frames": len(hand.fingers),
+            "meshes": sum(1 for rel in files if rel.startswith(MESH_DIR)),
+        },
+        "mass_kg": {"total": sum(masses.values()), **masses},
+        "fingers": {
+            f.name: {
+                "type": f.type,
+                "joints": list(f.joint_names),
+                "motion": list(f.dh.motion),
+                "dh_a_alpha_d_theta": f.dh.as_array().tolist(),
+                "size_m": f.size.tolist(),
+                "joint_limits_rad": f.joint_limits.tolist(),
+            }
+            for f in hand.fingers
+        },
+        "postures": sorted(hand.postures),
+        "files_sha256": {rel: hashlib.sha256(data).hexdigest() for rel, data in sorted(files.items())},
+    }

@@ -1,0 +1,137 @@
+"""The ``handpipe`` command line: parse, call one stage, print where the output went.
+
+Exit codes: 0 success, 1 a stage failed on valid input, 2 bad input (config
+or arguments). Heavy libraries are imported inside the commands so that
+``handpipe --help`` starts fast.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import List, Optional
+
+import typer
+
+from handpipe.errors import EXIT_STAGE_ERROR, EXIT_USER_ERROR, ConfigError, HandpipeError
+
+app = typer.Typer(
+    name="handpipe",
+    help="Tendon-driven robot hands: YAML configs -> URDF, kinematics, dynamics, pictures, CAN.",
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    add_completion=False,
+)
+list_app = typer.Typer(help="List the registries: finger types, phalanx styles, shipped hands.", no_args_is_help=True)
+app.add_typer(list_app, name="list")
+
+SHIPPED_HANDS = Path(__file__).resolve().parent.parent / "configs" / "hands"
+
+
+def _echo(msg: str) -> None:
+    typer.echo(msg)
+
+
+@app.command()
+def build(
+    hand: Path = typer.Argument(..., help="Hand config (YAML)."),
+    out: Optional[Path] = typer.Option(None, "-o", "--out", help="Output folder. Default: outputs/<hand>/build."),
+) -> None:
+    """Compile a hand into hand.urdf, meshes/, resolved.yaml and build.json."""
+    from handpipe.build import build as build_stage
+    from handpipe.resolve import load_hand
+
+    spec = load_hand(hand)
+    out_dir = out if out is not None else Path("outputs") / spec.name / "build"
+    art = build_stage(spec, out_dir)
+    c = art.summary["counts"]
+    _echo(f"built hand {spec.name!r}: {c['fingers']} fingers, {c['joints']} joints, {c['links']} links, "
+          f"{art.summary['mass_kg']['total'] * 1e3:.1f} g")
+    for f in spec.fingers:
+        _echo(f"  {f.name:<10} {f.type:<8} {f.n_joints} joints  length {f.size[0] * 1e3:.1f} mm  style {f.style}")
+    _echo(f"  urdf      {art.urdf}")
+    _echo(f"  meshes    {art.mesh_dir}/ ({c['meshes']} STL)")
+    _echo(f"  resolved  {art.resolved}")
+    _echo(f"  summary   {art.build_json}")
+
+
+@app.command()
+def validate(files: List[Path] = typer.Argument(..., help="Config files to check.")) -> None:
+    """Check configs; print every problem with file:line and field path."""
+    from handpipe.resolve import load_hand
+
+    issues = []
+    for path in files:
+        try:
+            spec = load_hand(path)
+        except ConfigError as e:
+            issues.extend(e.issues)
+            continue
+        _echo(f"ok: {path} (hand {spec.name!r}: {len(spec.fingers)} fingers, {spec.n_joints} joints)")
+    if issues:
+        raise ConfigError(issues)
+
+
+@app.command()
+def schema(kind: str = typer.Argument("hand", help="Which config: hand.")) -> None:
+    """Print the JSON Schema of a config file, for editor completion."""
+    import json
+
+    from handpipe.config.hand import HandConfig
+
+    schemas = {"hand": HandConfig}
+    if kind not in schemas:
+        raise typer.BadParameter(f"unknown config kind {kind!r}; valid: {', '.join(schemas)}")
+    _echo(json.dumps(schemas[kind].model_json_schema(), indent=2))
+
+
+@list_app.command("finger-types")
+def list_finger_types() -> None:
+    """Built-in finger types (the paper's Table I)."""
+    from handpipe.templates import builtin_finger_types
+
+    for name, t in builtin_finger_types().items():
+        _echo(f"{name:<8} {t.description}")
+
+
+@list_app.command("styles")
+def list_styles() -> None:
+    """Phalanx styles: procedural and shipped STL styles."""
+    from handpipe.templates import BUILTIN_STYLES, shipped_styles
+
+    for name in BUILTIN_STYLES:
+        _echo(f"{name:<10} procedural (trimesh)")
+    for name, entry in shipped_styles().items():
+        _echo(f"{name:<10} STL: {', '.join(sorted(p.name for p in entry.files.values()))}")
+
+
+@list_app.command("hands")
+def list_hands() -> None:
+    """Hand configs shipped in configs/hands/."""
+    for path in sorted(SHIPPED_HANDS.glob("*.yaml")):
+        _echo(str(path))
+
+
+def main(argv: Optional[list[str]] = None) -> int:
+    """Run the CLI in-process and return its exit code (testable entry point)."""
+    try:
+        # Standalone mode: usage errors print and raise SystemExit(2); our errors propagate.
+        app(args=argv, prog_name="handpipe")
+    except SystemExit as e:
+        return e.code if isinstance(e.code, int) else (0 if e.code is None else EXIT_USER_ERROR)
+    except KeyboardInterrupt:
+        typer.echo("interrupted", err=True)
+        return 130
+    except ConfigError as e:
+        for issue in e.issues:
+            typer.echo(f"error: {issue}", err=True)
+        return EXIT_USER_ERROR
+    except HandpipeError as e:
+        typer.echo(f"error: {e}", err=True)
+        return EXIT_STAGE_ERROR
+    return 0
+
+
+def run() -> None:
+    """Console-script entry point."""
+    sys.exit(main())

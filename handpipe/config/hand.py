@@ -1,0 +1,214 @@
+"""Hand config: the YAML a researcher writes, as strict pydantic models.
+
+Values are in the units the file declares (``units`` for lengths, ``angles``
+for angles); :mod:`handpipe.resolve` converts them to SI once. Cross-field
+checks that need the registries (finger types, styles) also live there, so
+that this module stays a plain description of the file format.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal, Optional
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, StringConstraints, field_validator, model_validator
+
+NAME_PATTERN = r"^[a-z][a-z0-9_]*$"
+
+#: A name that becomes an XML attribute, a file name and a column name.
+Name = Annotated[str, StringConstraints(pattern=NAME_PATTERN, max_length=64)]
+
+LengthUnit = Literal["mm", "cm", "m"]
+AngleUnit = Literal["deg", "rad"]
+Motion = Literal["flexion", "abduction", "rotation"]
+PhalanxType = Literal["base", "proximal", "middle", "distal"]
+
+#: A DH length entry: a number (in the file's length unit), ``"Lk"`` (the k-th
+#: phalanx length, 1-based), ``"L"`` (the phalanx this repeated row builds),
+#: optionally scaled, e.g. ``"0.5*L2"``.
+LENGTH_EXPR_PATTERN = r"^\s*(?:(?P<scale>[-+]?\d+(?:\.\d*)?(?:[eE][-+]?\d+)?)\s*\*\s*)?L(?P<index>\d*)\s*$"
+
+
+class Model(BaseModel):
+    """Base of every config model: frozen, no unknown keys, finite numbers."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False, use_attribute_docstrings=True)
+
+
+class Pose(Model):
+    """A rigid transform, as ``xyz`` + ``rpy`` or as a 4x4 ``matrix``."""
+
+    xyz: Optional[tuple[float, float, float]] = None
+    """Translation [length unit]. Default: origin."""
+    rpy: Optional[tuple[float, float, float]] = None
+    """Roll, pitch, yaw about fixed x, y, z (URDF convention) [angle unit].
+    For a finger base the default points the finger along the hand's +z."""
+    matrix: Optional[tuple[tuple[float, float, float, float], ...]] = None
+    """Homogeneous 4x4 transform, rows; translation in the length unit."""
+
+    @field_validator("matrix")
+    @classmethod
+    def _rigid(cls, m: Optional[tuple[tuple[float, ...], ...]]) -> Optional[tuple[tuple[float, ...], ...]]:
+        if m is None:
+            return m
+        if len(m) != 4:
+            raise ValueError(f"expected 4 rows of 4 numbers, got {len(m)} rows")
+        a = np.asarray(m, dtype=float)
+        if not np.allclose(a[3], [0.0, 0.0, 0.0, 1.0], atol=1e-9):
+            raise ValueError(f"last row must be [0, 0, 0, 1], got {a[3].tolist()}")
+        rot = a[:3, :3]
+        ortho = float(np.abs(rot.T @ rot - np.eye(3)).max())
+        if ortho > 1e-6:
+            raise ValueError(f"rotation part is not orthonormal (max |R^T R - I| = {ortho:.3g}, allowed 1e-6)")
+        det = float(np.linalg.det(rot))
+        if det < 0:
+            raise ValueError("rotation part has determinant -1 (a reflection), expected a proper rotation")
+        return m
+
+    @model_validator(mode="after")
+    def _one_form(self) -> "Pose":
+        if self.matrix is not None and (self.xyz is not None or self.rpy is not None):
+            raise ValueError("give either 'matrix' or 'xyz'/'rpy', not both")
+        return self
+
+
+class DHRow(Model):
+    """One row of a finger type's standard DH table, eq. (1) of the paper."""
+
+    a: float | str = 0.0
+    """Link length along x_i: a number [length unit], 'Lk', 'L' or 'c*Lk'."""
+    alpha: float = 0.0
+    """Link twist about x_i [angle unit]."""
+    d: float | str = 0.0
+    """Link offset along z_{i-1}: a number [length unit], 'Lk', 'L' or 'c*Lk'."""
+    theta: float = 0.0
+    """Joint angle offset about z_{i-1} [angle unit]; the joint variable adds to it."""
+    motion: Motion = "flexion"
+    """What the joint does; chooses default limits and labels."""
+    limits: Optional[tuple[float, float]] = None
+    """Default joint limits [angle unit] for fingers of this type."""
+
+    @field_validator("a", "d")
+    @classmethod
+    def _length_expr(cls, v: float | str) -> float | str:
+        import re
+
+        if isinstance(v, str) and not re.match(LENGTH_EXPR_PATTERN, v):
+            raise ValueError(f"expected a number or a phalanx length reference such as 'L1', 'L' or '0.5*L2', got {v!r}")
+        return v
+
+    @field_validator("limits")
+    @classmethod
+    def _ordered(cls, v: Optional[tuple[float, float]]) -> Optional[tuple[float, float]]:
+        if v is not None and v[0] > v[1]:
+            raise ValueError(f"lower limit {v[0]} is above upper limit {v[1]}")
+        return v
+
+
+class FingerType(Model):
+    """A kinematic pattern (the paper's FingerTemplate).
+
+    ``head`` rows are used as written; ``repeat`` is appended once for every
+    phalanx length that the head does not reference, which is how one type
+    extends to any number of phalanges.
+    """
+
+    description: str = ""
+    """One line shown by ``handpipe list finger-types``."""
+    head: tuple[DHRow, ...] = ()
+    """Rows used once, in order; they reference lengths as 'L1', 'L2', ..."""
+    repeat: Optional[DHRow] = None
+    """Row appended for each remaining phalanx; references its length as 'L'."""
+
+
+class PhalanxStyle(Model):
+    """A phalanx style from CAD files (the paper's PhalanxTemplate style).
+
+    Each STL is modelled with its length along ``axis``; it is scaled so that
+    its bounding box matches the phalanx length, height and width.
+    """
+
+    stl: Optional[str] = None
+    """STL used for every phalanx type that has no file of its own (path relative to the YAML)."""
+    base: Optional[str] = None
+    proximal: Optional[str] = None
+    middle: Optional[str] = None
+    distal: Optional[str] = None
+    axis: Literal["x", "y", "z"] = "x"
+    """Axis of the STL along which the phalanx length runs."""
+
+    @model_validator(mode="after")
+    def _some_file(self) -> "PhalanxStyle":
+        if not any((self.stl, self.base, self.proximal, self.middle, self.distal)):
+            raise ValueError("a style needs 'stl' or at least one of base, proximal, middle, distal")
+        return self
+
+
+class FingerConfig(Model):
+    """One finger: a serial DH chain of phalanges (the paper's Finger)."""
+
+    name: Name
+    """Finger name; joints are '<name>_j<k>', links '<name>_l<k>', tip '<name>_tip'."""
+    type: Name = "index1"
+    """Finger type (kinematic model); built-in: index1, index2, index3, thumb1."""
+    lengths: Annotated[tuple[Annotated[float, Field(gt=0)], ...], Field(min_length=1, max_length=12)]
+    """Phalanx lengths, proximal to distal [length unit]; their number is the number of phalanges."""
+    width: Optional[Annotated[float, Field(gt=0)]] = None
+    """Phalanx width along the flexion axis [length unit]. Default: total length / 8 (paper Fig. 4)."""
+    height: Optional[Annotated[float, Field(gt=0)]] = None
+    """Phalanx height in the flexion plane [length unit]. Default: total length / 6 (paper Fig. 4)."""
+    base: Pose = Pose()
+    """Pose of the finger's DH frame 0 in the hand frame."""
+    joint_offset: Optional[tuple[float, ...]] = None
+    """Added to each joint's DH theta [angle unit]. Default: zeros."""
+    joint_limits: Optional[tuple[tuple[float, float], ...]] = None
+    """[lower, upper] per joint [angle unit]. Default: the finger type's."""
+    style: Name = "capsule"
+    """Phalanx style; built-in: box, capsule, cylinder, or one from 'styles'."""
+
+    @field_validator("joint_limits")
+    @classmethod
+    def _ordered(cls, v: Optional[tuple[tuple[float, float], ...]]) -> Optional[tuple[tuple[float, float], ...]]:
+        for k, (lo, hi) in enumerate(v or ()):
+            if lo > hi:
+                raise ValueError(f"joint {k + 1}: lower limit {lo} is above upper limit {hi}")
+        return v
+
+
+class PalmConfig(Model):
+    """Options of the generated palm; it adapts to the fingers' bases and sizes."""
+
+    margin: Annotated[float, Field(ge=0)] = 0.0
+    """Extra border around the finger base footprints [length unit]."""
+    length: Optional[Annotated[float, Field(ge=0)]] = None
+    """How far the palm reaches below the lowest finger base, along -z [length unit].
+    Default: the longest finger's length."""
+    thickness: Optional[Annotated[float, Field(gt=0)]] = None
+    """Palm thickness along y [length unit]. Default: the largest finger height."""
+    rpy: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """Orientation of the palm plate in the hand frame [angle unit]: its outline
+    lies in the rotated x-z plane, its thickness along the rotated y."""
+
+
+class HandConfig(Model):
+    """A hand: fingers on a generated palm (the paper's Hand)."""
+
+    name: Name
+    """Hand name; the URDF robot name."""
+    units: LengthUnit
+    """Length unit of every length in this file."""
+    angles: AngleUnit
+    """Angle unit of every angle in this file."""
+    density: Annotated[float, Field(gt=0)] = 1200.0
+    """Material density for inertias [kg/m^3]. Default: printed plastic."""
+    frame: Pose = Pose()
+    """Pose of the hand frame in the world (hand z along the fingers, palm facing -y)."""
+    palm: PalmConfig = PalmConfig()
+    fingers: Annotated[tuple[FingerConfig, ...], Field(min_length=1)]
+    """The fingers, in order."""
+    postures: dict[Name, dict[Name, tuple[float, ...]]] = {}
+    """Named postures: posture -> finger -> joint angles [angle unit]; fingers left out stay at 0."""
+    finger_types: dict[Name, FingerType] = {}
+    """Finger types defined by this file, in addition to the built-in ones."""
+    styles: dict[Name, PhalanxStyle] = {}
+    """Phalanx styles from STL files defined by this file."""

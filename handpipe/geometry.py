@@ -1,0 +1,244 @@
+"""Meshes with trimesh: phalanx shapes, user STL styles, the palm, inertias.
+
+Every phalanx shape is first made in a canonical frame (length along +x from
+0 to L, height along y, width along z, both centred) and then placed in its
+link frame, where the phalanx runs from the joint axis along the DH
+segment (a, 0, d). :class:`Solid` is the paper's Solid class: a mesh that can
+be read from STL, added to another (``+``), resized and moved to another frame.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Optional, Sequence
+
+import numpy as np
+
+from handpipe.errors import BuildError
+
+if TYPE_CHECKING:
+    import trimesh
+
+    from handpipe.resolve import FingerSpec, HandSpec
+    from handpipe.templates import StyleEntry
+
+#: Knuckle (zero-length link) diameter as a fraction of min(width, height).
+KNUCKLE_FRACTION = 0.9
+
+
+class Solid:
+    """A closed triangle mesh in metres (the paper's Solid), backed by trimesh."""
+
+    def __init__(self, mesh: "trimesh.Trimesh"):
+        self.mesh = mesh
+
+    @classmethod
+    def from_stl(cls, path: Path | str) -> "Solid":
+        """Read an STL file (any unit; resize it afterwards)."""
+        return cls(load_stl(Path(path)))
+
+    def __add__(self, other: "Solid") -> "Solid":
+        """Composite of two solids (the paper's overloaded ``plus``)."""
+        import trimesh
+
+        return Solid(trimesh.util.concatenate([self.mesh, other.mesh]))
+
+    def resize(self, size: Sequence[float]) -> "Solid":
+        """Scale so that the bounding box has extents ``size`` [m], keeping its minimum corner."""
+        return Solid(fit_box(self.mesh, np.zeros(3), np.asarray(size, dtype=float)))
+
+    def transformed(self, T: np.ndarray) -> "Solid":
+        """The solid in another frame: vertices mapped by the 4x4 ``T``."""
+        mesh = self.mesh.copy()
+        mesh.apply_transform(np.asarray(T, dtype=float))
+        return Solid(mesh)
+
+    @property
+    def extents(self) -> np.ndarray:
+        """Bounding box size [m]."""
+        return np.asarray(self.mesh.extents)
+
+    @property
+    def volume(self) -> float:
+        """Enclosed volume [m^3]."""
+        return float(self.mesh.volume)
+
+    def save(self, path: Path | str) -> None:
+        """Write a binary STL."""
+        Path(path).write_bytes(stl_bytes(self.mesh))
+
+
+@functools.lru_cache(maxsize=64)
+def _load_stl_cached(path: str, mtime_ns: int) -> "trimesh.Trimesh":
+    import trimesh
+
+    try:
+        mesh = trimesh.load_mesh(path, file_type="stl")
+    except Exception as e:  # trimesh raises a variety of parser errors
+        raise BuildError(f"cannot read STL {path}: {e}") from e
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+        raise BuildError(f"STL {path} holds no triangles")
+    return mesh
+
+
+def load_stl(path: Path) -> "trimesh.Trimesh":
+    """Read an STL (cached by path and modification time); returns a copy."""
+    return _load_stl_cached(str(path), path.stat().st_mtime_ns).copy()
+
+
+def fit_box(mesh: "trimesh.Trimesh", lo: np.ndarray, size: np.ndarray) -> "trimesh.Trimesh":
+    """Scale and move ``mesh`` so its bounding box is ``[lo, lo + size]``."""
+    mesh = mesh.copy()
+    bmin, bmax = mesh.bounds
+    extent = np.where(bmax - bmin > 0, bmax - bmin, 1.0)
+    T = np.eye(4)
+    T[:3, :3] = np.diag(size / extent)
+    T[:3, 3] = lo - bmin * size / extent
+    mesh.apply_transform(T)
+    return mesh
+
+
+def _along_x() -> np.ndarray:
+    """Rotation taking trimesh's primitives (built along z) to lie along x."""
+    return np.array([[0.0, 0.0, 1.0, 0.0], [0.0, 1.0, 0.0, 0.0], [-1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
+
+
+def canonical_shape(style: str, entry: "Optional[StyleEntry]", phalanx_type: str, length: float, width: float, height: float) -> "trimesh.Trimesh":
+    """A phalanx in its canonical frame: x in [0, length], centred in y (height) and z (width).
+
+    A zero ``length`` makes a knuckle centred on the origin.
+    """
+    import trimesh
+
+    knuckle = length <= 0.0
+    if entry is not None and entry.file_for(phalanx_type) is not None:
+        mesh = load_stl(entry.file_for(phalanx_type))  # type: ignore[arg-type]
+        perm = {"x": [0, 1, 2], "y": [1, 2, 0], "z": [2, 0, 1]}[entry.axis]
+        mesh.vertices = mesh.vertices[:, perm]
+        if knuckle:
+            s = KNUCKLE_FRACTION * min(width, height)
+            return fit_box(mesh, np.full(3, -s / 2), np.full(3, s))
+        return fit_box(mesh, np.array([0.0, -height / 2, -width / 2]), np.array([length, height, width]))
+    if knuckle:
+        s = KNUCKLE_FRACTION * min(width, height)
+        if style == "box":
+            return trimesh.creation.box(extents=[s, s, s])
+        return trimesh.creation.icosphere(subdivisions=2, radius=s / 2)
+    if style == "box":
+        mesh = trimesh.creation.box(extents=[length, height, width])
+        mesh.apply_translation([length / 2, 0.0, 0.0])
+        return mesh
+    if style == "cylinder":
+        mesh = trimesh.creation.cylinder(radius=1.0, height=1.0, sections=24)
+        mesh.apply_transform(_along_x())
+        return fit_box(mesh, np.array([0.0, -height / 2, -width / 2]), np.array([length, height, width]))
+    if style == "capsule":
+        cap = min(min(width, height) / 2, length / 2)
+        mesh = trimesh.creation.capsule(height=max(length - 2 * cap, 0.0) / cap, radius=1.0, count=[16, 16])
+        mesh.apply_transform(_along_x())
+        return fit_box(mesh, np.array([0.0, -height / 2, -width / 2]), np.array([length, height, width]))
+    raise BuildError(f"unknown procedural style {style!r}")
+
+
+def link_mesh(finger: "FingerSpec", k: int, entry: "Optional[StyleEntry]") -> "trimesh.Trimesh":
+    """Mesh of finger link k in its link frame [m]: the phalanx along (a_k, 0, d_k)."""
+    a, d = float(finger.dh.a[k]), float(finger.dh.d[k])
+    length = float(np.hypot(a, d))
+    mesh = canonical_shape(finger.style, entry, finger.phalanx_types[k], length, finger.width, finger.height)
+    if length > 0 and d != 0.0:
+        phi = -np.arctan2(d, a)
+        c, s = np.cos(phi), np.sin(phi)
+        mesh.apply_transform(np.array([[c, 0, s, 0], [0, 1, 0, 0], [-s, 0, c, 0], [0, 0, 0, 1.0]]))
+    elif length > 0 and a < 0:
+        mesh.apply_transform(np.diag([-1.0, 1.0, -1.0, 1.0]))
+    return mesh
+
+
+def palm_mesh(hand: "HandSpec") -> "trimesh.Trimesh":
+    """The palm: a prism over the convex hull of the finger base footprints.
+
+    Outline in the palm plate's x-z plane (the hand's, unless ``palm.rpy``
+    turns it): every finger's base cross-section (width x height, grown by
+    the margin), plus the same outline carried ``palm.length`` below the
+    lowest base, toward the wrist; thickness along the plate's y.
+    """
+    import trimesh
+
+    R = hand.palm.rotation
+    m = hand.palm.margin
+    pts2 = []
+    for f in hand.fingers:
+        hw, hh = f.width / 2 + m, f.height / 2 + m
+        for sx in (-1.0, 1.0):
+            for sy in (-1.0, 1.0):
+                p = f.mount[:3, :3] @ np.array([sx * hw, sy * hh, 0.0]) + f.mount[:3, 3]
+                pp = R.T @ p
+                pts2.append((pp[0], pp[2]))
+    pts = np.array(pts2)
+    z_wrist = pts[:, 1].min() - max(hand.palm.length, hand.palm.thickness) - m
+    wrist = np.array([[pts[:, 0].min(), z_wrist], [pts[:, 0].max(), z_wrist]])
+    outline = np.vstack([pts, wrist])
+    t = hand.palm.thickness / 2
+    prism = np.array([[x, y, z] for x, z in outline for y in (-t, t)])
+    try:
+        mesh = trimesh.convex.convex_hull(prism @ R.T)
+    except Exception as e:  # qhull on degenerate input
+        raise BuildError(f"cannot make the palm of hand {hand.name!r}: {e}") from e
+    return _canonical_order(mesh)
+
+
+def _canonical_order(mesh: "trimesh.Trimesh") -> "trimesh.Trimesh":
+    """Sort vertices so that the file does not depend on qhull's visiting order."""
+    import trimesh
+
+    order = np.lexsort(np.round(mesh.vertices, 12).T[::-1])
+    inverse = np.empty_like(order)
+    inverse[order] = np.arange(len(order))
+    faces = inverse[mesh.faces]
+    faces = faces[np.lexsort(np.sort(faces, axis=1).T[::-1])]
+    return trimesh.Trimesh(vertices=mesh.vertices[order], faces=faces, process=False)
+
+
+def collision_mesh(mesh: "trimesh.Trimesh") -> "trimesh.Trimesh":
+    """A simple convex collision shape: the convex hull of the visual mesh."""
+    return _canonical_order(mesh.convex_hull)
+
+
+@dataclass(frozen=True)
+class Inertial:
+    """Rigid-body inertia of a link, in its link frame.
+
+    Attributes:
+        mass: [kg].
+        com: centre of mass [m].
+        inertia: 3x3 inertia about the COM, link axes [kg m^2].
+    """
+
+    mass: float
+    com: np.ndarray
+    inertia: np.ndarray
+
+
+def inertial(mesh: "trimesh.Trimesh", density: float) -> Inertial:
+    """Mass properties from the mesh volume and a density [kg/m^3].
+
+    A mesh that is not closed uses its convex hull, so that every link gets a
+    real, positive inertia.
+    """
+    solid = mesh if mesh.is_volume else mesh.convex_hull
+    solid = solid.copy()
+    solid.density = density
+    props = solid.mass_properties
+    inertia = np.asarray(props.inertia, dtype=float)
+    if props.mass <= 0 or np.any(np.linalg.eigvalsh(inertia) <= 0):
+        raise BuildError("a link mesh has no positive volume or inertia")
+    return Inertial(mass=float(props.mass), com=np.asarray(props.center_mass, dtype=float), inertia=inertia)
+
+
+def stl_bytes(mesh: "trimesh.Trimesh") -> bytes:
+    """Binary STL of a mesh, byte-identical for identical meshes."""
+    import trimesh
+
+    return trimesh.exchange.stl.export_stl(mesh)

@@ -1,0 +1,180 @@
+"""Standard DH forward kinematics (numpy) and the Pinocchio model of a build.
+
+Frames of a finger with n joints (all 4x4, in the hand frame):
+
+* DH frame k, k = 0..n (the paper's ``T(k)``):
+  ``T(k) = T(k-1) Rz(theta_k + q_k) Tz(d_k) Tx(a_k) Rx(alpha_k)``, eq. (1);
+  ``T(0)`` is the finger base.
+* link ``<finger>_l<k>`` = ``T(k-1) Rz(theta_k + q_k)``: origin on joint k's
+  axis, z along it; this is the URDF link frame, it moves with joint k and
+  carries phalanx k's mesh, which runs from its origin along +x.
+* tip ``<finger>_tip`` = ``T(n)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Sequence
+
+import numpy as np
+
+from handpipe.errors import BuildError
+
+if TYPE_CHECKING:
+    from handpipe.templates import DHTable
+
+_AXES = {"x": 0, "y": 1, "z": 2}
+
+
+def snap(x: np.ndarray, eps: float = 1e-15) -> np.ndarray:
+    """Zero entries smaller than ``eps`` (and negative zeros) so outputs print stably."""
+    x = np.array(x, dtype=float)
+    x[np.abs(x) < eps] = 0.0
+    return x + 0.0
+
+
+def translation(axis: str | Sequence[float], distance: float = 0.0) -> np.ndarray:
+    """Homogeneous translation: ``translation("x", -2)`` or ``translation([x, y, z])`` [length]."""
+    out = np.eye(4)
+    if isinstance(axis, str):
+        out[_AXES[axis], 3] = distance
+    else:
+        out[:3, 3] = np.asarray(axis, dtype=float)
+    return out
+
+
+def rotation(axis: str, angle: float) -> np.ndarray:
+    """Homogeneous rotation about the x, y or z axis by ``angle`` [rad]."""
+    c, s = np.cos(angle), np.sin(angle)
+    i = _AXES[axis]
+    j, k = (i + 1) % 3, (i + 2) % 3
+    out = np.eye(4)
+    out[j, j], out[j, k], out[k, j], out[k, k] = c, -s, s, c
+    return out
+
+
+def rpy_to_matrix(rpy: Sequence[float]) -> np.ndarray:
+    """Rotation matrix of URDF roll-pitch-yaw: Rz(yaw) Ry(pitch) Rx(roll) [rad]."""
+    r, p, y = rpy
+    return (rotation("z", y) @ rotation("y", p) @ rotation("x", r))[:3, :3]
+
+
+def matrix_to_rpy(rot: np.ndarray) -> np.ndarray:
+    """URDF roll-pitch-yaw [rad] of a rotation matrix; exact at pitch = +-pi/2."""
+    rot = np.asarray(rot, dtype=float)
+    sp = -rot[2, 0]
+    if abs(sp) >= 1.0 - 1e-12:
+        # Gimbal lock: only roll - yaw (or roll + yaw) is defined; put it all in roll.
+        pitch = np.copysign(np.pi / 2, sp)
+        roll = np.arctan2(sp * rot[0, 1], rot[1, 1])
+        return np.array([roll, pitch, 0.0])
+    return np.array(
+        [np.arctan2(rot[2, 1], rot[2, 2]), np.arcsin(np.clip(sp, -1.0, 1.0)), np.arctan2(rot[1, 0], rot[0, 0])]
+    )
+
+
+def pose_matrix(xyz: Sequence[float], rpy: Sequence[float]) -> np.ndarray:
+    """4x4 transform from a translation [m] and URDF rpy [rad]."""
+    out = np.eye(4)
+    out[:3, :3] = rpy_to_matrix(rpy)
+    out[:3, 3] = xyz
+    return out
+
+
+def dh_transform(a: float, alpha: float, d: float, theta: float) -> np.ndarray:
+    """One standard DH step ``Rz(theta) Tz(d) Tx(a) Rx(alpha)`` [m, rad]."""
+    ct, st, ca, sa = np.cos(theta), np.sin(theta), np.cos(alpha), np.sin(alpha)
+    return np.array(
+        [
+            [ct, -st * ca, st * sa, a * ct],
+            [st, ct * ca, -ct * sa, a * st],
+            [0.0, sa, ca, d],
+            [0.0, 0.0, 0.0, 1.0],
+        ]
+    )
+
+
+def dh_chain(table: "DHTable", q: Sequence[float], base: np.ndarray | None = None) -> list[np.ndarray]:
+    """DH frames ``T(1)..T(n)`` for joint values ``q`` [rad], premultiplied by ``base``."""
+    current = np.eye(4) if base is None else np.asarray(base, dtype=float)
+    frames = []
+    for k in range(table.n_joints):
+        current = current @ dh_transform(table.a[k], table.alpha[k], table.d[k], table.theta[k] + q[k])
+        frames.append(current)
+    return frames
+
+
+def finger_link_frames(table: "DHTable", q: Sequence[float], base: np.ndarray) -> tuple[list[np.ndarray], np.ndarray]:
+    """URDF link frames (one per joint) and the tip frame, in the base's frame of reference."""
+    links = []
+    current = np.asarray(base, dtype=float)
+    for k in range(table.n_joints):
+        link = current @ rotation("z", table.theta[k] + q[k])
+        links.append(link)
+        current = link @ fixed_part(table, k)
+    return links, current
+
+
+def fixed_part(table: "DHTable", k: int) -> np.ndarray:
+    """The constant part ``Tz(d) Tx(a) Rx(alpha)`` of DH row k."""
+    return dh_transform(table.a[k], table.alpha[k], table.d[k], 0.0)
+
+
+def joint_origin(table: "DHTable", k: int, base: np.ndarray) -> np.ndarray:
+    """Pose of joint k's frame in its parent link (URDF ``<origin>``), joint at zero."""
+    parent = np.asarray(base, dtype=float) if k == 0 else fixed_part(table, k - 1)
+    return parent @ rotation("z", table.theta[k])
+
+
+@dataclass
+class PinocchioHand:
+    """A Pinocchio model of a built URDF, with handpipe's joint order.
+
+    Attributes:
+        model, data: Pinocchio model and its scratch data.
+        joint_names: handpipe's joint order (the order of ``q``).
+        frame_names: the link and tip frames that :meth:`fk` returns.
+    """
+
+    model: object
+    data: object
+    joint_names: tuple[str, ...]
+    frame_names: tuple[str, ...]
+    _q_index: np.ndarray
+    _frame_ids: tuple[int, ...]
+
+    @classmethod
+    def from_urdf(cls, urdf: Path, joint_names: Sequence[str], frame_names: Sequence[str]) -> "PinocchioHand":
+        """Load ``urdf`` with Pinocchio (fixed base) and index its joints and frames by name."""
+        import pinocchio as pin
+
+        try:
+            model = pin.buildModelFromUrdf(str(urdf))
+        except Exception as e:  # pinocchio raises plain RuntimeError/ValueError
+            raise BuildError(f"Pinocchio cannot load {urdf}: {e}") from e
+        q_index = []
+        for name in joint_names:
+            if not model.existJointName(name):
+                raise BuildError(f"{urdf}: joint {name!r} missing in the Pinocchio model")
+            q_index.append(model.joints[model.getJointId(name)].idx_q)
+        ids = []
+        for name in frame_names:
+            if not model.existFrame(name):
+                raise BuildError(f"{urdf}: frame {name!r} missing in the Pinocchio model")
+            ids.append(model.getFrameId(name))
+        return cls(model, model.createData(), tuple(joint_names), tuple(frame_names), np.array(q_index), tuple(ids))
+
+    def to_pinocchio_q(self, q: Sequence[float]) -> np.ndarray:
+        """handpipe joint vector [rad] -> Pinocchio configuration vector."""
+        out = np.zeros(self.model.nq)  # type: ignore[attr-defined]
+        out[self._q_index] = np.asarray(q, dtype=float)
+        return out
+
+    def fk(self, q: Sequence[float]) -> dict[str, np.ndarray]:
+        """Every link and tip frame (4x4, in the hand frame) for joint values ``q`` [rad]."""
+        import pinocchio as pin
+
+        pin.framesForwardKinematics(self.model, self.data, self.to_pinocchio_q(q))
+        placements = self.data.oMf  # type: ignore[attr-defined]
+        return {name: placements[fid].homogeneous.copy() for name, fid in zip(self.frame_names, self._frame_ids)}

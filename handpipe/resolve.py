@@ -1,0 +1,478 @@
+"""HandConfig (user units, defaults left out) -> HandSpec (SI, everything explicit).
+
+This is where the checks that need more than one field live: finger types
+and styles that must exist in the registries, counts that must match the
+finger type, postures that must name real fingers and stay within limits.
+Every problem is reported with its field path (and file:line when the
+config came from a file); all problems are collected before raising.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Optional
+
+import numpy as np
+
+from handpipe.config.hand import DHRow, FingerConfig, FingerType, HandConfig, PalmConfig, PhalanxStyle, Pose
+from handpipe.config.load import Marks, load_model
+from handpipe.errors import ConfigError, Issue
+from handpipe.kinematics import finger_link_frames, matrix_to_rpy, pose_matrix, rpy_to_matrix, snap
+from handpipe.templates import (
+    ANGLE_SCALE,
+    BUILTIN_STYLES,
+    LENGTH_SCALE,
+    DHTable,
+    FingerTemplate,
+    StyleEntry,
+    builtin_finger_types,
+    check_finger_type,
+    default_mount_rotation,
+    shipped_styles,
+    style_from_config,
+    template_from_config,
+)
+
+Loc = tuple[str | int, ...]
+
+
+@dataclass(frozen=True)
+class FingerSpec:
+    """A resolved finger, in SI.
+
+    Attributes:
+        mount: hand_T_mount, the pose the config's ``base`` gives (4x4, m).
+        base: hand_T_dh0 = mount @ default rotation of the type: the DH frame 0.
+        dh: DH table, theta including the joint offsets [m, rad].
+        joint_limits: (n, 2) [rad].
+        phalanx_types: base/proximal/middle/distal per joint's link.
+    """
+
+    name: str
+    type: str
+    lengths: tuple[float, ...]
+    width: float
+    height: float
+    mount: np.ndarray
+    base: np.ndarray
+    dh: DHTable
+    joint_offset: np.ndarray
+    joint_limits: np.ndarray
+    style: str
+    phalanx_types: tuple[str, ...]
+
+    @property
+    def n_joints(self) -> int:
+        return self.dh.n_joints
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        return tuple(f"{self.name}_j{k + 1}" for k in range(self.n_joints))
+
+    @property
+    def link_names(self) -> tuple[str, ...]:
+        return tuple(f"{self.name}_l{k + 1}" for k in range(self.n_joints))
+
+    @property
+    def tip_name(self) -> str:
+        return f"{self.name}_tip"
+
+    @property
+    def size(self) -> np.ndarray:
+        """[length fully extended, width, height] [m] (the paper's ``Size``)."""
+        length = float(np.sum(np.abs(self.dh.a)) + np.sum(np.abs(self.dh.d)))
+        return np.array([length, self.width, self.height])
+
+    def frames(self, q: np.ndarray) -> dict[str, np.ndarray]:
+        """Link and tip frames in the hand frame for this finger's joints ``q`` [rad] (numpy DH)."""
+        links, tip = finger_link_frames(self.dh, q, self.base)
+        out = dict(zip(self.link_names, links))
+        out[self.tip_name] = tip
+        return out
+
+
+@dataclass(frozen=True)
+class PalmSpec:
+    """Resolved palm options [m, rad]; see :class:`handpipe.config.hand.PalmConfig`."""
+
+    margin: float
+    length: float
+    thickness: float
+    rotation: np.ndarray
+
+
+@dataclass(frozen=True)
+class HandSpec:
+    """A resolved hand: everything the build and the stages need, in SI."""
+
+    name: str
+    density: float
+    world_T_hand: np.ndarray
+    palm: PalmSpec
+    fingers: tuple[FingerSpec, ...]
+    postures: dict[str, np.ndarray]
+    styles: dict[str, StyleEntry]
+    config: HandConfig
+    source: Optional[Path] = None
+    palm_link: str = field(default="palm")
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        """All joints, finger by finger: the order of every joint vector ``q``."""
+        return tuple(j for f in self.fingers for j in f.joint_names)
+
+    @property
+    def frame_names(self) -> tuple[str, ...]:
+        """Every link frame and tip frame that ``fk`` returns."""
+        return tuple(n for f in self.fingers for n in (*f.link_names, f.tip_name))
+
+    @property
+    def n_joints(self) -> int:
+        return sum(f.n_joints for f in self.fingers)
+
+    @property
+    def joint_limits(self) -> np.ndarray:
+        """(n, 2) limits of every joint [rad], in :attr:`joint_names` order."""
+        return np.concatenate([f.joint_limits for f in self.fingers], axis=0)
+
+    def finger(self, name: str) -> FingerSpec:
+        """The finger called ``name``."""
+        for f in self.fingers:
+            if f.name == name:
+                return f
+        raise KeyError(f"no finger {name!r}; fingers: {', '.join(f.name for f in self.fingers)}")
+
+    def split(self, q: np.ndarray) -> dict[str, np.ndarray]:
+        """Split a hand joint vector into one vector per finger."""
+        q = np.asarray(q, dtype=float)
+        if q.shape != (self.n_joints,):
+            raise ValueError(f"expected {self.n_joints} joint values, got shape {q.shape}")
+        out, k = {}, 0
+        for f in self.fingers:
+            out[f.name] = q[k : k + f.n_joints]
+            k += f.n_joints
+        return out
+
+    def fk(self, q: np.ndarray) -> dict[str, np.ndarray]:
+        """Every link and tip frame (4x4, hand frame) for the hand joint vector ``q`` [rad], by DH."""
+        out = {}
+        for f, qf in zip(self.fingers, self.split(q).values()):
+            out.update(f.frames(qf))
+        return out
+
+
+class _Sink:
+    """Collects issues, attaching positions from the YAML marks."""
+
+    def __init__(self, marks: Marks):
+        self.marks = marks
+        self.issues: list[Issue] = []
+
+    def add(self, loc: Loc, message: str) -> None:
+        self.issues.append(self.marks.issue(loc, message))
+
+    def raise_if_any(self) -> None:
+        if self.issues:
+            raise ConfigError(self.issues)
+
+
+def load_hand(path: Path | str) -> HandSpec:
+    """Read, validate and resolve a hand config file.
+
+    Raises:
+        ConfigError: with one issue per problem, each with file:line and field path.
+    """
+    path = Path(path)
+    cfg, marks = load_model(HandConfig, path)
+    return resolve_hand(cfg, marks=marks, base_dir=path.parent, source=path)
+
+
+def resolve_hand(
+    cfg: HandConfig, *, marks: Optional[Marks] = None, base_dir: Optional[Path] = None, source: Optional[Path] = None
+) -> HandSpec:
+    """Resolve a validated hand config into SI with every default filled in."""
+    sink = _Sink(marks or Marks(source))
+    ls, ang = LENGTH_SCALE[cfg.units], ANGLE_SCALE[cfg.angles]
+    base_dir = base_dir or Path.cwd()
+
+    types = dict(builtin_finger_types())
+    for name, ft in cfg.finger_types.items():
+        if name in types:
+            sink.add(("finger_types", name), f"finger type {name!r} is built in; choose another name")
+            continue
+        for problem in check_finger_type(name, ft):
+            sink.add(("finger_types", name), problem)
+        types[name] = template_from_config(name, ft, cfg.units, cfg.angles)
+
+    styles: dict[str, Optional[StyleEntry]] = {n: None for n in BUILTIN_STYLES}
+    styles.update(shipped_styles())
+    for name, st in cfg.styles.items():
+        if name in styles:
+            sink.add(("styles", name), f"style {name!r} already exists (built in or shipped); choose another name")
+            continue
+        entry = style_from_config(name, st, base_dir)
+        for key, path in entry.files.items():
+            if not path.is_file():
+                attr = "stl" if key == "*" else key
+                sink.add(("styles", name, attr), f"STL file not found: {path}")
+        styles[name] = entry
+
+    fingers = []
+    seen: dict[str, int] = {}
+    for i, fc in enumerate(cfg.fingers):
+        if fc.name in seen:
+            sink.add(("fingers", i, "name"), f"duplicate finger name {fc.name!r} (also fingers[{seen[fc.name]}])")
+        seen.setdefault(fc.name, i)
+        spec = _resolve_finger(fc, ("fingers", i), ls, ang, types, styles, sink)
+        if spec is not None:
+            fingers.append(spec)
+    sink.raise_if_any()
+
+    postures = {name: _resolve_posture(name, p, fingers, ang, sink) for name, p in cfg.postures.items()}
+    sink.raise_if_any()
+
+    longest = max(float(f.size[0]) for f in fingers)
+    palm = PalmSpec(
+        margin=cfg.palm.margin * ls,
+        length=cfg.palm.length * ls if cfg.palm.length is not None else longest,
+        thickness=cfg.palm.thickness * ls if cfg.palm.thickness is not None else max(f.height for f in fingers),
+        rotation=rpy_to_matrix(np.asarray(cfg.palm.rpy) * ang),
+    )
+    used = {f.style for f in fingers}
+    return HandSpec(
+        name=cfg.name,
+        density=cfg.density,
+        world_T_hand=_pose(cfg.frame, ls, ang, default_rot=np.eye(3)),
+        palm=palm,
+        fingers=tuple(fingers),
+        postures=postures,
+        styles={n: s for n, s in styles.items() if s is not None and n in used},
+        config=cfg,
+        source=source,
+    )
+
+
+def _pose(p: Pose, ls: float, ang: float, default_rot: np.ndarray) -> np.ndarray:
+    if p.matrix is not None:
+        out = np.asarray(p.matrix, dtype=float)
+        out[:3, 3] *= ls
+        return out
+    xyz = np.asarray(p.xyz or (0.0, 0.0, 0.0)) * ls
+    if p.rpy is None:
+        out = np.eye(4)
+        out[:3, :3] = default_rot
+        out[:3, 3] = xyz
+        return out
+    return pose_matrix(xyz, np.asarray(p.rpy) * ang)
+
+
+def _resolve_finger(
+    fc: FingerConfig,
+    loc: Loc,
+    ls: float,
+    ang: float,
+    types: dict[str, FingerTemplate],
+    styles: dict[str, Optional[StyleEntry]],
+    sink: _Sink,
+) -> Optional[FingerSpec]:
+    ok = True
+    if fc.type not in types:
+        sink.add(loc + ("type",), f"unknown finger type {fc.type!r}; valid: {', '.join(types)}")
+        return None
+    tmpl = types[fc.type]
+    n = len(fc.lengths)
+    if not tmpl.min_phalanges <= n <= tmpl.max_phalanges:
+        want = (
+            f"exactly {tmpl.min_phalanges}"
+            if tmpl.min_phalanges == tmpl.max_phalanges
+            else f"{tmpl.min_phalanges} to {tmpl.max_phalanges}"
+        )
+        sink.add(loc + ("lengths",), f"finger type {fc.type!r} takes {want} phalanx lengths, got {n}")
+        return None
+    if fc.style not in styles:
+        sink.add(loc + ("style",), f"unknown phalanx style {fc.style!r}; valid: {', '.join(sorted(styles))}")
+        ok = False
+    lengths = tuple(v * ls for v in fc.lengths)
+    table = tmpl.expand(lengths)
+    nj = table.n_joints
+    offset = np.zeros(nj)
+    if fc.joint_offset is not None:
+        if len(fc.joint_offset) != nj:
+            sink.add(loc + ("joint_offset",), f"expected {nj} values (one per joint of this {fc.type} finger), got {len(fc.joint_offset)}")
+            ok = False
+        else:
+            offset = np.asarray(fc.joint_offset, dtype=float) * ang
+    limits = table.limits.copy()
+    if fc.joint_limits is not None:
+        if len(fc.joint_limits) != nj:
+            sink.add(loc + ("joint_limits",), f"expected {nj} [lower, upper] pairs (one per joint), got {len(fc.joint_limits)}")
+            ok = False
+        else:
+            limits = np.asarray(fc.joint_limits, dtype=float) * ang
+    if not ok:
+        return None
+    table = DHTable(
+        a=table.a, alpha=table.alpha, d=table.d, theta=table.theta + offset,
+        motion=table.motion, limits=limits, phalanx=table.phalanx,
+    )
+    total = sum(lengths)
+    mount = _pose(fc.base, ls, ang, default_rot=np.eye(3))
+    base = mount.copy()
+    base[:3, :3] = snap(mount[:3, :3] @ default_mount_rotation(table))
+    limits.setflags(write=False)
+    offset.setflags(write=False)
+    return FingerSpec(
+        name=fc.name,
+        type=fc.type,
+        lengths=lengths,
+        width=fc.width * ls if fc.width is not None else total / 8.0,
+        height=fc.height * ls if fc.height is not None else total / 6.0,
+        mount=mount,
+        base=base,
+        dh=table,
+        joint_offset=offset,
+        joint_limits=limits,
+        style=fc.style,
+        phalanx_types=_phalanx_types(table),
+    )
+
+
+def _phalanx_types(table: DHTable) -> tuple[str, ...]:
+    """base for links without length; proximal, middle..., distal for the others."""
+    carrying = [k for k in range(table.n_joints) if abs(table.a[k]) + abs(table.d[k]) > 0]
+    out = []
+    for k in range(table.n_joints):
+        if k not in carrying:
+            out.append("base")
+        elif k == carrying[-1]:
+            out.append("distal")
+        elif k == carrying[0]:
+            out.append("proximal")
+        else:
+            out.append("middle")
+    return tuple(out)
+
+
+def _resolve_posture(
+    name: str, posture: dict[str, tuple[float, ...]], fingers: list[FingerSpec], ang: float, sink: _Sink
+) -> np.ndarray:
+    by_name = {f.name: f for f in fingers}
+    parts = []
+    for f in fingers:
+        q = np.clip(np.zeros(f.n_joints), f.joint_limits[:, 0], f.joint_limits[:, 1])
+        if f.name in posture:
+            values = posture[f.name]
+            loc = ("postures", name, f.name)
+            if len(values) != f.n_joints:
+                sink.add(loc, f"expected {f.n_joints} joint angles for finger {f.name!r}, got {len(values)}")
+            else:
+                q = np.asarray(values, dtype=float) * ang
+                for k, (v, (lo, hi)) in enumerate(zip(q, f.joint_limits)):
+                    if not lo - 1e-12 <= v <= hi + 1e-12:
+                        unit = 1.0 / ang
+                        sink.add(
+                            loc + (k,),
+                            f"joint {f.joint_names[k]} = {v * unit:g} is outside its limits "
+                            f"[{lo * unit:g}, {hi * unit:g}]",
+                        )
+        parts.append(q)
+    for finger in posture:
+        if finger not in by_name:
+            sink.add(("postures", name, finger), f"unknown finger {finger!r}; fingers: {', '.join(by_name)}")
+    out = np.concatenate(parts)
+    out.setflags(write=False)
+    return out
+
+
+def resolved_config(spec: HandSpec) -> HandConfig:
+    """The config with every default filled in, in m and rad (written as resolved.yaml).
+
+    Resolving it again gives the same :class:`HandSpec`, bit for bit.
+    """
+    cfg = spec.config
+    ls, ang = LENGTH_SCALE[cfg.units], ANGLE_SCALE[cfg.angles]
+    fingers = []
+    for fc, f in zip(cfg.fingers, spec.fingers):
+        fingers.append(
+            FingerConfig(
+                name=f.name,
+                type=f.type,
+                lengths=f.lengths,
+                width=f.width,
+                height=f.height,
+                base=_pose_si(fc.base, ls, ang),
+                joint_offset=tuple(float(v) for v in f.joint_offset),
+                joint_limits=tuple((float(lo), float(hi)) for lo, hi in f.joint_limits),
+                style=f.style,
+            )
+        )
+    postures = {
+        name: {f.name: tuple(float(v) for v in q) for f, q in zip(spec.fingers, spec.split(qq).values())}
+        for name, qq in spec.postures.items()
+    }
+    styles = {
+        n: PhalanxStyle(
+            axis=s.axis, **{("stl" if k == "*" else k): str(p) for k, p in s.files.items()}
+        )
+        for n, s in spec.styles.items()
+        if n in cfg.styles
+    }
+    return HandConfig(
+        name=cfg.name,
+        units="m",
+        angles="rad",
+        density=cfg.density,
+        frame=_pose_si(cfg.frame, ls, ang),
+        palm=PalmConfig(
+            margin=spec.palm.margin,
+            length=spec.palm.length,
+            thickness=spec.palm.thickness,
+            rpy=tuple(float(v) * ang for v in cfg.palm.rpy),
+        ),
+        fingers=tuple(fingers),
+        postures=postures,
+        finger_types={n: _finger_type_si(t, ls, ang) for n, t in cfg.finger_types.items()},
+        styles=styles,
+    )
+
+
+def _pose_si(p: Pose, ls: float, ang: float) -> Pose:
+    if p.matrix is not None:
+        rows = [list(r) for r in p.matrix]
+        for r in rows[:3]:
+            r[3] *= ls
+        return Pose(matrix=tuple(tuple(r) for r in rows))
+    return Pose(
+        xyz=tuple(v * ls for v in (p.xyz or (0.0, 0.0, 0.0))),
+        rpy=tuple(v * ang for v in p.rpy) if p.rpy is not None else None,
+    )
+
+
+def _finger_type_si(t: FingerType, ls: float, ang: float) -> FingerType:
+    def row(r: DHRow) -> DHRow:
+        def length(v: float | str) -> float | str:
+            return v if isinstance(v, str) else v * ls
+
+        return DHRow(
+            a=length(r.a), alpha=r.alpha * ang, d=length(r.d), theta=r.theta * ang, motion=r.motion,
+            limits=(r.limits[0] * ang, r.limits[1] * ang) if r.limits else None,
+        )
+
+    return FingerType(description=t.description, head=tuple(row(r) for r in t.head), repeat=row(t.repeat) if t.repeat else None)
+
+
+def config_to_plain(cfg: Any) -> Any:
+    """A config model as plain YAML-ready data (tuples as lists, no None fields)."""
+    return _plain(cfg.model_dump(mode="python", exclude_none=True))
+
+
+def _plain(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {k: _plain(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_plain(v) for v in x]
+    if isinstance(x, float) and math.isfinite(x) and x == int(x) and abs(x) < 1e15:
+        return float(x)
+    return x
