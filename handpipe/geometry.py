@@ -176,16 +176,19 @@ def palm_mesh(hand: "HandSpec") -> "trimesh.Trimesh":
                 p = f.mount[:3, :3] @ np.array([sx * hw, sy * hh, 0.0]) + f.mount[:3, 3]
                 pp = R.T @ p
                 pts2.append((pp[0], pp[2]))
-    pts = np.array(pts2)
-    z_wrist = pts[:, 1].min() - max(hand.palm.length, hand.palm.thickness) - m
-    wrist = np.array([[pts[:, 0].min(), z_wrist], [pts[:, 0].max(), z_wrist]])
-    outline = np.vstack([pts, wrist])
+    outline = np.array(pts2)
+    if hand.palm.length > 0:
+        z_wrist = outline[:, 1].min() - hand.palm.length
+        wrist = np.array([[outline[:, 0].min(), z_wrist], [outline[:, 0].max(), z_wrist]])
+        outline = np.vstack([outline, wrist])
     t = hand.palm.thickness / 2
     prism = np.array([[x, y, z] for x, z in outline for y in (-t, t)])
     try:
         mesh = trimesh.convex.convex_hull(prism @ R.T)
     except Exception as e:  # qhull on degenerate input
-        raise BuildError(f"cannot make the palm of hand {hand.name!r}: {e}") from e
+        raise BuildError(
+            f"cannot make the palm of hand {hand.name!r} (is its outline flat? give palm.length > 0): {e}"
+        ) from e
     return _canonical_order(mesh)
 
 

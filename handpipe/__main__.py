@@ -1,0 +1,1 @@
+from handpipe.cli import run; run()

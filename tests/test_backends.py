@@ -1,0 +1,123 @@
+"""Every shipped hand's URDF loads in Pinocchio, PyBullet, MuJoCo and check_urdf,
+and all of them agree with handpipe's own DH kinematics."""
+
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+
+from conftest import SHIPPED_HANDS
+
+N_POSTURES = 100
+POS_TOL_M = 1e-6
+ROT_TOL_RAD = 1e-6
+
+
+def rotation_angle(Ra: np.ndarray, Rb: np.ndarray) -> float:
+    """Angle [rad] of the rotation between two rotation matrices."""
+    c = (np.trace(Ra.T @ Rb) - 1.0) / 2.0
+    # arccos is ill-conditioned near 1; the skew part gives the small angle accurately.
+    S = Ra.T @ Rb
+    s = np.linalg.norm([S[2, 1] - S[1, 2], S[0, 2] - S[2, 0], S[1, 0] - S[0, 1]]) / 2.0
+    return float(np.arctan2(s, c))
+
+
+def random_postures(spec, n=N_POSTURES, seed=0):
+    rng = np.random.default_rng(seed)
+    lim = spec.joint_limits
+    return rng.uniform(lim[:, 0], lim[:, 1], size=(n, len(lim)))
+
+
+@pytest.mark.parametrize("hand", SHIPPED_HANDS)
+def test_check_urdf_accepts(built, hand):
+    assert shutil.which("check_urdf"), "check_urdf missing: install Debian liburdfdom-tools (.ci/setup does)"
+    spec, art = built(hand)
+    out = subprocess.run(["check_urdf", str(art.urdf)], capture_output=True, text=True)
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert "Successfully Parsed XML" in out.stdout
+    assert f"robot name is: {spec.name}" in out.stdout
+    # check_urdf prints one "child(k):  <link>" line per child link.
+    assert len(re.findall(r"child\(\d+\)", out.stdout)) == len(spec.frame_names)
+
+
+@pytest.mark.parametrize("hand", SHIPPED_HANDS)
+def test_pinocchio_fk_matches_dh(built, hand):
+    from handpipe.kinematics import PinocchioHand
+
+    spec, art = built(hand)
+    ph = PinocchioHand.from_urdf(art.urdf, spec.joint_names, spec.frame_names)
+    assert ph.model.nq == spec.n_joints
+    np.testing.assert_allclose(ph.model.lowerPositionLimit[ph._q_index], spec.joint_limits[:, 0])
+    worst_p = worst_r = 0.0
+    for q in random_postures(spec):
+        a, b = spec.fk(q), ph.fk(q)
+        for name in spec.frame_names:
+            worst_p = max(worst_p, np.linalg.norm(a[name][:3, 3] - b[name][:3, 3]))
+            worst_r = max(worst_r, rotation_angle(a[name][:3, :3], b[name][:3, :3]))
+    assert worst_p < POS_TOL_M and worst_r < ROT_TOL_RAD, (worst_p, worst_r)
+
+
+@pytest.mark.parametrize("hand", SHIPPED_HANDS)
+def test_pybullet_fk_and_masses_match(built, hand):
+    import pybullet as p
+
+    spec, art = built(hand)
+    cid = p.connect(p.DIRECT)
+    try:
+        body = p.loadURDF(str(art.urdf), useFixedBase=True, physicsClientId=cid)
+        joint_index, link_index = {}, {}
+        for i in range(p.getNumJoints(body, physicsClientId=cid)):
+            info = p.getJointInfo(body, i, physicsClientId=cid)
+            joint_index[info[1].decode()] = i
+            link_index[info[12].decode()] = i
+        assert set(spec.joint_names) <= set(joint_index)
+        # Every link has the mass the build computed (a link without <inertial> would get 1 kg).
+        masses = {name: p.getDynamicsInfo(body, i, physicsClientId=cid)[0] for name, i in link_index.items()}
+        # A fixed base reports mass 0; load the hand floating once to read the palm's.
+        free = p.loadURDF(str(art.urdf), useFixedBase=False, physicsClientId=cid)
+        masses["palm"] = p.getDynamicsInfo(free, -1, physicsClientId=cid)[0]
+        for link, m in masses.items():
+            expected = art.summary["mass_kg"].get(link, 1e-6)  # tips carry 1e-6 kg
+            assert m == pytest.approx(expected, rel=1e-6), link
+        worst_p = worst_r = 0.0
+        for q in random_postures(spec, seed=1):
+            for name, v in zip(spec.joint_names, q):
+                p.resetJointState(body, joint_index[name], v, physicsClientId=cid)
+            ref = spec.fk(q)
+            for name in spec.frame_names:
+                ls = p.getLinkState(body, link_index[name], computeForwardKinematics=True, physicsClientId=cid)
+                R = np.array(p.getMatrixFromQuaternion(ls[5])).reshape(3, 3)
+                worst_p = max(worst_p, np.linalg.norm(np.array(ls[4]) - ref[name][:3, 3]))
+                worst_r = max(worst_r, rotation_angle(R, ref[name][:3, :3]))
+        assert worst_p < POS_TOL_M and worst_r < ROT_TOL_RAD, (worst_p, worst_r)
+    finally:
+        p.disconnect(cid)
+
+
+@pytest.mark.parametrize("hand", SHIPPED_HANDS)
+def test_mujoco_loads_urdf_and_matches(built, hand):
+    import mujoco
+
+    spec, art = built(hand)
+    model = mujoco.MjModel.from_xml_path(str(art.urdf))
+    data = mujoco.MjData(model)
+    assert model.njnt == spec.n_joints
+    assert model.nbody == 1 + 1 + len(spec.frame_names)  # world, palm, links and tips
+    assert model.nmesh == 2 * (1 + spec.n_joints)  # visual and collision mesh of palm and every link
+    total = float(model.body_mass.sum())
+    assert total == pytest.approx(art.summary["mass_kg"]["total"] + 1e-6 * len(spec.fingers), rel=1e-9)
+    qadr = [model.jnt_qposadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, n)] for n in spec.joint_names]
+    bodies = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, n) for n in spec.frame_names]
+    worst_p = worst_r = 0.0
+    for q in random_postures(spec, seed=2):
+        data.qpos[qadr] = q
+        mujoco.mj_kinematics(model, data)
+        ref = spec.fk(q)
+        for name, b in zip(spec.frame_names, bodies):
+            worst_p = max(worst_p, np.linalg.norm(data.xpos[b] - ref[name][:3, 3]))
+            worst_r = max(worst_r, rotation_angle(data.xmat[b].reshape(3, 3), ref[name][:3, :3]))
+    assert worst_p < POS_TOL_M and worst_r < ROT_TOL_RAD, (worst_p, worst_r)
