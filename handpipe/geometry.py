@@ -26,6 +26,8 @@ if TYPE_CHECKING:
 
 #: Knuckle (zero-length link) diameter as a fraction of min(width, height).
 KNUCKLE_FRACTION = 0.9
+#: Procedural shape for phalanx types that an STL style has no file for.
+FALLBACK_STYLE = "capsule"
 
 
 class Solid:
@@ -121,6 +123,8 @@ def canonical_shape(style: str, entry: "Optional[StyleEntry]", phalanx_type: str
             s = KNUCKLE_FRACTION * min(width, height)
             return fit_box(mesh, np.full(3, -s / 2), np.full(3, s))
         return fit_box(mesh, np.array([0.0, -height / 2, -width / 2]), np.array([length, height, width]))
+    if entry is not None:
+        style = FALLBACK_STYLE  # an STL style without a file for this phalanx type
     if knuckle:
         s = KNUCKLE_FRACTION * min(width, height)
         if style == "box":

@@ -29,13 +29,21 @@ class Marks:
         self.file = file
         self.values: dict[Loc, tuple[int, int]] = {}
         self.keys: dict[Loc, tuple[int, int]] = {}
+        #: Paths whose value is a mapping or a list.
+        self.collections: set[Loc] = set()
 
     def issue(self, loc: Loc, message: str, *, at_key: bool = False) -> Issue:
-        """An :class:`Issue` at the nearest known position of ``loc``."""
+        """An :class:`Issue` at the nearest known position of ``loc``.
+
+        A scalar is found at its value; a mapping or list at its key (a block
+        collection's value starts on the line after the key, which is not
+        where the user looks for the field), and ``at_key`` asks for the key
+        of ``loc`` itself whatever its value.
+        """
         pos = None
         for n in range(len(loc), -1, -1):
             sub = tuple(loc[:n])
-            if at_key and n == len(loc) and sub in self.keys:
+            if sub in self.keys and ((at_key and n == len(loc)) or sub in self.collections):
                 pos = self.keys[sub]
                 break
             if sub in self.values:
@@ -67,19 +75,7 @@ def parse_yaml(text: str, marks: Marks) -> Any:
     try:
         node = yaml.compose(text, Loader=yaml.SafeLoader)
     except yaml.MarkedYAMLError as e:
-        mark = e.problem_mark or e.context_mark
-        problem = " ".join(p for p in (e.context, e.problem) if p)
-        raise ConfigError(
-            [
-                Issue(
-                    (),
-                    f"YAML syntax error: {problem}",
-                    file=marks.file,
-                    line=mark.line + 1 if mark else None,
-                    column=mark.column + 1 if mark else None,
-                )
-            ]
-        ) from None
+        raise ConfigError([_syntax_issue(e, marks.file)]) from None
     except yaml.YAMLError as e:
         raise ConfigError([Issue((), f"YAML error: {e}", file=marks.file)]) from None
     if node is None:
@@ -91,8 +87,37 @@ def parse_yaml(text: str, marks: Marks) -> Any:
     return data
 
 
+def _syntax_issue(e: yaml.MarkedYAMLError, file: Path | None) -> Issue:
+    """One issue for a YAML syntax error, at the line the user has to fix."""
+    problem, context = e.problem or "invalid YAML", e.context or ""
+    pmark, cmark = e.problem_mark, e.context_mark
+    mark = pmark or cmark
+    if context.startswith("while parsing a flow") and cmark is not None:
+        # An unclosed '[' or '{' is only noticed where the next token does not
+        # fit, often lines later: point at the bracket, say where it broke.
+        what = context[len("while parsing a ") :]
+        mark = cmark
+        where = f" on line {pmark.line + 1}, column {pmark.column + 1}" if pmark is not None else ""
+        message = f"{what} opened here is not closed properly: {problem}{where}"
+    else:
+        message = f"{context}: {problem}" if context else problem
+        if context and cmark is not None and pmark is not None and cmark.line != pmark.line:
+            message = f"{context} (started on line {cmark.line + 1}): {problem}"
+        if "<block end>" in problem or "mapping values are not allowed" in problem:
+            message += "; check the indentation of this line (and that every 'key: value' has a space after ':')"
+    return Issue(
+        (),
+        f"YAML syntax error: {message}",
+        file=file,
+        line=mark.line + 1 if mark else None,
+        column=mark.column + 1 if mark else None,
+    )
+
+
 def _construct(node: yaml.Node, loc: Loc, marks: Marks, issues: list[Issue], loader: yaml.SafeLoader) -> Any:
     marks.values[loc] = (node.start_mark.line + 1, node.start_mark.column + 1)
+    if isinstance(node, (yaml.MappingNode, yaml.SequenceNode)):
+        marks.collections.add(loc)
     if isinstance(node, yaml.MappingNode):
         out: dict[Any, Any] = {}
         for key_node, value_node in node.value:
@@ -121,7 +146,89 @@ def validate(model: type[M], data: Any, marks: Marks) -> M:
     try:
         return model.model_validate(data)
     except ValidationError as e:
-        raise ConfigError([_to_issue(model, err, marks) for err in e.errors()]) from None
+        raise ConfigError(_to_issues(model, e.errors(), marks)) from None
+
+
+def _to_issues(root: type[BaseModel], errors: list[Any], marks: Marks) -> list[Issue]:
+    """Pydantic errors -> one issue per problem, in the order pydantic found them."""
+    out: dict[Any, Issue] = {}
+    short: dict[Loc, tuple[int, Any]] = {}  # fixed-size list -> (items it needs, the list)
+    union: dict[Loc, tuple[Any, list[str]]] = {}  # value no union member takes -> (value, complaints)
+    for n, err in enumerate(errors):
+        loc = _strip(err["loc"])
+        kind, value = err["type"], err.get("input")
+        if kind in ("too_short", "too_long") and isinstance(value, (list, tuple, dict)):
+            ctx = err.get("ctx") or {}
+            lo, hi = ctx.get("min_length"), ctx.get("max_length")
+            if (lo is None or len(value) >= lo) and (hi is None or len(value) <= hi):
+                # Pydantic counts only the items that validated: the items'
+                # own errors say what is wrong, this one would be noise.
+                continue
+        if kind == "missing" and loc and isinstance(loc[-1], int) and isinstance(value, (list, tuple)):
+            # A fixed-size list that is too short: one "missing" per absent item.
+            need = max(short.get(loc[:-1], (0, None))[0], loc[-1] + 1)
+            short[loc[:-1]] = (need, value)
+            out[("short", loc[:-1])] = marks.issue(loc[:-1], f"expected {need} items, got {len(value)}: {_show(value)}")
+            continue
+        if len(err["loc"]) > len(loc) and kind.endswith("_type"):
+            # One complaint per member of a union (``float | str``): merge them.
+            value, wants = union.setdefault(loc, (value, []))
+            wants.append(_plain_message(err).split(" (")[0].removeprefix("expected "))
+            out[("union", loc)] = marks.issue(loc, f"expected {' or '.join(dict.fromkeys(wants))}, got {_show(value)}")
+            continue
+        out[n] = _to_issue(root, err, marks)
+    return list(out.values())
+
+
+def _strip(loc: Any) -> Loc:
+    return tuple(p for p in loc if not (isinstance(p, str) and _is_union_tag(p)))
+
+
+def _show(value: Any, *, brief: bool = False) -> str:
+    """A value as the user wrote it, for messages; ``brief`` names only its kind for collections."""
+    if value is None:
+        return "nothing (null)"
+    if isinstance(value, dict):
+        return "a mapping" if value else "an empty mapping {}"
+    if isinstance(value, (list, tuple)):
+        text = repr(list(value))
+        return text if len(text) <= 60 and not brief else f"a list of {len(value)} item(s)"
+    return repr(value)
+
+
+_MAPPING_TYPES = ("model_type", "model_attributes_type", "dict_type")
+
+_TYPE_MESSAGES = {
+    "model_type": "expected a mapping of fields (key: value lines)",
+    "model_attributes_type": "expected a mapping of fields (key: value lines)",
+    "dict_type": "expected a mapping (key: value lines)",
+    "tuple_type": "expected a list, e.g. [1, 2, 3]",
+    "list_type": "expected a list, e.g. [1, 2, 3]",
+    "float_type": "expected a number",
+    "float_parsing": "expected a number",
+    "int_type": "expected a whole number",
+    "int_parsing": "expected a whole number",
+    "string_type": "expected a string (put it in quotes if YAML reads it as something else)",
+    "bool_type": "expected true or false",
+    "finite_number": "expected a finite number (not .nan or .inf)",
+}
+
+
+def _plain_message(err: Any) -> str:
+    """The error message in the words of the file, without pydantic jargon."""
+    kind = err["type"]
+    if kind in _TYPE_MESSAGES:
+        return _TYPE_MESSAGES[kind]
+    ctx = err.get("ctx") or {}
+    value = err.get("input")
+    if kind == "too_short" and isinstance(value, (list, tuple, dict)):
+        return f"expected at least {ctx.get('min_length')} item(s), got {len(value)}"
+    if kind == "too_long" and isinstance(value, (list, tuple, dict)):
+        return f"expected at most {ctx.get('max_length')} item(s), got {len(value)}"
+    msg = err["msg"]
+    if msg.startswith("Value error, "):
+        msg = msg[len("Value error, ") :]
+    return msg
 
 
 def load_model(model: type[M], path: Path) -> tuple[M, Marks]:
@@ -131,7 +238,7 @@ def load_model(model: type[M], path: Path) -> tuple[M, Marks]:
 
 
 def _to_issue(root: type[BaseModel], err: Any, marks: Marks) -> Issue:
-    loc: Loc = tuple(p for p in err["loc"] if not (isinstance(p, str) and _is_union_tag(p)))
+    loc: Loc = _strip(err["loc"])
     kind = err["type"]
     if kind == "extra_forbidden":
         owner = _model_at(root, loc[:-1])
@@ -144,13 +251,16 @@ def _to_issue(root: type[BaseModel], err: Any, marks: Marks) -> Issue:
             desc = owner.model_fields[str(loc[-1])].description
             doc = f" ({desc.splitlines()[0]})" if desc else ""
         return marks.issue(loc, f"required field {loc[-1]!r} is missing{doc}")
-    msg = err["msg"]
-    if msg.startswith("Value error, "):
-        msg = msg[len("Value error, ") :]
+    msg = _plain_message(err)
     if kind == "string_pattern_mismatch":
         msg = "a name must match [a-z][a-z0-9_]* (lower case letter, then lower case letters, digits, _)"
     value = err.get("input")
-    shown = "" if isinstance(value, (dict, list)) or kind in ("missing",) else f", got {value!r}"
+    if kind in ("too_short", "too_long") or (isinstance(value, str) and repr(value) in msg):
+        shown = ""
+    elif isinstance(value, (dict, list, tuple)) or value is None:
+        shown = f", got {_show(value, brief=kind in _MAPPING_TYPES)}" if kind in _TYPE_MESSAGES else ""
+    else:
+        shown = f", got {value!r}"
     return marks.issue(loc, f"{msg}{shown}")
 
 

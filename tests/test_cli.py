@@ -1,0 +1,87 @@
+"""The command line: lazy imports, schema, registries, build summary."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from conftest import HANDS_DIR, SHIPPED_HANDS
+from handpipe.cli import main
+
+HEAVY = ("pinocchio", "pybullet", "mujoco", "trimesh")
+
+
+def test_help_does_not_import_backends():
+    code = (
+        "import sys\n"
+        "from handpipe.cli import main\n"
+        "rc = main(['--help'])\n"
+        f"print('LOADED', [m for m in {HEAVY!r} if m in sys.modules])\n"
+        "print('RC', rc)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert "LOADED []" in out, out
+    assert "RC 0" in out
+    for command in ("build", "validate", "schema", "list"):
+        assert command in out
+
+
+def test_console_script_help_runs():
+    out = subprocess.run([sys.executable, "-m", "handpipe", "build", "--help"], capture_output=True, text=True)
+    assert out.returncode == 0 and "--out" in out.stdout
+
+
+def test_schema_is_json_schema_with_field_docs(capsys):
+    assert main(["schema"]) == 0
+    schema = json.loads(capsys.readouterr().out)
+    finger = schema["$defs"]["FingerConfig"]
+    assert finger["additionalProperties"] is False
+    assert "phalanx lengths" in finger["properties"]["lengths"]["description"].lower()
+    assert schema["properties"]["units"]["enum"] == ["mm", "cm", "m"]
+    assert set(schema["required"]) == {"name", "units", "angles", "fingers"}
+
+
+def test_schema_validates_the_shipped_hands_and_rejects_typos(capsys):
+    """An editor's JSON Schema validator (jsonschema) accepts every shipped hand and catches a typo."""
+    import jsonschema
+    import yaml
+
+    assert main(["schema"]) == 0
+    schema = json.loads(capsys.readouterr().out)
+    for hand in SHIPPED_HANDS:
+        jsonschema.validate(yaml.safe_load((HANDS_DIR / f"{hand}.yaml").read_text()), schema)
+    bad = yaml.safe_load((HANDS_DIR / "paper_hand.yaml").read_text())
+    bad["fingers"][0]["lenghts"] = bad["fingers"][0].pop("lengths")
+    with pytest.raises(jsonschema.ValidationError):
+        jsonschema.validate(bad, schema)
+
+
+def test_list_registries(capsys):
+    assert main(["list", "finger-types"]) == 0
+    out = capsys.readouterr().out
+    assert [line.split()[0] for line in out.splitlines()] == ["index1", "index2", "index3", "thumb1"]
+    assert main(["list", "styles"]) == 0
+    out = capsys.readouterr().out
+    assert {line.split()[0] for line in out.splitlines()} == {"box", "capsule", "cylinder", "bone"}
+    assert main(["list", "hands"]) == 0
+    assert len(capsys.readouterr().out.splitlines()) == len(SHIPPED_HANDS)
+
+
+def test_build_command_prints_summary(tmp_path, capsys):
+    assert main(["build", str(HANDS_DIR / "human_hand.yaml"), "-o", str(tmp_path / "b")]) == 0
+    out = capsys.readouterr().out
+    assert "5 fingers, 20 joints, 26 links" in out
+    assert str(tmp_path / "b" / "hand.urdf") in out
+    assert (tmp_path / "b" / "build.json").is_file()
+
+
+def test_validate_ok(capsys):
+    assert main(["validate", *(str(HANDS_DIR / f"{h}.yaml") for h in SHIPPED_HANDS)]) == 0
+    assert capsys.readouterr().out.count("ok: ") == len(SHIPPED_HANDS)
+
+
+def test_unknown_command_is_a_usage_error():
+    assert main(["frobnicate"]) == 2

@@ -1,0 +1,80 @@
+"""Phalanx styles (procedural and STL), the Solid operations, and custom styles in a config."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+from handpipe.geometry import Solid, canonical_shape, inertial, link_mesh
+from handpipe.templates import BUILTIN_STYLES, shipped_styles
+
+L, W, H = 0.04, 0.018, 0.015
+
+
+@pytest.mark.parametrize("style", BUILTIN_STYLES + tuple(shipped_styles()))
+def test_every_style_fits_the_phalanx_box(style):
+    entry = shipped_styles().get(style)
+    mesh = canonical_shape(style, entry, "middle", L, W, H)
+    assert mesh.is_watertight and mesh.is_volume
+    np.testing.assert_allclose(mesh.bounds, [[0, -H / 2, -W / 2], [L, H / 2, W / 2]], atol=1e-9)
+    knuckle = canonical_shape(style, entry, "base", 0.0, W, H)
+    assert knuckle.is_watertight
+    np.testing.assert_allclose(knuckle.extents.max(), 0.9 * min(W, H), rtol=1e-2)
+
+
+def test_capsule_and_cylinder_volumes():
+    cyl = canonical_shape("cylinder", None, "middle", L, W, H)
+    # An elliptic cylinder: pi * (W/2)(H/2) * L, within the 24-gon's discretisation.
+    exact = np.pi * W / 2 * H / 2 * L
+    polygon = 24 / 2 * np.sin(2 * np.pi / 24) / np.pi  # inscribed 24-gon area / circle area
+    assert cyl.volume == pytest.approx(exact * polygon, rel=1e-9)
+    cap = canonical_shape("capsule", None, "middle", L, W, H)
+    assert exact * 0.8 < cap.volume < exact
+
+
+def test_solid_plus_resize_and_change_of_frame(tmp_path):
+    a = Solid(trimesh.creation.box(extents=[1, 1, 1]))
+    b = a.transformed(np.array([[1, 0, 0, 2], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1.0]]))
+    both = a + b
+    assert both.volume == pytest.approx(2.0)
+    np.testing.assert_allclose(both.extents, [3, 1, 1])
+    small = both.resize([0.3, 0.1, 0.2])
+    np.testing.assert_allclose(small.extents, [0.3, 0.1, 0.2])
+    assert small.volume == pytest.approx(2.0 * (0.1 * 0.1 * 0.2))
+    path = tmp_path / "s.stl"
+    small.save(path)
+    back = Solid.from_stl(path)
+    np.testing.assert_allclose(back.extents, small.extents, atol=1e-6)
+
+
+def test_user_stl_style_from_one_yaml_entry(tmp_path):
+    from handpipe.build import build
+    from handpipe.resolve import load_hand
+
+    # A CAD part modelled in millimetres along its y axis: 10 x 50 x 8 mm.
+    part = trimesh.creation.box(extents=[10, 50, 8])
+    part.export(tmp_path / "pad.stl")
+    (tmp_path / "hand.yaml").write_text(
+        "name: styled\nunits: mm\nangles: deg\n"
+        "styles:\n  pad: {distal: pad.stl, axis: y}\n"
+        "fingers:\n  - {name: a, type: index2, lengths: [40, 30], width: 16, height: 12, style: pad}\n"
+    )
+    spec = load_hand(tmp_path / "hand.yaml")
+    f = spec.finger("a")
+    assert f.phalanx_types == ("proximal", "distal")
+    # Only the distal phalanx has an STL; the proximal falls back to a procedural shape.
+    distal = link_mesh(f, 1, spec.styles["pad"])
+    np.testing.assert_allclose(distal.bounds, [[0, -0.006, -0.008], [0.030, 0.006, 0.008]], atol=1e-12)
+    art = build(spec, tmp_path / "out")
+    back = trimesh.load_mesh(art.mesh_dir / "a_l2.stl")
+    np.testing.assert_allclose(back.extents, [0.030, 0.012, 0.016], atol=1e-7)
+    assert art.summary["mass_kg"]["a_l2"] == pytest.approx(1200 * 0.030 * 0.012 * 0.016, rel=1e-6)
+
+
+def test_open_mesh_gets_hull_inertia():
+    box = trimesh.creation.box(extents=[0.02, 0.01, 0.01])
+    open_box = trimesh.Trimesh(box.vertices, box.faces[:-2], process=False)
+    assert not open_box.is_volume
+    props = inertial(open_box, 1000.0)
+    assert props.mass == pytest.approx(1000 * 0.02 * 0.01 * 0.01)
