@@ -212,11 +212,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--postures", type=int, default=2000, help="random postures per repeat (default 2000)")
     p.add_argument("--repeats", type=int, default=7, help="timed repeats (default 7)")
     p.add_argument("--seed", type=int, default=0, help="posture seed (default 0)")
-    p.add_argument("--quick", action="store_true", help="smoke run: 50 postures, 3 repeats")
+    p.add_argument("--quick", action="store_true", help="smoke run: 200 postures, 3 repeats")
     p.add_argument("--json", metavar="PATH", help="also write the results as JSON ('-' = stdout, no table)")
     a = p.parse_args(argv)
     if a.quick:
-        a.postures, a.repeats = 50, 3
+        a.postures, a.repeats = 200, 3
     if a.postures < 1 or a.repeats < 1:
         p.error("--postures and --repeats must be >= 1")
     r = run(a.config.resolve(), a.postures, a.repeats, a.seed)

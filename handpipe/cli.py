@@ -56,6 +56,45 @@ def build(
 
 
 @app.command()
+def fk(
+    hand: Path = typer.Argument(..., help="Hand config (YAML)."),
+    posture: List[str] = typer.Option([], "-p", "--posture", help="Named posture(s); default: all of them."),
+    all_frames: bool = typer.Option(False, "--all", help="Every link frame, not only the tips."),
+    as_json: bool = typer.Option(False, "--json", help="Print 4x4 frames [m] as JSON."),
+) -> None:
+    """Forward kinematics (standard DH) of a hand at its named postures."""
+    import json
+
+    import numpy as np
+
+    from handpipe.resolve import load_hand
+
+    spec = load_hand(hand)
+    names = list(posture) or list(spec.postures) or []
+    unknown = [n for n in names if n not in spec.postures]
+    if unknown:
+        raise typer.BadParameter(
+            f"unknown posture(s) {', '.join(unknown)}; postures of {spec.name}: {', '.join(spec.postures) or '(none)'}"
+        )
+    if not names:
+        names = ["zero"]
+    frames = spec.frame_names if all_frames else tuple(f.tip_name for f in spec.fingers)
+    result = {}
+    for n in names:
+        q = spec.postures[n] if n in spec.postures else np.clip(np.zeros(spec.n_joints), *spec.joint_limits.T)
+        T = spec.fk(q)
+        result[n] = {f: T[f] for f in frames}
+    if as_json:
+        _echo(json.dumps({n: {f: T.tolist() for f, T in fr.items()} for n, fr in result.items()}, indent=1))
+        return
+    for n, fr in result.items():
+        _echo(f"{n}:")
+        for f, T in fr.items():
+            x, y, z = T[:3, 3] * 1e3
+            _echo(f"  {f:<14} x {x:8.2f}  y {y:8.2f}  z {z:8.2f}  mm")
+
+
+@app.command()
 def validate(files: List[Path] = typer.Argument(..., help="Config files to check.")) -> None:
     """Check configs; print every problem with file:line and field path."""
     from handpipe.resolve import load_hand

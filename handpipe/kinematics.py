@@ -178,3 +178,19 @@ class PinocchioHand:
         pin.framesForwardKinematics(self.model, self.data, self.to_pinocchio_q(q))
         placements = self.data.oMf  # type: ignore[attr-defined]
         return {name: placements[fid].homogeneous.copy() for name, fid in zip(self.frame_names, self._frame_ids)}
+
+    def jacobian(self, q: Sequence[float], frame: str) -> np.ndarray:
+        """6 x n Jacobian of ``frame`` at ``q``: rows [v; w] in the hand-aligned frame at the frame's origin.
+
+        Columns follow handpipe's joint order; units m/rad (linear) and 1 (angular).
+        """
+        import pinocchio as pin
+
+        if frame not in self.frame_names:
+            raise KeyError(f"no frame {frame!r}; frames: {', '.join(self.frame_names)}")
+        fid = self._frame_ids[self.frame_names.index(frame)]
+        qp = self.to_pinocchio_q(q)
+        J = pin.computeFrameJacobian(self.model, self.data, qp, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+        # Pinocchio's columns are in velocity order; a revolute joint has idx_v == idx_q.
+        return J[:, self._q_index]
+

@@ -121,3 +121,31 @@ def test_mujoco_loads_urdf_and_matches(built, hand):
             worst_p = max(worst_p, np.linalg.norm(data.xpos[b] - ref[name][:3, 3]))
             worst_r = max(worst_r, rotation_angle(data.xmat[b].reshape(3, 3), ref[name][:3, :3]))
     assert worst_p < POS_TOL_M and worst_r < ROT_TOL_RAD, (worst_p, worst_r)
+
+
+def test_pinocchio_jacobian_matches_finite_differences_of_dh(built):
+    from handpipe.kinematics import PinocchioHand
+
+    spec, art = built("human_hand")
+    ph = PinocchioHand.from_urdf(art.urdf, spec.joint_names, spec.frame_names)
+    h = 1e-6
+    for q in random_postures(spec, n=5, seed=4):
+        for frame in ("index_tip", "thumb_tip", "little_l3"):
+            J = ph.jacobian(q, frame)
+            numeric = np.zeros((3, spec.n_joints))
+            for k in range(spec.n_joints):
+                dq = np.zeros(spec.n_joints)
+                dq[k] = h
+                numeric[:, k] = (spec.fk(q + dq)[frame][:3, 3] - spec.fk(q - dq)[frame][:3, 3]) / (2 * h)
+            np.testing.assert_allclose(J[:3], numeric, atol=1e-8)
+            # Angular part: each joint's column is its axis (z of its link frame) for joints before the frame.
+            finger = frame.split("_")[0]
+            for k, name in enumerate(spec.joint_names):
+                if name.startswith(finger + "_"):
+                    link = spec.fk(q)[f"{name.replace('_j', '_l')}"]
+                    idx = int(name.split("_j")[1])
+                    target = int(frame.split("_l")[1]) if "_l" in frame else 99
+                    expected = link[:3, 2] if idx <= target else np.zeros(3)
+                    np.testing.assert_allclose(J[3:, k], expected, atol=1e-12)
+                else:
+                    np.testing.assert_allclose(J[:, k], 0.0, atol=1e-15)

@@ -85,3 +85,17 @@ def test_validate_ok(capsys):
 
 def test_unknown_command_is_a_usage_error():
     assert main(["frobnicate"]) == 2
+
+
+def test_fk_command_json_matches_dh(capsys):
+    from handpipe.resolve import load_hand
+    import numpy as np
+
+    assert main(["fk", str(HANDS_DIR / "human_hand.yaml"), "-p", "fist", "--json"]) == 0
+    frames = json.loads(capsys.readouterr().out)["fist"]
+    spec = load_hand(HANDS_DIR / "human_hand.yaml")
+    T = spec.fk(spec.postures["fist"])
+    assert set(frames) == {f.tip_name for f in spec.fingers}
+    for name, M in frames.items():
+        np.testing.assert_allclose(M, T[name], atol=1e-15)
+    assert main(["fk", str(HANDS_DIR / "human_hand.yaml"), "-p", "nope"]) == 2

@@ -110,3 +110,14 @@ def test_hand_stores_copies_and_names_unnamed_fingers():
     assert [g.name for g in hand.fingers] == ["finger1", "finger2"]
     f.base = translation("x", 5) @ f.base
     np.testing.assert_allclose(hand.fingers[0].base[:3, 3], [0, 0, 0])
+
+
+def test_human_hand_pinch_brings_thumb_and_index_tips_together():
+    from conftest import HANDS_DIR
+    from handpipe.resolve import load_hand
+
+    spec = load_hand(HANDS_DIR / "human_hand.yaml")
+    T = spec.fk(spec.postures["pinch"])
+    assert np.linalg.norm(T["thumb_tip"][:3, 3] - T["index_tip"][:3, 3]) < 1e-3
+    T0 = spec.fk(spec.postures["open"])
+    assert np.linalg.norm(T0["thumb_tip"][:3, 3] - T0["index_tip"][:3, 3]) > 0.05

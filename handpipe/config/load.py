@@ -8,6 +8,7 @@ silently overwrite.
 
 from __future__ import annotations
 
+import difflib
 import types
 import typing
 from pathlib import Path
@@ -103,7 +104,9 @@ def _syntax_issue(e: yaml.MarkedYAMLError, file: Path | None) -> Issue:
         message = f"{context}: {problem}" if context else problem
         if context and cmark is not None and pmark is not None and cmark.line != pmark.line:
             message = f"{context} (started on line {cmark.line + 1}): {problem}"
-        if "<block end>" in problem or "mapping values are not allowed" in problem:
+        if "'\\t'" in problem:
+            message += "; YAML does not allow tabs for indentation, use spaces"
+        elif "<block end>" in problem or "mapping values are not allowed" in problem:
             message += "; check the indentation of this line (and that every 'key: value' has a space after ':')"
     return Issue(
         (),
@@ -155,7 +158,7 @@ def _to_issues(root: type[BaseModel], errors: list[Any], marks: Marks) -> list[I
     short: dict[Loc, tuple[int, Any]] = {}  # fixed-size list -> (items it needs, the list)
     union: dict[Loc, tuple[Any, list[str]]] = {}  # value no union member takes -> (value, complaints)
     for n, err in enumerate(errors):
-        loc = _strip(err["loc"])
+        loc = _strip(err["loc"], marks)
         kind, value = err["type"], err.get("input")
         if kind in ("too_short", "too_long") and isinstance(value, (list, tuple, dict)):
             ctx = err.get("ctx") or {}
@@ -180,8 +183,17 @@ def _to_issues(root: type[BaseModel], errors: list[Any], marks: Marks) -> list[I
     return list(out.values())
 
 
-def _strip(loc: Any) -> Loc:
-    return tuple(p for p in loc if not (isinstance(p, str) and _is_union_tag(p)))
+def _strip(loc: Any, marks: Marks | None = None) -> Loc:
+    """Drop pydantic's union member tags from an error location.
+
+    A part that is a key of the document (a finger called ``int``) is kept.
+    """
+    out: Loc = ()
+    for part in loc:
+        if isinstance(part, str) and _is_union_tag(part) and not (marks and out + (part,) in marks.values):
+            continue
+        out += (part,)
+    return out
 
 
 def _show(value: Any, *, brief: bool = False) -> str:
@@ -238,12 +250,16 @@ def load_model(model: type[M], path: Path) -> tuple[M, Marks]:
 
 
 def _to_issue(root: type[BaseModel], err: Any, marks: Marks) -> Issue:
-    loc: Loc = _strip(err["loc"])
+    loc: Loc = _strip(err["loc"], marks)
     kind = err["type"]
     if kind == "extra_forbidden":
         owner = _model_at(root, loc[:-1])
-        valid = ", ".join(owner.model_fields) if owner else "?"
-        return marks.issue(loc, f"unknown key {loc[-1]!r}; valid keys here: {valid}", at_key=True)
+        valid = list(owner.model_fields) if owner else []
+        close = difflib.get_close_matches(str(loc[-1]), valid, n=1, cutoff=0.7)
+        hint = f" (did you mean {close[0]!r}?)" if close else ""
+        return marks.issue(
+            loc, f"unknown key {loc[-1]!r}{hint}; valid keys here: {', '.join(valid) or '?'}", at_key=True
+        )
     if kind == "missing":
         owner = _model_at(root, loc[:-1])
         doc = ""
