@@ -69,12 +69,17 @@ def setup(cfg: Path, n_postures: int, seed: int, tmp: Path) -> dict[str, Any]:
     return {"spec": spec, "hand": hand, "pin": pin, "qs": qs, "qps": qps}
 
 
+def frame_ids(hand: Any) -> tuple[int, ...]:
+    """Pinocchio frame ids of the frames the wrapper returns (looked up by name, as from_urdf does)."""
+    return tuple(int(hand.model.getFrameId(n)) for n in hand.frame_names)
+
+
 def make_cases(s: dict[str, Any]) -> dict[str, Callable[[], None]]:
     """One closure per case; each runs its FK once over every posture."""
     spec, hand, pin, qs, qps = s["spec"], s["hand"], s["pin"], s["qs"], s["qps"]
     model, data = hand.model, hand.data
-    ids = hand._frame_ids
     names = hand.frame_names
+    ids = frame_ids(hand)
     named = tuple(zip(names, ids))
     fFK = pin.framesForwardKinematics
 
@@ -121,7 +126,7 @@ def check_agreement(s: dict[str, Any], n: int = 50) -> dict[str, float]:
     import numpy as np
 
     spec, hand, pin = s["spec"], s["hand"], s["pin"]
-    ids, names = hand._frame_ids, hand.frame_names
+    ids, names = frame_ids(hand), hand.frame_names
     dh_vs_wrap = raw_vs_wrap = 0.0
     for q, qp in list(zip(s["qs"], s["qps"]))[:n]:
         A, B = spec.fk(q), hand.fk(q)

@@ -21,7 +21,7 @@ from typing import Mapping, Optional, Sequence, Union
 import numpy as np
 
 from handpipe.config.hand import FingerConfig, HandConfig, PalmConfig, Pose
-from handpipe.errors import ConfigError, Issue
+from handpipe.errors import ConfigError
 from handpipe.resolve import FingerSpec, HandSpec, resolve_hand
 from handpipe.templates import LENGTH_SCALE
 
@@ -41,14 +41,16 @@ class FrameTrajectory:
     frames: dict[str, np.ndarray]
 
 
-def _validated(build):  # type: ignore[no-untyped-def]
-    """Turn pydantic errors of API arguments into ConfigError."""
+def _validated(model, build):  # type: ignore[no-untyped-def]
+    """Run ``build`` (which validates a ``model``); pydantic errors become a ConfigError."""
     from pydantic import ValidationError
+
+    from handpipe.config.load import Marks, _to_issues
 
     try:
         return build()
     except ValidationError as e:
-        raise ConfigError([Issue(tuple(str(p) for p in err["loc"]), err["msg"]) for err in e.errors()]) from None
+        raise ConfigError(_to_issues(model, e.errors(), Marks(None))) from None
 
 
 class Finger:
@@ -84,6 +86,7 @@ class Finger:
         self._named = name is not None
         self._units, self._angles = units, angles
         self._config = _validated(
+            FingerConfig,
             lambda: FingerConfig(
                 name=name or "finger",
                 type=type,
@@ -101,7 +104,7 @@ class Finger:
         self._q = np.clip(np.zeros(self.n_joints), self._spec.joint_limits[:, 0], self._spec.joint_limits[:, 1])
 
     def _resolve(self, cfg: FingerConfig) -> FingerSpec:
-        hand = _validated(lambda: HandConfig(name="hand", units=self._units, angles=self._angles, fingers=(cfg,)))
+        hand = _validated(HandConfig, lambda: HandConfig(name="hand", units=self._units, angles=self._angles, fingers=(cfg,)))
         return resolve_hand(hand).fingers[0]
 
     @property
@@ -153,8 +156,8 @@ class Finger:
         # The config stores the mount; the type's upright rotation is applied on top of it.
         mount[:3, :3] = value[:3, :3] @ (self._spec.mount[:3, :3].T @ self._spec.base[:3, :3]).T
         mount[:3, 3] = value[:3, 3] / LENGTH_SCALE[self._units]
-        cfg = _validated(lambda: self._config.model_copy(update={"base": Pose(matrix=tuple(map(tuple, mount.tolist())))}))
-        cfg = _validated(lambda: FingerConfig.model_validate(cfg.model_dump()))
+        cfg = _validated(FingerConfig, lambda: self._config.model_copy(update={"base": Pose(matrix=tuple(map(tuple, mount.tolist())))}))
+        cfg = _validated(FingerConfig, lambda: FingerConfig.model_validate(cfg.model_dump()))
         self._config, self._spec = cfg, self._resolve(cfg)
 
     @property
@@ -231,6 +234,7 @@ class Hand:
             cfgs.append(c)
         frame_pose = Pose(matrix=tuple(map(tuple, np.asarray(frame, dtype=float).tolist()))) if frame is not None else Pose()
         bare = _validated(
+            HandConfig,
             lambda: HandConfig(
                 name=name, units="m", angles="rad", density=density, frame=frame_pose,
                 palm=PalmConfig(**(palm or {})), fingers=tuple(cfgs),
@@ -240,7 +244,7 @@ class Hand:
         split = {}
         for pname, q in (postures or {}).items():
             split[pname] = {k: tuple(v) for k, v in spec0.split(np.asarray(q, dtype=float)).items()}
-        self._spec = resolve_hand(_validated(lambda: bare.model_copy(update={"postures": split})))
+        self._spec = resolve_hand(_validated(HandConfig, lambda: bare.model_copy(update={"postures": split})))
         self._fingers = tuple(_copy_finger(f, c) for f, c in zip(fingers, cfgs))
         self._q = np.concatenate([f.current_joints for f in fingers])
 

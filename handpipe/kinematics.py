@@ -105,14 +105,20 @@ def dh_chain(table: "DHTable", q: Sequence[float], base: np.ndarray | None = Non
     return frames
 
 
+def _rot_z(angle: float) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[c, -s, 0.0, 0.0], [s, c, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
+
+
 def finger_link_frames(table: "DHTable", q: Sequence[float], base: np.ndarray) -> tuple[list[np.ndarray], np.ndarray]:
     """URDF link frames (one per joint) and the tip frame, in the base's frame of reference."""
     links = []
     current = np.asarray(base, dtype=float)
+    fixed = table.fixed
     for k in range(table.n_joints):
-        link = current @ rotation("z", table.theta[k] + q[k])
+        link = current @ _rot_z(table.theta[k] + q[k])
         links.append(link)
-        current = link @ fixed_part(table, k)
+        current = link @ fixed[k]
     return links, current
 
 
@@ -177,7 +183,8 @@ class PinocchioHand:
 
         pin.framesForwardKinematics(self.model, self.data, self.to_pinocchio_q(q))
         placements = self.data.oMf  # type: ignore[attr-defined]
-        return {name: placements[fid].homogeneous.copy() for name, fid in zip(self.frame_names, self._frame_ids)}
+        # .homogeneous returns a fresh array, so no copy is needed.
+        return {name: placements[fid].homogeneous for name, fid in zip(self.frame_names, self._frame_ids)}
 
     def jacobian(self, q: Sequence[float], frame: str) -> np.ndarray:
         """6 x n Jacobian of ``frame`` at ``q``: rows [v; w] in the hand-aligned frame at the frame's origin.

@@ -9,6 +9,7 @@ config came from a file); all problems are collected before raising.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -19,7 +20,7 @@ import numpy as np
 from handpipe.config.hand import DHRow, FingerConfig, FingerType, HandConfig, PalmConfig, PhalanxStyle, Pose
 from handpipe.config.load import Marks, load_model
 from handpipe.errors import ConfigError, Issue
-from handpipe.kinematics import finger_link_frames, matrix_to_rpy, pose_matrix, rpy_to_matrix, snap
+from handpipe.kinematics import finger_link_frames, pose_matrix, rpy_to_matrix, snap
 from handpipe.templates import (
     ANGLE_SCALE,
     BUILTIN_STYLES,
@@ -67,11 +68,11 @@ class FingerSpec:
     def n_joints(self) -> int:
         return self.dh.n_joints
 
-    @property
+    @functools.cached_property
     def joint_names(self) -> tuple[str, ...]:
         return tuple(f"{self.name}_j{k + 1}" for k in range(self.n_joints))
 
-    @property
+    @functools.cached_property
     def link_names(self) -> tuple[str, ...]:
         return tuple(f"{self.name}_l{k + 1}" for k in range(self.n_joints))
 
@@ -202,8 +203,8 @@ def resolve_hand(
         if name in types:
             sink.add(("finger_types", name), f"finger type {name!r} is built in; choose another name")
             continue
-        for problem in check_finger_type(name, ft):
-            sink.add(("finger_types", name), problem)
+        for sub, problem in check_finger_type(ft):
+            sink.add(("finger_types", name, *sub), problem)
         types[name] = template_from_config(name, ft, cfg.units, cfg.angles)
 
     styles: dict[str, Optional[StyleEntry]] = {n: None for n in BUILTIN_STYLES}

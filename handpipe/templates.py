@@ -102,6 +102,15 @@ class DHTable:
     limits: np.ndarray
     phalanx: tuple[Optional[int], ...]
 
+    @functools.cached_property
+    def fixed(self) -> np.ndarray:
+        """(n, 4, 4): the constant part Tz(d) Tx(a) Rx(alpha) of each row."""
+        from handpipe.kinematics import dh_transform
+
+        out = np.array([dh_transform(a, al, d, 0.0) for a, al, d in zip(self.a, self.alpha, self.d)]).reshape(-1, 4, 4)
+        out.setflags(write=False)
+        return out
+
     def as_array(self) -> np.ndarray:
         """The table as the paper prints it: columns a, alpha, d, theta offset."""
         out = np.stack([self.a, self.alpha, self.d, self.theta], axis=1)
@@ -198,21 +207,21 @@ def builtin_finger_types() -> dict[str, FingerTemplate]:
     return {n: template_from_config(n, ft, doc.units, doc.angles) for n, ft in doc.finger_types.items()}
 
 
-def check_finger_type(name: str, cfg: FingerType) -> list[str]:
-    """Problems in a user finger type that the field validators cannot see."""
-    problems = []
+def check_finger_type(cfg: FingerType) -> list[tuple[tuple[str | int, ...], str]]:
+    """Problems in a user finger type that the field validators cannot see, as (sub-path, message)."""
+    problems: list[tuple[tuple[str | int, ...], str]] = []
     for k, r in enumerate(cfg.head):
         for field in ("a", "d"):
             v = getattr(r, field)
             if isinstance(v, str) and re.match(LENGTH_EXPR_PATTERN, v)["index"] == "":  # type: ignore[index]
-                problems.append(f"head[{k}].{field}: bare 'L' is only meaningful in 'repeat'; use 'L1', 'L2', ...")
+                problems.append((("head", k, field), "bare 'L' is only meaningful in 'repeat'; use 'L1', 'L2', ..."))
     if cfg.repeat is not None:
         for field in ("a", "d"):
             v = getattr(cfg.repeat, field)
             if isinstance(v, str) and re.match(LENGTH_EXPR_PATTERN, v)["index"]:  # type: ignore[index]
-                problems.append(f"repeat.{field}: the repeated row uses its own length 'L', not {v!r}")
+                problems.append((("repeat", field), f"the repeated row uses its own length 'L', not {v!r}"))
     if not cfg.head and cfg.repeat is None:
-        problems.append("a finger type needs 'head' rows, a 'repeat' row, or both")
+        problems.append(((), "a finger type needs 'head' rows, a 'repeat' row, or both"))
     return problems
 
 

@@ -153,9 +153,9 @@ def validate(model: type[M], data: Any, marks: Marks) -> M:
 
 
 def _to_issues(root: type[BaseModel], errors: list[Any], marks: Marks) -> list[Issue]:
-    """Pydantic errors -> one issue per problem, in the order pydantic found them."""
+    """Pydantic errors -> one issue per problem, sorted by position in the file."""
     out: dict[Any, Issue] = {}
-    short: dict[Loc, tuple[int, Any]] = {}  # fixed-size list -> (items it needs, the list)
+    short: dict[Loc, int] = {}  # fixed-size list that is too short -> how many items it needs
     union: dict[Loc, tuple[Any, list[str]]] = {}  # value no union member takes -> (value, complaints)
     for n, err in enumerate(errors):
         loc = _strip(err["loc"], marks)
@@ -169,8 +169,7 @@ def _to_issues(root: type[BaseModel], errors: list[Any], marks: Marks) -> list[I
                 continue
         if kind == "missing" and loc and isinstance(loc[-1], int) and isinstance(value, (list, tuple)):
             # A fixed-size list that is too short: one "missing" per absent item.
-            need = max(short.get(loc[:-1], (0, None))[0], loc[-1] + 1)
-            short[loc[:-1]] = (need, value)
+            need = short[loc[:-1]] = max(short.get(loc[:-1], 0), loc[-1] + 1)
             out[("short", loc[:-1])] = marks.issue(loc[:-1], f"expected {need} items, got {len(value)}: {_show(value)}")
             continue
         if len(err["loc"]) > len(loc) and kind.endswith("_type"):
@@ -180,7 +179,8 @@ def _to_issues(root: type[BaseModel], errors: list[Any], marks: Marks) -> list[I
             out[("union", loc)] = marks.issue(loc, f"expected {' or '.join(dict.fromkeys(wants))}, got {_show(value)}")
             continue
         out[n] = _to_issue(root, err, marks)
-    return list(out.values())
+    # In the order of the file, so that the user can fix them top to bottom.
+    return sorted(out.values(), key=lambda i: (i.line or 0, i.column or 0))
 
 
 def _strip(loc: Any, marks: Marks | None = None) -> Loc:
@@ -240,6 +240,8 @@ def _plain_message(err: Any) -> str:
     msg = err["msg"]
     if msg.startswith("Value error, "):
         msg = msg[len("Value error, ") :]
+    if msg.startswith("Input should be "):
+        msg = "must be " + msg[len("Input should be ") :]
     return msg
 
 
