@@ -539,7 +539,7 @@ CASES: list[Case] = [
             lengths: [30, 20, 10]
             joint_limits: [[0, 90], [30, 10], [0, 90]]
         """,
-        Expect("fingers[0].joint_limits", "joint_limits:", ("joint 2", "lower limit 30", "above upper limit 10")),
+        Expect("fingers[0].joint_limits[1]", "joint_limits:", ("lower limit 30", "above upper limit 10")),
     ),
     case(
         "joint_offset_wrong_count",

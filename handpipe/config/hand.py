@@ -11,12 +11,21 @@ from __future__ import annotations
 from typing import Annotated, Literal, Optional
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, StringConstraints, field_validator, model_validator
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, StringConstraints, field_validator, model_validator
 
 NAME_PATTERN = r"^[a-z][a-z0-9_]*$"
 
 #: A name that becomes an XML attribute, a file name and a column name.
 Name = Annotated[str, StringConstraints(pattern=NAME_PATTERN, max_length=64)]
+
+def _ordered_pair(v: tuple[float, float]) -> tuple[float, float]:
+    if v[0] > v[1]:
+        raise ValueError(f"lower limit {v[0]} is above upper limit {v[1]}")
+    return v
+
+
+#: A [lower, upper] pair.
+Range = Annotated[tuple[float, float], AfterValidator(_ordered_pair)]
 
 LengthUnit = Literal["mm", "cm", "m"]
 AngleUnit = Literal["deg", "rad"]
@@ -85,7 +94,7 @@ class DHRow(Model):
     """Joint angle offset about z_{i-1} [angle unit]; the joint variable adds to it."""
     motion: Motion = "flexion"
     """What the joint does; chooses default limits and labels."""
-    limits: Optional[tuple[float, float]] = None
+    limits: Optional[Range] = None
     """Default joint limits [angle unit] for fingers of this type."""
 
     @field_validator("a", "d")
@@ -97,12 +106,6 @@ class DHRow(Model):
             raise ValueError(f"expected a number or a phalanx length reference such as 'L1', 'L' or '0.5*L2', got {v!r}")
         return v
 
-    @field_validator("limits")
-    @classmethod
-    def _ordered(cls, v: Optional[tuple[float, float]]) -> Optional[tuple[float, float]]:
-        if v is not None and v[0] > v[1]:
-            raise ValueError(f"lower limit {v[0]} is above upper limit {v[1]}")
-        return v
 
 
 class FingerType(Model):
@@ -161,18 +164,10 @@ class FingerConfig(Model):
     """Pose of the finger's DH frame 0 in the hand frame."""
     joint_offset: Optional[tuple[float, ...]] = None
     """Added to each joint's DH theta [angle unit]. Default: zeros."""
-    joint_limits: Optional[tuple[tuple[float, float], ...]] = None
+    joint_limits: Optional[tuple[Range, ...]] = None
     """[lower, upper] per joint [angle unit]. Default: the finger type's."""
     style: Name = "capsule"
     """Phalanx style; built-in: box, capsule, cylinder, or one from 'styles'."""
-
-    @field_validator("joint_limits")
-    @classmethod
-    def _ordered(cls, v: Optional[tuple[tuple[float, float], ...]]) -> Optional[tuple[tuple[float, float], ...]]:
-        for k, (lo, hi) in enumerate(v or ()):
-            if lo > hi:
-                raise ValueError(f"joint {k + 1}: lower limit {lo} is above upper limit {hi}")
-        return v
 
 
 class PalmConfig(Model):
