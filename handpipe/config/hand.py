@@ -11,21 +11,10 @@ from __future__ import annotations
 from typing import Annotated, Literal, Optional
 
 import numpy as np
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field, StringConstraints, field_validator, model_validator
+from pydantic import Field, field_validator, model_validator
 
-NAME_PATTERN = r"^[a-z][a-z0-9_]*$"
-
-#: A name that becomes an XML attribute, a file name and a column name.
-Name = Annotated[str, StringConstraints(pattern=NAME_PATTERN, max_length=64)]
-
-def _ordered_pair(v: tuple[float, float]) -> tuple[float, float]:
-    if v[0] > v[1]:
-        raise ValueError(f"lower limit {v[0]} is above upper limit {v[1]}")
-    return v
-
-
-#: A [lower, upper] pair.
-Range = Annotated[tuple[float, float], AfterValidator(_ordered_pair)]
+from handpipe.config.base import NAME_PATTERN, Model, Name, Range  # noqa: F401  (re-exported)
+from handpipe.config.tendon import Actuator, Coupling, JointProps, Tendon
 
 LengthUnit = Literal["mm", "cm", "m"]
 AngleUnit = Literal["deg", "rad"]
@@ -36,12 +25,6 @@ PhalanxType = Literal["base", "proximal", "middle", "distal"]
 #: phalanx length, 1-based), ``"L"`` (the phalanx this repeated row builds),
 #: optionally scaled, e.g. ``"0.5*L2"``.
 LENGTH_EXPR_PATTERN = r"^\s*(?:(?P<scale>[-+]?\d+(?:\.\d*)?(?:[eE][-+]?\d+)?)\s*\*\s*)?L(?P<index>\d*)\s*$"
-
-
-class Model(BaseModel):
-    """Base of every config model: frozen, no unknown keys, finite numbers."""
-
-    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False, use_attribute_docstrings=True)
 
 
 class Pose(Model):
@@ -207,3 +190,16 @@ class HandConfig(Model):
     """Finger types defined by this file, in addition to the built-in ones."""
     styles: dict[Name, PhalanxStyle] = {}
     """Phalanx styles from STL files defined by this file."""
+    reference_posture: Optional[Name] = None
+    """Posture at which tendons without rest_length/taut_at are just taut, and at which the
+    tendon table reports moment arms. Default: all joints at 0 (clipped into their limits)."""
+    joint_defaults: JointProps = JointProps()
+    """Passive spring and damping of every joint not listed in 'joints'."""
+    joints: dict[Name, JointProps] = {}
+    """Passive spring and damping per joint, by joint name (e.g. index_j3)."""
+    couplings: tuple[Coupling, ...] = ()
+    """Joints that follow others (URDF <mimic>), e.g. DIP = 0.8 PIP."""
+    actuators: dict[Name, Actuator] = {}
+    """Motors; a tendon names its actuator, several tendons may share one."""
+    tendons: tuple[Tendon, ...] = ()
+    """Tendons and their routing."""
