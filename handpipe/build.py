@@ -1,7 +1,7 @@
 """The build stage: HandSpec -> a folder of artifacts.
 
 ``hand.urdf``, ``meshes/<link>.stl`` (visual) and ``meshes/<link>_collision.stl``
-(convex), ``resolved.yaml`` (the config in SI with every default filled in)
+(convex), ``tendons.csv`` and ``tendons.json`` (the tendon table), ``resolved.yaml`` (the config in SI with every default filled in)
 and ``build.json`` (input hash, versions, counts, DH tables, masses). The
 folder is assembled under a temporary name and swapped in whole, so a failed
 build leaves the previous output (or nothing) behind.
@@ -14,14 +14,20 @@ import json
 import platform
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import yaml
 
 from handpipe import __version__, atomic
+from handpipe.compile.tendon_table import CSV_NAME, JSON_NAME, structure_report, tendon_csv, tendon_json
 from handpipe.compile.urdf import LinkGeometry, urdf_text
 from handpipe.errors import BuildError
 from handpipe.resolve import HandSpec, config_to_plain, resolved_config
+
+if TYPE_CHECKING:
+    from handpipe.kinematics import PinocchioHand
+    from handpipe.statics import FingerStructure
 
 URDF_NAME = "hand.urdf"
 MESH_DIR = "meshes"
@@ -68,21 +74,18 @@ def input_hash(hand: HandSpec) -> str:
     return h.hexdigest()
 
 
-def build(hand: HandSpec, out_dir: Path) -> BuildArtifacts:
-    """Compile ``hand`` into ``out_dir`` (replaced atomically as a whole).
+def compile_links(hand: HandSpec) -> tuple[dict[str, LinkGeometry], dict[str, bytes], dict[str, float]]:
+    """Meshes and inertias of every palm and finger link.
 
-    Raises:
-        BuildError: a mesh, inertia or the URDF could not be made, or ``out_dir``
-            holds something that is not an earlier build.
+    Returns:
+        geometry per link (for the URDF), STL bytes per relative path, mass per link [kg].
     """
     from handpipe.geometry import collision_mesh, inertial, stl_bytes
 
-    out_dir = Path(out_dir)
-    meshes = link_meshes(hand)
     geometry: dict[str, LinkGeometry] = {}
     files: dict[str, bytes] = {}
     masses = {}
-    for link, mesh in meshes.items():
+    for link, mesh in link_meshes(hand).items():
         visual, collision = f"{MESH_DIR}/{link}.stl", f"{MESH_DIR}/{link}_collision.stl"
         try:
             props = inertial(mesh, hand.density)  # type: ignore[arg-type]
@@ -92,13 +95,40 @@ def build(hand: HandSpec, out_dir: Path) -> BuildArtifacts:
         files[visual] = stl_bytes(mesh)  # type: ignore[arg-type]
         files[collision] = stl_bytes(collision_mesh(mesh))  # type: ignore[arg-type]
         masses[link] = props.mass
-    files[URDF_NAME] = urdf_text(hand, geometry).encode()
+    return geometry, files, masses
+
+
+def kinematic_model(hand: HandSpec) -> "PinocchioHand":
+    """The hand's Pinocchio model (with real inertias), made in memory without writing files."""
+    from handpipe.kinematics import PinocchioHand
+
+    geometry, _, _ = compile_links(hand)
+    return PinocchioHand.from_urdf_text(urdf_text(hand, geometry), hand.joint_names, hand.link_names)
+
+
+def build(hand: HandSpec, out_dir: Path) -> BuildArtifacts:
+    """Compile ``hand`` into ``out_dir`` (replaced atomically as a whole).
+
+    Raises:
+        BuildError: a mesh, inertia or the URDF could not be made, or ``out_dir``
+            holds something that is not an earlier build.
+    """
+    out_dir = Path(out_dir)
+    geometry, files, masses = compile_links(hand)
+    urdf = urdf_text(hand, geometry)
+    files[URDF_NAME] = urdf.encode()
+    structure = _tendon_tables(hand, urdf, files)
     resolved = config_to_plain(resolved_config(hand))
     files[RESOLVED_NAME] = (
         "# The hand config with every default filled in, in SI units (m, rad). Written by handpipe build.\n"
         + yaml.safe_dump(resolved, sort_keys=False, width=120)
     ).encode()
     summary = _summary(hand, masses, files)
+    summary["tendons"] = {
+        "count": len(hand.tendons),
+        "actuators": list(hand.actuator_names),
+        "structure": structure_report(structure),
+    }
     files[BUILD_JSON] = (json.dumps(summary, indent=2) + "\n").encode()
     try:
         with atomic.staged_dir(out_dir, BUILD_JSON) as tmp:
@@ -116,6 +146,20 @@ def build(hand: HandSpec, out_dir: Path) -> BuildArtifacts:
         meshes=tuple(sorted(out_dir / rel for rel in files if rel.startswith(MESH_DIR))),
         summary=summary,
     )
+
+
+def _tendon_tables(hand: HandSpec, urdf: str, files: dict[str, bytes]) -> "list[FingerStructure]":
+    """Add tendons.csv and tendons.json (moment arms at the reference posture) to ``files``."""
+    from handpipe.kinematics import PinocchioHand
+    from handpipe.statics import Statics
+    from handpipe.tendons import TendonKinematics
+
+    kin = TendonKinematics(hand, PinocchioHand.from_urdf_text(urdf, hand.joint_names, hand.link_names))
+    lengths, R = kin.evaluate(hand.tendon_set.reference)
+    structure = Statics(kin).structure()
+    files[CSV_NAME] = tendon_csv(hand, lengths, R).encode()  # type: ignore[arg-type]
+    files[JSON_NAME] = tendon_json(hand, lengths, R, structure).encode()  # type: ignore[arg-type]
+    return structure
 
 
 def _summary(hand: HandSpec, masses: dict[str, float], files: dict[str, bytes]) -> dict:

@@ -49,8 +49,17 @@ def build(
           f"{art.summary['mass_kg']['total'] * 1e3:.1f} g")
     for f in spec.fingers:
         _echo(f"  {f.name:<10} {f.type:<8} {f.n_joints} joints  length {f.size[0] * 1e3:.1f} mm  style {f.style}")
+    for st in art.summary["tendons"]["structure"]:
+        if not st["tendons"]:
+            continue
+        verdict = "fully controllable" if st["controllable"] else "not fully controllable"
+        line = f"  {st['finger']:<10} tendons {len(st['tendons'])} on {len(st['joints'])} joints, rank {st['rank']}, {verdict}"
+        if st["returned_by"]:
+            line += "; returned only by " + ", ".join(f"{j}: {w}" for j, w in st["returned_by"].items())
+        _echo(line)
     _echo(f"  urdf      {art.urdf}")
     _echo(f"  meshes    {art.mesh_dir}/ ({c['meshes']} STL)")
+    _echo(f"  tendons   {art.out_dir / 'tendons.csv'}, tendons.json")
     _echo(f"  resolved  {art.resolved}")
     _echo(f"  summary   {art.build_json}")
 

@@ -152,13 +152,32 @@ class PinocchioHand:
 
     @classmethod
     def from_urdf(cls, urdf: Path, joint_names: Sequence[str], frame_names: Sequence[str]) -> "PinocchioHand":
-        """Load ``urdf`` with Pinocchio (fixed base) and index its joints and frames by name."""
+        """Load ``urdf`` with Pinocchio (fixed base) and index its joints and frames by name.
+
+        ``<mimic>`` joints are loaded as ordinary joints: handpipe keeps every joint in ``q``
+        and applies couplings itself (Pinocchio's own mimic support refuses ``aba``).
+        """
         import pinocchio as pin
 
         try:
             model = pin.buildModelFromUrdf(str(urdf))
         except Exception as e:  # pinocchio raises plain RuntimeError/ValueError
             raise BuildError(f"Pinocchio cannot load {urdf}: {e}") from e
+        return cls._indexed(model, urdf, joint_names, frame_names)
+
+    @classmethod
+    def from_urdf_text(cls, text: str, joint_names: Sequence[str], frame_names: Sequence[str]) -> "PinocchioHand":
+        """Like :meth:`from_urdf`, from URDF text in memory (meshes are not read)."""
+        import pinocchio as pin
+
+        try:
+            model = pin.buildModelFromXML(text)
+        except Exception as e:
+            raise BuildError(f"Pinocchio cannot load the URDF: {e}") from e
+        return cls._indexed(model, Path("<urdf text>"), joint_names, frame_names)
+
+    @classmethod
+    def _indexed(cls, model, urdf: Path, joint_names: Sequence[str], frame_names: Sequence[str]) -> "PinocchioHand":  # type: ignore[no-untyped-def]
         q_index = []
         for name in joint_names:
             if not model.existJointName(name):
@@ -200,4 +219,29 @@ class PinocchioHand:
         J = pin.computeFrameJacobian(self.model, self.data, qp, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
         # Pinocchio's columns are in velocity order; a revolute joint has idx_v == idx_q.
         return J[:, self._q_index]
+
+    def set_gravity(self, hand_g: Sequence[float]) -> None:
+        """Gravity [m/s^2] expressed in the hand frame (the model's root)."""
+        self.model.gravity.linear = np.asarray(hand_g, dtype=float)  # type: ignore[attr-defined]
+
+    def gravity_torques(self, q: Sequence[float]) -> np.ndarray:
+        """Generalized gravity g(q) = dV/dq [N m], handpipe joint order."""
+        import pinocchio as pin
+
+        return pin.computeGeneralizedGravity(self.model, self.data, self.to_pinocchio_q(q))[self._q_index]
+
+    def potential_energy(self, q: Sequence[float]) -> float:
+        """Gravitational potential energy [J] (zero at the hand frame origin)."""
+        import pinocchio as pin
+
+        return float(pin.computePotentialEnergy(self.model, self.data, self.to_pinocchio_q(q)))
+
+    def rnea(self, q: Sequence[float], qd: Sequence[float], qdd: Sequence[float]) -> np.ndarray:
+        """Inverse dynamics torques [N m] (Newton-Euler), handpipe joint order."""
+        import pinocchio as pin
+
+        nv = self.model.nv  # type: ignore[attr-defined]
+        v, a = np.zeros(nv), np.zeros(nv)
+        v[self._q_index], a[self._q_index] = qd, qdd
+        return pin.rnea(self.model, self.data, self.to_pinocchio_q(q), v, a)[self._q_index]
 

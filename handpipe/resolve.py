@@ -10,7 +10,6 @@ config came from a file); all problems are collected before raising.
 from __future__ import annotations
 
 import functools
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Optional
@@ -18,8 +17,10 @@ from typing import Any, Optional
 import numpy as np
 
 from handpipe.config.hand import DHRow, FingerConfig, FingerType, HandConfig, PalmConfig, PhalanxStyle, Pose
+from handpipe.config.tendon import Actuator, JointProps
 from handpipe.config.load import Marks, load_model
 from handpipe.errors import ConfigError, Issue
+from handpipe.resolve_tendons import TendonSet, TendonSpec, resolve_tendons
 from handpipe.kinematics import finger_link_frames, pose_matrix, rpy_to_matrix, snap
 from handpipe.templates import (
     ANGLE_SCALE,
@@ -37,6 +38,9 @@ from handpipe.templates import (
 )
 
 Loc = tuple[str | int, ...]
+
+#: Name of the root link, the palm, whose frame is the hand frame.
+PALM_LINK = "palm"
 
 
 @dataclass(frozen=True)
@@ -115,9 +119,27 @@ class HandSpec:
     fingers: tuple[FingerSpec, ...]
     postures: dict[str, np.ndarray]
     styles: dict[str, StyleEntry]
+    tendon_set: TendonSet
     config: HandConfig
     source: Optional[Path] = None
-    palm_link: str = field(default="palm")
+    palm_link: str = field(default=PALM_LINK)
+
+    @property
+    def tendons(self) -> tuple[TendonSpec, ...]:
+        return self.tendon_set.tendons
+
+    @property
+    def tendon_names(self) -> tuple[str, ...]:
+        return tuple(t.name for t in self.tendon_set.tendons)
+
+    @property
+    def actuator_names(self) -> tuple[str, ...]:
+        return tuple(self.tendon_set.actuators)
+
+    @property
+    def link_names(self) -> tuple[str, ...]:
+        """Every link: the palm, finger links and tips."""
+        return (self.palm_link, *self.frame_names)
 
     @property
     def joint_names(self) -> tuple[str, ...]:
@@ -233,6 +255,8 @@ def resolve_hand(
 
     postures = {name: _resolve_posture(name, p, fingers, ang, sink) for name, p in cfg.postures.items()}
     sink.raise_if_any()
+    tendons = resolve_tendons(cfg, fingers, postures, ls, ang, PALM_LINK, sink.add)
+    sink.raise_if_any()
 
     longest = max(float(f.size[0]) for f in fingers)
     palm = PalmSpec(
@@ -250,6 +274,7 @@ def resolve_hand(
         fingers=tuple(fingers),
         postures=postures,
         styles={n: s for n, s in styles.items() if s is not None and n in used},
+        tendon_set=tendons,
         config=cfg,
         source=source,
     )
@@ -436,7 +461,46 @@ def resolved_config(spec: HandSpec) -> HandConfig:
         postures=postures,
         finger_types={n: _finger_type_si(t, ls, ang) for n, t in cfg.finger_types.items()},
         styles=styles,
+        **_tendon_sections_si(cfg, spec, ls, ang),
     )
+
+
+def _tendon_sections_si(cfg: HandConfig, spec: HandSpec, ls: float, ang: float) -> dict[str, Any]:
+    """The tendon-related sections in m and rad, rest lengths and actuators made explicit."""
+    ts = spec.tendon_set
+
+    def joint(p: JointProps) -> JointProps:
+        return JointProps(stiffness=p.stiffness, rest=p.rest * ang, damping=p.damping)
+
+    def actuator(a: Actuator) -> Actuator:
+        return Actuator(
+            max_pull=a.max_pull * ls if a.max_pull is not None else None, min_pull=a.min_pull * ls,
+            max_speed=a.max_speed * ls if a.max_speed is not None else None, max_force=a.max_force,
+            time_constant=a.time_constant,
+        )
+
+    tendons = []
+    for t, r in zip(cfg.tendons, ts.tendons):
+        tendons.append(
+            t.model_copy(
+                update={
+                    "actuator": t.actuator,
+                    "pulleys": tuple(p.model_copy(update={"radius": p.radius * ls}) for p in t.pulleys) if t.pulleys else None,
+                    "free_length": r.free_length if t.pulleys else None,
+                    "path": tuple(v.model_copy(update={"xyz": tuple(float(x) for x in xyz)}) for v, (_, xyz) in zip(t.path, r.path)) if t.path else None,
+                    "rest_length": r.rest_length,
+                    "taut_at": None,
+                }
+            )
+        )
+    return {
+        "reference_posture": cfg.reference_posture,
+        "joint_defaults": joint(cfg.joint_defaults),
+        "joints": {n: joint(p) for n, p in cfg.joints.items()},
+        "couplings": tuple(c.model_copy(update={"offset": c.offset * ang}) for c in cfg.couplings),
+        "actuators": {n: actuator(a) for n, a in cfg.actuators.items()},
+        "tendons": tuple(tendons),
+    }
 
 
 def _pose_si(p: Pose, ls: float, ang: float) -> Pose:
@@ -474,6 +538,4 @@ def _plain(x: Any) -> Any:
         return {k: _plain(v) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
         return [_plain(v) for v in x]
-    if isinstance(x, float) and math.isfinite(x) and x == int(x) and abs(x) < 1e15:
-        return float(x)
     return x

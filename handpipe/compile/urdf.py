@@ -2,7 +2,9 @@
 
 Tree: root link ``palm``; per finger a revolute chain ``<f>_j1..<f>_jn``
 over links ``<f>_l1..<f>_ln`` and a fixed joint to the tip link ``<f>_tip``.
-Every link, the tip included, has a real ``<inertial>`` (PyBullet would
+Coupled joints carry ``<mimic>``; joint damping goes into ``<dynamics>``
+(joint springs have no URDF element and live in the tendon table). Every
+link, the tip included, has a real ``<inertial>`` (PyBullet would
 give a link without one a mass of 1 kg). A ``<mujoco><compiler/></mujoco>``
 block lets MuJoCo load the URDF as it is.
 """
@@ -92,6 +94,9 @@ def urdf_text(hand: HandSpec, geometry: dict[str, LinkGeometry]) -> str:
         mj, "compiler", meshdir="meshes", strippath="true", fusestatic="false", discardvisual="false", balanceinertia="false"
     )
     _link(robot, hand.palm_link, geometry[hand.palm_link])
+    ts = hand.tendon_set
+    index = {j: k for k, j in enumerate(hand.joint_names)}
+    mimic = {c.follower: c for c in ts.couplings}
     for f in hand.fingers:
         parent = hand.palm_link
         for k, (joint, link) in enumerate(zip(f.joint_names, f.link_names)):
@@ -105,6 +110,14 @@ def urdf_text(hand: HandSpec, geometry: dict[str, LinkGeometry]) -> str:
             ET.SubElement(
                 j, "limit", lower=fmt(lo), upper=fmt(hi), effort=fmt(DEFAULT_EFFORT_NM), velocity=fmt(DEFAULT_VELOCITY_RAD_S)
             )
+            qi = index[joint]
+            if ts.joint_damping[qi] > 0:
+                ET.SubElement(j, "dynamics", damping=fmt(ts.joint_damping[qi]), friction="0")
+            if qi in mimic:
+                c = mimic[qi]
+                ET.SubElement(
+                    j, "mimic", joint=hand.joint_names[c.leader], multiplier=fmt(c.ratio), offset=fmt(c.offset)
+                )
             parent = link
         _link(robot, f.tip_name, None)
         tip = ET.SubElement(robot, "joint", name=f"{f.name}_tip_joint", type="fixed")

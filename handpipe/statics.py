@@ -1,0 +1,389 @@
+"""Quasi-static tendon action: what a pull does, which tensions hold a posture,
+how far each tendon must move, and whether a routing controls every joint.
+
+Sign conventions: joint torques ``tau`` [N m] act in the direction of
+increasing ``q``; tendons pull with ``f >= 0`` [N] and produce ``R(q)^T f``;
+a joint spring produces ``-k (q - rest)``; gravity ``-g(q)`` with
+``g = dV/dq`` (Pinocchio's generalized gravity). Coupled joints
+(``q = C z + c0``) are rigid: only the independent coordinates ``z`` need balance.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Mapping, Optional, Sequence
+
+import numpy as np
+
+from handpipe.errors import HandpipeError
+from handpipe.tendons import TendonKinematics, tendon_pull_ins
+
+if TYPE_CHECKING:
+    from handpipe.resolve import HandSpec
+
+#: Standard gravity [m/s^2], along the world's -z.
+GRAVITY = 9.80665
+#: A joint this close to a limit [rad] counts as on it.
+LIMIT_TOL = 1e-7
+#: A tendon this close to taut [m] counts as taut.
+TAUT_TOL = 1e-9
+
+
+class StaticsError(HandpipeError):
+    """A statics problem could not be set up or solved."""
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a = np.array(a, dtype=float)
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True)
+class ForwardStatics:
+    """Equilibrium posture for given actuator pull-ins.
+
+    Attributes:
+        q: posture (n,) [rad]; tensions: (m,) [N]; lengths: (m,) [m].
+        pull_in: (m,) each tendon's own pull-in [m].
+        energy: spring + tendon elastic (+ gravity) energy at q [J].
+        at_limit: joints resting on a limit; tension_limited: tendons whose law hit its upper limit.
+        residual: largest unbalanced torque on a free independent joint [N m].
+    """
+
+    q: np.ndarray
+    tensions: np.ndarray
+    lengths: np.ndarray
+    pull_in: np.ndarray
+    energy: float
+    converged: bool
+    message: str
+    at_limit: tuple[str, ...]
+    tension_limited: tuple[str, ...]
+    residual: float
+
+
+@dataclass(frozen=True)
+class InverseStatics:
+    """Smallest tensions (sum) that hold a posture, or why there are none.
+
+    Attributes:
+        feasible: whether tensions within limits exist.
+        tensions: (m,) [N] when feasible.
+        required: joint torques the tendons must supply (n,) [N m].
+        residual: max |C^T (R^T f - required)| [N m] when feasible.
+        pull_in: (m,) tendon pull-in [m] that makes these tensions at this posture
+            (inextensible: just taut; elastic: taut plus the stretch).
+        message: what failed, naming the joints, when infeasible.
+    """
+
+    feasible: bool
+    tensions: Optional[np.ndarray]
+    required: np.ndarray
+    residual: float
+    pull_in: Optional[np.ndarray]
+    message: str
+
+
+@dataclass(frozen=True)
+class FingerStructure:
+    """Structure-matrix analysis of one finger's tendons at one posture.
+
+    Attributes:
+        joints: the finger's independent joints (coupled followers left out).
+        tendons: tendons acting on them.
+        R: (tendons, joints) moment arms in independent coordinates [m].
+        rank: rank of R.
+        positive_null: a strictly positive tension vector with R^T f = 0, scaled to min 1, or None.
+        controllable: rank == number of joints and a positive null vector exists
+            (any joint torque can be made with positive tensions).
+        flexed_by, extended_by: joint -> tendons that drive it in + / - direction.
+        returned_by: joint -> what returns it where tendons cannot ("spring", "coupling", "nothing").
+    """
+
+    finger: str
+    joints: tuple[str, ...]
+    tendons: tuple[str, ...]
+    R: np.ndarray
+    rank: int
+    positive_null: Optional[np.ndarray]
+    controllable: bool
+    flexed_by: dict[str, tuple[str, ...]] = field(default_factory=dict)
+    extended_by: dict[str, tuple[str, ...]] = field(default_factory=dict)
+    returned_by: dict[str, str] = field(default_factory=dict)
+
+
+class Statics:
+    """Quasi-static solvers over a hand's tendon kinematics.
+
+    Args:
+        kin: tendon kinematics (and, through it, the Pinocchio model for gravity).
+        gravity: gravity in the world [m/s^2] (default: -9.81 z); rotated into the hand frame.
+    """
+
+    def __init__(self, kin: TendonKinematics, gravity: Sequence[float] = (0.0, 0.0, -GRAVITY)):
+        self.kin = kin
+        self.hand: "HandSpec" = kin.hand
+        ts = self.hand.tendon_set
+        self.C, self.c0, self.independent = ts.coupling_matrix(self.hand.n_joints)
+        self.k = np.asarray(ts.joint_stiffness)
+        self.rest = np.asarray(ts.joint_rest)
+        world_R_hand = self.hand.world_T_hand[:3, :3]
+        kin.pin.set_gravity(world_R_hand.T @ np.asarray(gravity, dtype=float))
+
+    # ----------------------------------------------------------------- helpers
+    def full_q(self, z: np.ndarray) -> np.ndarray:
+        """Independent joints z -> every joint q [rad]."""
+        return self.C @ z + self.c0
+
+    def spring_torque_required(self, q: np.ndarray) -> np.ndarray:
+        """Torque [N m] needed to hold the joint springs at q: k (q - rest)."""
+        return self.k * (q - self.rest)
+
+    # ---------------------------------------------------------------- forward
+    def forward(
+        self,
+        actuator_pull: Mapping[str, float] | Sequence[float],
+        *,
+        gravity: bool = False,
+        q0: Optional[Sequence[float]] = None,
+    ) -> ForwardStatics:
+        """Posture that minimises spring + tendon elastic (+ gravity) energy within joint limits.
+
+        Inextensible tendons are constraints ``l(q) <= rest_length - pull_in``;
+        their tensions are the constraint forces, recovered by non-negative
+        least squares on the joints that are not on a limit.
+
+        Args:
+            actuator_pull: pull-in per actuator [m] (by name, or in ``hand.actuator_names`` order).
+            gravity: include the links' weight.
+            q0: starting posture [rad]; default: the reference posture.
+        """
+        from scipy.optimize import minimize, nnls
+
+        hand, kin = self.hand, self.kin
+        tendons = hand.tendons
+        u = tendon_pull_ins(hand, actuator_pull)
+        elastic = np.array([t.stiffness is not None for t in tendons], dtype=bool)
+        kt = np.array([t.stiffness or 0.0 for t in tendons])
+        slack = np.array([t.slack_length for t in tendons]) - u  # elastic: zero-tension length
+        limit_len = np.array([t.rest_length for t in tendons]) - u  # inextensible: longest length
+        lo, hi = hand.joint_limits[:, 0], hand.joint_limits[:, 1]
+        ind = self.independent
+        followers = np.array([j for j in range(hand.n_joints) if j not in set(ind)], dtype=int)
+
+        def energy(z: np.ndarray) -> tuple[float, np.ndarray]:
+            q = self.full_q(z)
+            L, R = kin.evaluate(q)
+            stretch = np.where(elastic, np.maximum(0.0, L - slack), 0.0)
+            f = kt * stretch
+            e = 0.5 * float(self.k @ (q - self.rest) ** 2) + 0.5 * float(kt @ stretch**2)
+            grad_q = self.k * (q - self.rest) - R.T @ f  # dl/dq = -R
+            if gravity:
+                e += kin.pin.potential_energy(q)
+                grad_q = grad_q + kin.pin.gravity_torques(q)
+            return e, self.C.T @ grad_q
+
+        constraints = []
+        inext = np.flatnonzero(~elastic)
+        if len(inext):
+            constraints.append(
+                {
+                    "type": "ineq",
+                    "fun": lambda z: limit_len[inext] - kin.lengths(self.full_q(z))[inext],
+                    "jac": lambda z: kin.moment_arms(self.full_q(z))[inext] @ self.C,
+                }
+            )
+        if len(followers):
+            Cf, cf = self.C[followers], self.c0[followers]
+            constraints.append({"type": "ineq", "fun": lambda z: Cf @ z + cf - lo[followers], "jac": lambda z: Cf})
+            constraints.append({"type": "ineq", "fun": lambda z: hi[followers] - Cf @ z - cf, "jac": lambda z: -Cf})
+        start = np.asarray(q0 if q0 is not None else hand.tendon_set.reference, dtype=float)
+        z0 = np.clip(start[ind], lo[ind], hi[ind])
+        res = minimize(
+            energy, z0, jac=True, method="SLSQP", bounds=list(zip(lo[ind], hi[ind])),
+            constraints=constraints, options={"ftol": 1e-15, "maxiter": 1000},
+        )
+        z = np.clip(res.x, lo[ind], hi[ind])
+        q = self.full_q(z)
+        L, R = kin.evaluate(q)
+        stretch = np.where(elastic, np.maximum(0.0, L - slack), 0.0)
+        f = kt * stretch
+        # Constraint forces of taut inextensible tendons balance what remains on the free joints.
+        need = self.k * (q - self.rest) - R.T @ f
+        if gravity:
+            need = need + kin.pin.gravity_torques(q)
+        free = (z > lo[ind] + LIMIT_TOL) & (z < hi[ind] - LIMIT_TOL)
+        taut = [i for i in inext if L[i] >= limit_len[i] - 1e-7]
+        if taut and free.any():
+            A = (self.C.T @ R[taut].T)[free]
+            f[taut], _ = nnls(A, (self.C.T @ need)[free])
+        residual_vec = (self.C.T @ (R.T @ f - need))[free]
+        residual = float(np.abs(residual_vec).max()) if free.any() else 0.0
+        e = 0.5 * float(self.k @ (q - self.rest) ** 2) + 0.5 * float(kt @ stretch**2)
+        if gravity:
+            e += kin.pin.potential_energy(q)
+        names = hand.joint_names
+        at_limit = tuple(names[j] for j in range(hand.n_joints) if q[j] <= lo[j] + LIMIT_TOL or q[j] >= hi[j] - LIMIT_TOL)
+        limited = tuple(t.name for t, fi in zip(tendons, f) if fi > t.tension_limits[1])
+        return ForwardStatics(
+            q=_frozen(q), tensions=_frozen(f), lengths=_frozen(L), pull_in=_frozen(u), energy=e,
+            converged=bool(res.success), message=str(res.message), at_limit=at_limit,
+            tension_limited=limited, residual=residual,
+        )
+
+    # ---------------------------------------------------------------- inverse
+    def required_torques(
+        self,
+        q: Sequence[float],
+        *,
+        gravity: bool = False,
+        wrenches: Optional[Mapping[str, Sequence[float]]] = None,
+    ) -> np.ndarray:
+        """Joint torques [N m] the tendons must supply to hold ``q``.
+
+        ``k (q - rest) + g(q) - sum J_frame^T w``: springs, gravity, and external
+        wrenches ``w = [force N, torque N m]`` applied at named link or tip frames,
+        expressed in the hand frame.
+        """
+        q = np.asarray(q, dtype=float)
+        tau = self.spring_torque_required(q)
+        if gravity:
+            tau = tau + self.kin.pin.gravity_torques(q)
+        for frame, w in (wrenches or {}).items():
+            if frame not in self.hand.link_names:
+                raise StaticsError(f"unknown frame {frame!r} for a wrench; frames: {', '.join(self.hand.link_names)}")
+            w = np.asarray(w, dtype=float)
+            if w.shape != (6,):
+                raise StaticsError(f"a wrench is [fx, fy, fz, mx, my, mz], got shape {w.shape}")
+            tau = tau - self.kin.pin.jacobian(q, frame).T @ w
+        return tau
+
+    def inverse(
+        self,
+        q: Sequence[float],
+        *,
+        gravity: bool = False,
+        wrenches: Optional[Mapping[str, Sequence[float]]] = None,
+    ) -> InverseStatics:
+        """Tensions within limits with the smallest sum that hold posture ``q`` [rad], if any exist.
+
+        A linear programme (HiGHS): minimise sum f subject to
+        ``C^T R(q)^T f = C^T tau_required`` and ``f_min <= f <= f_max``.
+        """
+        from scipy.optimize import linprog
+
+        hand = self.hand
+        q = np.asarray(q, dtype=float)
+        tau = self.required_torques(q, gravity=gravity, wrenches=wrenches)
+        L, R = self.kin.evaluate(q)
+        A = self.C.T @ R.T
+        b = self.C.T @ tau
+        m = len(hand.tendons)
+        names = [hand.joint_names[j] for j in self.independent]
+        if m == 0:
+            bad = [n for n, v in zip(names, b) if abs(v) > 1e-12]
+            if bad:
+                return InverseStatics(False, None, _frozen(tau), np.inf, None, f"no tendons, but {', '.join(bad)} need torque")
+            return InverseStatics(True, _frozen(np.zeros(0)), _frozen(tau), 0.0, _frozen(np.zeros(0)), "no torque needed")
+        bounds = [t.tension_limits for t in hand.tendons]
+        res = linprog(
+            np.ones(m), A_eq=A, b_eq=b, bounds=bounds, method="highs",
+            options={"primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance": 1e-10},
+        )
+        if res.status != 0 or res.x is None:
+            return InverseStatics(False, None, _frozen(tau), np.inf, None, self._why_infeasible(A, b, names, res.message))
+        f = np.clip(res.x, [lo for lo, _ in bounds], [hi for _, hi in bounds])
+        residual = float(np.abs(A @ f - b).max()) if len(b) else 0.0
+        u = np.array([
+            t.rest_length - L[i] + ((f[i] - t.pretension) / t.stiffness if t.stiffness else 0.0)
+            for i, t in enumerate(hand.tendons)
+        ])
+        return InverseStatics(True, _frozen(f), _frozen(tau), residual, _frozen(u), "ok")
+
+    def _why_infeasible(self, A: np.ndarray, b: np.ndarray, names: list[str], solver: str) -> str:
+        """Name the joints whose required torque no tendon can give (sign or size)."""
+        reasons = []
+        for j, name in enumerate(names):
+            need = b[j]
+            if abs(need) < 1e-12:
+                continue
+            if need > 0 and not (A[j] > 1e-12).any():
+                reasons.append(f"{name} needs +{need:.3g} N m (flexion) but no tendon flexes it")
+            if need < 0 and not (A[j] < -1e-12).any():
+                reasons.append(f"{name} needs {need:.3g} N m (extension) but no tendon extends it")
+        if not reasons:
+            reasons.append("the tendons cannot produce this combination of joint torques within their tension limits")
+        return "; ".join(reasons) + f" (solver: {solver})"
+
+    # -------------------------------------------------------------- excursions
+    def excursions(self, postures: Optional[Mapping[str, np.ndarray]] = None) -> dict[str, np.ndarray]:
+        """Pull-in [m] each tendon needs to be just taut at each posture (default: the named ones).
+
+        ``rest_length - l(q)``: positive means the actuator must pull in. A
+        tendon held by an elastic law needs its stretch on top; see :meth:`inverse`.
+        """
+        postures = self.hand.postures if postures is None else postures
+        rest = np.array([t.rest_length for t in self.hand.tendons])
+        return {name: _frozen(rest - self.kin.lengths(q)) for name, q in postures.items()}
+
+    def actuator_excursions(self, postures: Optional[Mapping[str, np.ndarray]] = None) -> dict[str, dict[str, float]]:
+        """Per posture, each actuator's pull-in [m]: the largest of its tendons' (first to go taut), over gain."""
+        out = {}
+        for name, e in self.excursions(postures).items():
+            per: dict[str, float] = {}
+            for t, v in zip(self.hand.tendons, e):
+                per[t.actuator] = max(per.get(t.actuator, -np.inf), float(v) / t.gain)
+            out[name] = per
+        return out
+
+    # --------------------------------------------------------------- structure
+    def structure(self, q: Optional[Sequence[float]] = None) -> list[FingerStructure]:
+        """Structure-matrix analysis of every finger at ``q`` (default: the reference posture)."""
+        from scipy.optimize import linprog
+
+        hand = self.hand
+        q = np.asarray(hand.tendon_set.reference if q is None else q, dtype=float)
+        R = self.kin.moment_arms(q)
+        Rz = R @ self.C  # moment arms on the independent coordinates
+        ind_names = [hand.joint_names[j] for j in self.independent]
+        coupled = {hand.joint_names[c.leader] for c in hand.tendon_set.couplings}
+        out = []
+        for f in hand.fingers:
+            cols = [k for k, n in enumerate(ind_names) if n in f.joint_names]
+            scale = max(np.abs(Rz[:, cols]).max(initial=0.0), 1e-30)
+            rows = [i for i in range(len(hand.tendons)) if np.abs(Rz[i, cols]).max(initial=0.0) > 1e-9 * scale]
+            Rf = Rz[np.ix_(rows, cols)] if rows and cols else np.zeros((len(rows), len(cols)))
+            tol = 1e-9 * scale
+            rank = int(np.linalg.matrix_rank(Rf, tol=tol)) if Rf.size else 0
+            null = None
+            if rows:
+                res = linprog(
+                    np.zeros(len(rows)), A_eq=Rf.T, b_eq=np.zeros(len(cols)), bounds=[(1.0, None)] * len(rows), method="highs"
+                )
+                if res.status == 0:
+                    null = _frozen(res.x / res.x.min())
+            names = [ind_names[k] for k in cols]
+            tnames = [hand.tendons[i].name for i in rows]
+            flexed = {n: tuple(t for t, r in zip(tnames, Rf[:, c]) if r > tol) for c, n in enumerate(names)}
+            extended = {n: tuple(t for t, r in zip(tnames, Rf[:, c]) if r < -tol) for c, n in enumerate(names)}
+            controllable = bool(cols) and rank == len(cols) and null is not None
+            returned = {}
+            for c, n in enumerate(names):
+                if controllable or (flexed[n] and extended[n]):
+                    continue
+                j = hand.joint_names.index(n)
+                if self.k[j] > 0:
+                    returned[n] = "spring"
+                elif n in coupled:
+                    returned[n] = "coupling"
+                else:
+                    returned[n] = "nothing"
+            out.append(
+                FingerStructure(
+                    finger=f.name, joints=tuple(names), tendons=tuple(tnames), R=_frozen(Rf), rank=rank,
+                    positive_null=null, controllable=controllable, flexed_by=flexed, extended_by=extended,
+                    returned_by=returned,
+                )
+            )
+        return out
