@@ -43,3 +43,49 @@ postures:
     left: [30, 60]
     right: [30, 60]
     opposed: [30, 60]
+
+# Under-actuated: one motor ("close") pulls the three flexors through a
+# differential; each flexor runs through eyelets on its finger (via points)
+# and springs open the fingers again. The distal spring is the softer one, so
+# the distal phalanx curls last (flexor moment arms x spring stiffness).
+joint_defaults: {stiffness: 0.0, damping: 0.005}
+joints:
+  left_j1: {stiffness: 0.12}
+  left_j2: {stiffness: 0.06}
+  right_j1: {stiffness: 0.12}
+  right_j2: {stiffness: 0.06}
+  opposed_j1: {stiffness: 0.12}
+  opposed_j2: {stiffness: 0.06}
+actuators:
+  close: {max_pull: 30, max_speed: 60, max_force: 150, time_constant: 0.05}
+tendons:
+  - name: left_flexor
+    actuator: close
+    stiffness: 20000       # Dyneema line, N/m
+    tension_limits: [0, 60]
+    path:
+      - {link: palm, xyz: [-30, -14, -4]}
+      - {link: left_l1, xyz: [8, 11, 0]}
+      - {link: left_l1, xyz: [52, 11, 0]}
+      - {link: left_l2, xyz: [8, 11, 0]}
+      - {link: left_l2, xyz: [38, 9, 0]}
+  - name: right_flexor
+    actuator: close
+    stiffness: 20000
+    tension_limits: [0, 60]
+    path:
+      - {link: palm, xyz: [30, -14, -4]}
+      - {link: right_l1, xyz: [8, 11, 0]}
+      - {link: right_l1, xyz: [52, 11, 0]}
+      - {link: right_l2, xyz: [8, 11, 0]}
+      - {link: right_l2, xyz: [38, 9, 0]}
+  - name: opposed_flexor
+    actuator: close
+    stiffness: 20000
+    tension_limits: [0, 60]
+    path:
+      - {link: palm, xyz: [0, -56, -4]}
+      - {link: opposed_l1, xyz: [8, 11, 0]}
+      - {link: opposed_l1, xyz: [52, 11, 0]}
+      - {link: opposed_l2, xyz: [8, 11, 0]}
+      - {link: opposed_l2, xyz: [38, 9, 0]}

@@ -86,3 +86,43 @@ postures:
     middle: [50, 0, 60, 40]
     ring: [50, 0, 60, 40]
     little: [50, 0, 60, 40]
+
+# Tendons, as constant moment arms (pulley routing), in mm.
+# Index-finger flexor values follow An, Ueba, Chao, Cooney & Linscheid (1983),
+# "Tendon excursion and moment arm of index finger muscles", J. Biomech.
+# 16(6):419-425, at the ranges quoted for FDP: about 6.5 mm at the DIP, 8-10 mm
+# at the PIP, 10-12 mm at the MCP. The extensor (EDC) and the intrinsic
+# (interosseous) values are rounded from the same study's ranges and chosen so
+# that the five tendons of each finger form an n+1 routing with a strictly
+# positive null vector (handpipe build reports each finger fully controllable).
+# The interossei flex the MCP, abduct/adduct it and, through the lateral bands,
+# extend the PIP and DIP. The other fingers reuse the index values (a
+# simplification). Thumb values are plausible magnitudes, not from a data set.
+# Tendons are elastic (30 N/mm), each with its own actuator.
+joint_defaults: {stiffness: 0.02, damping: 0.001}
+tendons:
+  - {name: index_fdp, stiffness: 30000, tension_limits: [0, 200], pulleys: [{joint: index_j1, radius: 11}, {joint: index_j3, radius: 8}, {joint: index_j4, radius: 6.5}]}
+  - {name: index_fds, stiffness: 30000, tension_limits: [0, 200], pulleys: [{joint: index_j1, radius: 10}, {joint: index_j3, radius: 8}]}
+  - {name: index_edc, stiffness: 30000, tension_limits: [0, 200], pulleys: [{joint: index_j1, radius: 9, side: extensor}, {joint: index_j3, radius: 4, side: extensor}, {joint: index_j4, radius: 3, side: extensor}]}
+  - {name: index_ri, stiffness: 30000, tension_limits: [0, 200], pulleys: [{joint: index_j1, radius: 6}, {joint: index_j2, radius: 6}, {joint: index_j3, radius: 3, side: extensor}, {joint: index_j4, radius: 2, side: extensor}]}
+  - {name: index_ui, stiffness: 30000, tension_limits: [0, 200], pulleys: [{joint: index_j1, radius: 6}, {joint: index_j2, radius: 6, side: extensor}, {joint: index_j3, radius: 3, side: extensor}, {joint: index_j4, radius: 2, side: extensor}]}
+  - {name: middle_fdp, stiffness: 30000, tension_limits: [0, 200], pulleys: [{joint: middle_j1, radius: 11}, {joint: middle_j3, radius: 8}, {joint: middle_j4, radius: 6.5}]}
+  - {name: middle_fds, stiffness: 30000, tension_limits: [0, 200], pulleys: [{joint: middle_j1, radius: 10}, {joint: middle_j3, radius: 8}]}
+  - {name: middle_edc, stiffness: 30000, tension_limits: [0, 200], pulleys: [{joint: middle_j1, radius: 9, side: extensor}, {joint: middle_j3, radius: 4, side: extensor}, {joint: middle_j4, radius: 3, side: extensor}]}
+  - {name: middle_ri, stiffness: 30000, tension_limits: [0, 200], pulleys: [{joint: middle_j1, radius: 6}, {joint: middle_j2, radius: 6}, {joint: middle_j3, radius: 3, side: extensor}, {joint: middle_j4, radius: 2, side: extensor}]}
+  - {name: middle_ui, stiffness: 30000, tension_limits: [0, 200], pulleys: [{joint: middle_j1, radius: 6}, {joint: middle_j2, radius: 6, side: extensor}, {joint: middle_j3, radius: 3, side: extensor}, {joint: middle_j4, radius: 2, side: extensor}]}
+  - {name: ring_fdp, stiffness: 30000, tension_limits: [0, 200], pulleys: [{joint: ring_j1, radius: 11}, {joint: ring_j3, radius: 8}, {joint: ring_j4, radius: 6.5}]}
+  - {name: ring_fds, stiffness: 30000, tension_limits: [0, 200], pulleys: [{joint: ring_j1, radius: 10}, {joint: ring_j3, radius: 8}]}
+  - {name: ring_edc, stiffness: 30000, tension_limits: [0, 200], pulleys: [{joint: ring_j1, radius: 9, side: extensor}, {joint: ring_j3, radius: 4, side: extensor}, {joint: ring_j4, radius: 3, side: extensor}]}
+  - {name: ring_ri, stiffness: 30000, tension_limits: [0, 200], pulleys: [{joint: ring_j1, radius: 6}, {joint: ring_j2, radius: 6}, {joint: ring_j3, radius: 3, side: extensor}, {joint: ring_j4, radius: 2, side: extensor}]}
+  - {name: ring_ui, stiffness: 30000, tension_limits: [0, 200], pulleys: [{joint: ring_j1, radius: 6}, {joint: ring_j2, radius: 6, side: extensor}, {joint: ring_j3, radius: 3, side: extensor}, {joint: ring_j4, radius: 2, side: extensor}]}
+  - {name: little_fdp, stiffness: 30000, tension_limits: [0, 200], pulleys: [{joint: little_j1, radius: 11}, {joint: little_j3, radius: 8}, {joint: little_j4, radius: 6.5}]}
+  - {name: little_fds, stiffness: 30000, tension_limits: [0, 200], pulleys: [{joint: little_j1, radius: 10}, {joint: little_j3, radius: 8}]}
+  - {name: little_edc, stiffness: 30000, tension_limits: [0, 200], pulleys: [{joint: little_j1, radius: 9, side: extensor}, {joint: little_j3, radius: 4, side: extensor}, {joint: little_j4, radius: 3, side: extensor}]}
+  - {name: little_ri, stiffness: 30000, tension_limits: [0, 200], pulleys: [{joint: little_j1, radius: 6}, {joint: little_j2, radius: 6}, {joint: little_j3, radius: 3, side: extensor}, {joint: little_j4, radius: 2, side: extensor}]}
+  - {name: little_ui, stiffness: 30000, tension_limits: [0, 200], pulleys: [{joint: little_j1, radius: 6}, {joint: little_j2, radius: 6, side: extensor}, {joint: little_j3, radius: 3, side: extensor}, {joint: little_j4, radius: 2, side: extensor}]}
+  - {name: thumb_fpl, stiffness: 30000, tension_limits: [0, 200], pulleys: [{joint: thumb_j2, radius: 12}, {joint: thumb_j3, radius: 9}, {joint: thumb_j4, radius: 6}]}
+  - {name: thumb_fpb, stiffness: 30000, tension_limits: [0, 200], pulleys: [{joint: thumb_j2, radius: 10}, {joint: thumb_j3, radius: 8}]}
+  - {name: thumb_epl, stiffness: 30000, tension_limits: [0, 200], pulleys: [{joint: thumb_j2, radius: 10, side: extensor}, {joint: thumb_j3, radius: 8, side: extensor}, {joint: thumb_j4, radius: 5, side: extensor}]}
+  - {name: thumb_apl, stiffness: 30000, tension_limits: [0, 200], pulleys: [{joint: thumb_j1, radius: 8}, {joint: thumb_j2, radius: 6, side: extensor}]}
+  - {name: thumb_adp, stiffness: 30000, tension_limits: [0, 200], pulleys: [{joint: thumb_j1, radius: 8, side: extensor}, {joint: thumb_j2, radius: 4}]}
