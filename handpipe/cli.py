@@ -13,7 +13,7 @@ from typing import List, Optional
 
 import typer
 
-from handpipe.errors import EXIT_STAGE_ERROR, EXIT_USER_ERROR, ConfigError, HandpipeError
+from handpipe.errors import EXIT_STAGE_ERROR, EXIT_USER_ERROR, ConfigError, HandpipeError, Issue
 
 app = typer.Typer(
     name="handpipe",
@@ -62,6 +62,30 @@ def build(
     _echo(f"  tendons   {art.out_dir / 'tendons.csv'}, tendons.json")
     _echo(f"  resolved  {art.resolved}")
     _echo(f"  summary   {art.build_json}")
+
+
+@app.command()
+def tendons(
+    hand: Path = typer.Argument(..., help="Hand config (YAML)."),
+    out: Optional[Path] = typer.Option(None, "-o", "--out", help="Output folder. Default: outputs/<hand>/tendons."),
+    steps: int = typer.Option(21, "--steps", min=2, help="Pull-in steps per actuator sweep."),
+) -> None:
+    """Tendon table, excursion map, structure report and plots (moment arms, pull-in sweeps)."""
+    from handpipe.resolve import load_hand
+    from handpipe.tendon_report import write_report
+
+    spec = load_hand(hand)
+    if not spec.tendons:
+        raise ConfigError([Issue(("tendons",), "this hand has no tendons to analyse", file=spec.source)])
+    out_dir = out if out is not None else Path("outputs") / spec.name / "tendons"
+    report = write_report(spec, out_dir, steps=steps)
+    _echo(f"tendons of {spec.name!r}: {len(spec.tendons)} tendons, {len(spec.actuator_names)} actuators")
+    for st in report.structure:
+        if st.tendons:
+            verdict = "fully controllable" if st.controllable else "not fully controllable"
+            _echo(f"  {st.finger:<10} {len(st.tendons)} tendons on {len(st.joints)} joints, rank {st.rank}, {verdict}")
+    _echo(f"  tables    {out_dir}/tendons.csv, tendons.json, excursions.csv, sweeps.csv")
+    _echo(f"  plots     {out_dir}/plots/ ({sum(1 for p in report.files if p.suffix == '.png')} PNG)")
 
 
 @app.command()

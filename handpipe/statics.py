@@ -147,6 +147,7 @@ class Statics:
         *,
         gravity: bool = False,
         q0: Optional[Sequence[float]] = None,
+        slack: Sequence[str] = (),
     ) -> ForwardStatics:
         """Posture that minimises spring + tendon elastic (+ gravity) energy within joint limits.
 
@@ -158,14 +159,20 @@ class Statics:
             actuator_pull: pull-in per actuator [m] (by name, or in ``hand.actuator_names`` order).
             gravity: include the links' weight.
             q0: starting posture [rad]; default: the reference posture.
+            slack: tendons whose actuators pay out freely (they carry no tension),
+                as when one tendon is characterised on its own.
         """
         from scipy.optimize import minimize, nnls
 
         hand, kin = self.hand, self.kin
         tendons = hand.tendons
         u = tendon_pull_ins(hand, actuator_pull)
+        unknown = set(slack) - set(hand.tendon_names)
+        if unknown:
+            raise StaticsError(f"unknown tendon(s) {', '.join(sorted(unknown))}; tendons: {', '.join(hand.tendon_names)}")
+        active = np.array([t.name not in set(slack) for t in tendons], dtype=bool)
         elastic = np.array([t.stiffness is not None for t in tendons], dtype=bool)
-        kt = np.array([t.stiffness or 0.0 for t in tendons])
+        kt = np.array([t.stiffness or 0.0 for t in tendons]) * active
         slack = np.array([t.slack_length for t in tendons]) - u  # elastic: zero-tension length
         limit_len = np.array([t.rest_length for t in tendons]) - u  # inextensible: longest length
         lo, hi = hand.joint_limits[:, 0], hand.joint_limits[:, 1]
@@ -185,7 +192,7 @@ class Statics:
             return e, self.C.T @ grad_q
 
         constraints = []
-        inext = np.flatnonzero(~elastic)
+        inext = np.flatnonzero(~elastic & active)
         if len(inext):
             constraints.append(
                 {
@@ -209,16 +216,17 @@ class Statics:
         L, R = kin.evaluate(q)
         stretch = np.where(elastic, np.maximum(0.0, L - slack), 0.0)
         f = kt * stretch
-        # Constraint forces of taut inextensible tendons balance what remains on the free joints.
-        need = self.k * (q - self.rest) - R.T @ f
+        # Constraint forces of taut inextensible tendons balance what the springs, gravity
+        # and elastic tendons leave unbalanced on the joints that are not on a limit.
+        hold = self.k * (q - self.rest)
         if gravity:
-            need = need + kin.pin.gravity_torques(q)
+            hold = hold + kin.pin.gravity_torques(q)
         free = (z > lo[ind] + LIMIT_TOL) & (z < hi[ind] - LIMIT_TOL)
         taut = [i for i in inext if L[i] >= limit_len[i] - 1e-7]
         if taut and free.any():
             A = (self.C.T @ R[taut].T)[free]
-            f[taut], _ = nnls(A, (self.C.T @ need)[free])
-        residual_vec = (self.C.T @ (R.T @ f - need))[free]
+            f[taut], _ = nnls(A, (self.C.T @ (hold - R.T @ f))[free])
+        residual_vec = (self.C.T @ (R.T @ f - hold))[free]
         residual = float(np.abs(residual_vec).max()) if free.any() else 0.0
         e = 0.5 * float(self.k @ (q - self.rest) ** 2) + 0.5 * float(kt @ stretch**2)
         if gravity:

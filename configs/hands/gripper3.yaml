@@ -47,7 +47,11 @@ postures:
 # Under-actuated: one motor ("close") pulls the three flexors through a
 # differential; each flexor runs through eyelets on its finger (via points)
 # and springs open the fingers again. The distal spring is the softer one, so
-# the distal phalanx curls last (flexor moment arms x spring stiffness).
+# the distal phalanx curls first (moment arm over spring stiffness is larger
+# there). The eyelets either side of the middle joint sit 12 mm from it and
+# 10 mm off the phalanx axis, so they do not meet before 100 degrees of flexion;
+# the line from the palm exit to the first eyelet stays on the palm side of the
+# base joint up to about 100 degrees too, so both moment arms stay positive.
 joint_defaults: {stiffness: 0.0, damping: 0.005}
 joints:
   left_j1: {stiffness: 0.12}
@@ -64,28 +68,28 @@ tendons:
     stiffness: 20000       # Dyneema line, N/m
     tension_limits: [0, 60]
     path:
-      - {link: palm, xyz: [-30, -14, -4]}
-      - {link: left_l1, xyz: [8, 11, 0]}
-      - {link: left_l1, xyz: [52, 11, 0]}
-      - {link: left_l2, xyz: [8, 11, 0]}
+      - {link: palm, xyz: [-30, -4, -14]}
+      - {link: left_l1, xyz: [4, 10, 0]}
+      - {link: left_l1, xyz: [48, 10, 0]}
+      - {link: left_l2, xyz: [12, 10, 0]}
       - {link: left_l2, xyz: [38, 9, 0]}
   - name: right_flexor
     actuator: close
     stiffness: 20000
     tension_limits: [0, 60]
     path:
-      - {link: palm, xyz: [30, -14, -4]}
-      - {link: right_l1, xyz: [8, 11, 0]}
-      - {link: right_l1, xyz: [52, 11, 0]}
-      - {link: right_l2, xyz: [8, 11, 0]}
+      - {link: palm, xyz: [30, -4, -14]}
+      - {link: right_l1, xyz: [4, 10, 0]}
+      - {link: right_l1, xyz: [48, 10, 0]}
+      - {link: right_l2, xyz: [12, 10, 0]}
       - {link: right_l2, xyz: [38, 9, 0]}
   - name: opposed_flexor
     actuator: close
     stiffness: 20000
     tension_limits: [0, 60]
     path:
-      - {link: palm, xyz: [0, -56, -4]}
-      - {link: opposed_l1, xyz: [8, 11, 0]}
-      - {link: opposed_l1, xyz: [52, 11, 0]}
-      - {link: opposed_l2, xyz: [8, 11, 0]}
+      - {link: palm, xyz: [0, -66, -14]}
+      - {link: opposed_l1, xyz: [4, 10, 0]}
+      - {link: opposed_l1, xyz: [48, 10, 0]}
+      - {link: opposed_l2, xyz: [12, 10, 0]}
       - {link: opposed_l2, xyz: [38, 9, 0]}
