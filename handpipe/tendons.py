@@ -23,10 +23,6 @@ if TYPE_CHECKING:
     from handpipe.resolve_tendons import TendonSpec
 
 
-def _skew(v: np.ndarray) -> np.ndarray:
-    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
-
-
 class TendonKinematics:
     """l(q), dl/dt and R(q) of every tendon of a hand.
 
@@ -46,8 +42,18 @@ class TendonKinematics:
         pulley = [t.moment_arms if t.kind == "pulley" else np.zeros(hand.n_joints) for t in hand.tendons]
         self._R_const = np.array(pulley, dtype=float).reshape(len(hand.tendons), hand.n_joints)
         self._l_free = np.array([t.free_length if t.kind == "pulley" else 0.0 for t in hand.tendons])
+        # Every via point of every path tendon, flattened, with the frame it rides on.
         links = sorted({link for i in self._path_tendons for link, _ in hand.tendons[i].path})
-        self._frame_ids = {link: pin.model.getFrameId(link) for link in links}  # type: ignore[attr-defined]
+        self._frame_ids = [pin.model.getFrameId(link) for link in links]  # type: ignore[attr-defined]
+        slot = {link: k for k, link in enumerate(links)}
+        pts = [(slot[link], xyz) for i in self._path_tendons for link, xyz in hand.tendons[i].path]
+        self._pt_frame = np.array([f for f, _ in pts], dtype=int)
+        self._pt_xyz = np.array([xyz for _, xyz in pts], dtype=float).reshape(-1, 3)
+        counts = [len(hand.tendons[i].path) for i in self._path_tendons]
+        starts = np.cumsum([0] + counts[:-1])
+        # Segment k joins point k and k+1, except across two tendons' paths.
+        self._seg = np.array([k for s, c in zip(starts, counts) for k in range(s, s + c - 1)], dtype=int)
+        self._seg_start = np.cumsum([0] + [c - 1 for c in counts[:-1]]).astype(int)
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -66,34 +72,28 @@ class TendonKinematics:
         qp = self.pin.to_pinocchio_q(q)
         pin.forwardKinematics(model, data, qp)
         pin.updateFramePlacements(model, data)
+        oMf = data.oMf  # type: ignore[attr-defined]
+        rot = np.array([oMf[f].rotation for f in self._frame_ids])[self._pt_frame]
+        origin = np.array([oMf[f].translation for f in self._frame_ids])[self._pt_frame]
+        arm = np.einsum("pij,pj->pi", rot, self._pt_xyz)  # point minus its frame origin, hand axes
+        pts = origin + arm
+        segs = pts[self._seg + 1] - pts[self._seg]
+        seg_len = np.linalg.norm(segs, axis=1)
+        lengths[self._path_tendons] = np.add.reduceat(seg_len, self._seg_start)
         if jacobian:
             pin.computeJointJacobians(model, data, qp)
-        cols = self.pin._q_index
-        placements = {}
-        for link, fid in self._frame_ids.items():
-            M = data.oMf[fid]  # type: ignore[attr-defined]
-            J = None
-            if jacobian:
-                J = pin.getFrameJacobian(model, data, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)[:, cols]
-            placements[link] = (M.rotation.copy(), M.translation.copy(), J)
-        for i in self._path_tendons:
-            pts, jacs = [], []
-            for link, xyz in self.hand.tendons[i].path:
-                rot, origin, J = placements[link]
-                p = rot @ xyz + origin
-                pts.append(p)
-                if jacobian:
-                    # v_p = v_o + w x (p - o) = v_o - skew(p - o) w
-                    jacs.append(J[:3] - _skew(p - origin) @ J[3:])
-            segs = np.diff(np.array(pts), axis=0)
-            seg_len = np.linalg.norm(segs, axis=1)
-            lengths[i] = seg_len.sum()
-            if jacobian:
-                dl = np.zeros(self.hand.n_joints)
-                for k, (d, n) in enumerate(zip(segs, seg_len)):
-                    if n > 0:
-                        dl += (d / n) @ (jacs[k + 1] - jacs[k])
-                R[i] = -dl  # type: ignore[index]
+            ref = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+            cols = self.pin._q_index
+            J = np.array([pin.getFrameJacobian(model, data, f, ref)[:, cols] for f in self._frame_ids])[self._pt_frame]
+            # v_p = v_o + w x (p - o): per joint column, Jv + Jw x arm.
+            w = J[:, 3:, :]
+            ax, ay, az = arm[:, 0, None], arm[:, 1, None], arm[:, 2, None]
+            Jp = J[:, :3, :] + np.stack(
+                [w[:, 1] * az - w[:, 2] * ay, w[:, 2] * ax - w[:, 0] * az, w[:, 0] * ay - w[:, 1] * ax], axis=1
+            )
+            unit = segs / np.where(seg_len > 0, seg_len, 1.0)[:, None]
+            dl = np.einsum("si,sin->sn", unit, Jp[self._seg + 1] - Jp[self._seg])
+            R[self._path_tendons] = -np.add.reduceat(dl, self._seg_start, axis=0)  # type: ignore[index]
         return lengths, R
 
     def lengths(self, q: Sequence[float]) -> np.ndarray:

@@ -1,0 +1,121 @@
+"""Tendon kinematics and forward statics, each against a baseline timed in the same run.
+
+    .venv/bin/python benchmarks/bench_tendons.py            # 500 postures x 7 repeats, 7 solves
+    .venv/bin/python benchmarks/bench_tendons.py --quick    # smoke run
+
+Cases:
+  (a) lengths + moment arms of all 25 tendons of the human hand (pulley routing), per posture
+  (b) lengths + moment arms of the gripper's 3 via-point tendons (Pinocchio Jacobians), per posture
+  (b0) baseline for (b): raw pin.forwardKinematics + computeJointJacobians + updateFramePlacements
+       on the same model, the Pinocchio work any Jacobian-based method needs
+  (c) one forward-statics solve: gripper, motor "close" pulls 15 mm (via points, 6 joints)
+  (d) one forward-statics solve: human hand, index FDP pulls 20 mm, other tendons slack (20 joints)
+  (c0)/(d0) baseline: one evaluation of the same energy and gradient (what the optimiser calls);
+       the ratio is the solve's cost in energy evaluations
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import _common as C  # noqa: E402
+
+
+def per_call_us(fn, args_list, repeats: int) -> list[float]:  # type: ignore[no-untyped-def]
+    out = []
+    for _ in range(repeats):
+        with C.no_gc():
+            t0 = C.now_ns()
+            for a in args_list:
+                fn(a)
+            out.append((C.now_ns() - t0) / 1e3 / len(args_list))
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--postures", type=int, default=500)
+    p.add_argument("--repeats", type=int, default=7)
+    p.add_argument("--solves", type=int, default=7)
+    p.add_argument("--quick", action="store_true")
+    p.add_argument("--json", metavar="PATH")
+    a = p.parse_args(argv)
+    if a.quick:
+        a.postures, a.repeats, a.solves = 50, 2, 2
+
+    import pinocchio as pin
+
+    from handpipe.resolve import load_hand
+    from handpipe.statics import Statics
+    from handpipe.tendons import TendonKinematics
+
+    human = TendonKinematics(load_hand(C.CONFIGS / "human_hand.yaml"))
+    grip = TendonKinematics(load_hand(C.CONFIGS / "gripper3.yaml"))
+    rng = np.random.default_rng(0)
+
+    def postures(kin):  # type: ignore[no-untyped-def]
+        lim = kin.hand.joint_limits
+        return list(rng.uniform(lim[:, 0], lim[:, 1], size=(a.postures, len(lim))))
+
+    Qh, Qg = postures(human), postures(grip)
+    model, data = grip.pin.model, grip.pin.data
+    Qg_pin = [grip.pin.to_pinocchio_q(q) for q in Qg]
+
+    def raw(qp):  # type: ignore[no-untyped-def]
+        pin.forwardKinematics(model, data, qp)
+        pin.computeJointJacobians(model, data, qp)
+        pin.updateFramePlacements(model, data)
+
+    t_a = per_call_us(human.evaluate, Qh, a.repeats)
+    t_b = per_call_us(grip.evaluate, Qg, a.repeats)
+    t_b0 = per_call_us(raw, Qg_pin, a.repeats)
+
+    sg, sh = Statics(grip), Statics(human)
+    slack = [t for t in human.hand.tendon_names if t != "index_fdp"]
+
+    def solve_grip(_):  # type: ignore[no-untyped-def]
+        return sg.forward({"close": 0.015})
+
+    def solve_human(_):  # type: ignore[no-untyped-def]
+        return sh.forward({"index_fdp": 0.02}, slack=slack)
+
+    def energy_eval(kin, st):  # type: ignore[no-untyped-def]
+        def f(q):  # type: ignore[no-untyped-def]
+            L, R = kin.evaluate(q)
+            return 0.5 * float(st.k @ q**2), st.k * q - R.T @ np.zeros(len(L))
+        return f
+
+    t_c = per_call_us(solve_grip, range(a.solves), 1)
+    t_d = per_call_us(solve_human, range(a.solves), 1)
+    t_c0 = per_call_us(energy_eval(grip, sg), Qg, a.repeats)
+    t_d0 = per_call_us(energy_eval(human, sh), Qh, a.repeats)
+    res_c, res_d = solve_grip(None), solve_human(None)
+
+    rows = [
+        ["(a) human hand: 25 pulley tendons, l + R", C.median(t_a), "us/posture", None, ""],
+        ["(b) gripper: 3 via-point tendons, l + R", C.median(t_b), "us/posture", C.median(t_b) / C.median(t_b0), "vs (b0)"],
+        ["(b0) raw pin FK + joint Jacobians + frames", C.median(t_b0), "us/posture", 1.0, ""],
+        ["(c) forward statics, gripper close 15 mm", C.median(t_c) / 1e3, "ms/solve", C.median(t_c) / C.median(t_c0), f"vs (c0); {'converged' if res_c.converged else 'NOT converged'}"],
+        ["(c0) one energy + gradient evaluation, gripper", C.median(t_c0), "us", 1.0, ""],
+        ["(d) forward statics, human index_fdp 20 mm", C.median(t_d) / 1e3, "ms/solve", C.median(t_d) / C.median(t_d0), f"vs (d0); {'converged' if res_d.converged else 'NOT converged'}"],
+        ["(d0) one energy + gradient evaluation, human", C.median(t_d0), "us", 1.0, ""],
+    ]
+    env = C.environment()
+    print(C.format_environment(env))
+    print(f"{a.postures} seeded postures x {a.repeats} repeats; {a.solves} solves each; medians\n")
+    print(C.table(
+        ["case", "median", "unit", "ratio", "note"],
+        [[r[0], f"{r[1]:.3f}", r[2], f"{r[3]:.1f}x" if r[3] is not None else "", r[4]] for r in rows],
+        align="lrlrl",
+    ))
+    C.write_json(a.json, {"environment": env, "rows": [dict(zip(["case", "value", "unit", "ratio", "note"], r)) for r in rows]})
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
