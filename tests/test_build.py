@@ -42,6 +42,8 @@ def test_resolved_yaml_rebuilds_the_same_hand(tmp_path, built, hand):
     assert all("joint_limits" in f and "width" in f for f in resolved["fingers"])
     again = build(load_hand(art.resolved), tmp_path / "again")
     assert again.urdf.read_bytes() == art.urdf.read_bytes()
+    for table in ("tendons.csv", "tendons.json"):
+        assert (again.out_dir / table).read_bytes() == (art.out_dir / table).read_bytes()
     assert tree_digest(again.mesh_dir) == tree_digest(art.mesh_dir)
     assert again.summary["input_sha256"] == art.summary["input_sha256"]
 

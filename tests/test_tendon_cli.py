@@ -111,3 +111,16 @@ def test_bad_tendon_config_is_reported(tmp_path, capsys, fragment, path, words):
     for w in words:
         assert w in err[0], err[0]
     assert not (tmp_path / "out").exists()
+
+
+def test_tendons_command_on_the_human_hand(tmp_path, capsys):
+    out = tmp_path / "h"
+    assert main(["tendons", str(HANDS_DIR / "human_hand.yaml"), "-o", str(out), "--steps", "4"]) == 0
+    assert capsys.readouterr().out.count("fully controllable") == 5
+    pngs = sorted(p.name for p in (out / "plots").glob("*.png"))
+    assert len(pngs) == 25 + 5  # a sweep per actuator (one per tendon), a moment-arm plot per finger
+    with open(out / "excursions.csv") as fh:
+        fist = next(r for r in csv.DictReader(fh) if r["posture"] == "fist")
+    # Pulley routing: the excursion is exactly R . q; FDP over a fist: 11*85 + 8*90 + 6.5*70 degrees-mm.
+    expected = (0.011 * np.radians(85) + 0.008 * np.radians(90) + 0.0065 * np.radians(70))
+    assert float(fist["pull/index_fdp"]) == pytest.approx(expected, abs=1e-12)
