@@ -1,7 +1,7 @@
 """The ``handpipe`` command line: parse, call one stage, print where the output went.
 
 Exit codes: 0 success, 1 a stage failed on valid input, 2 bad input (config
-or arguments). Heavy libraries are imported inside the commands so that
+or arguments), 3 a run finished but missed a success criterion it states. Heavy libraries are imported inside the commands so that
 ``handpipe --help`` starts fast.
 """
 
@@ -13,7 +13,7 @@ from typing import List, Optional
 
 import typer
 
-from handpipe.errors import EXIT_STAGE_ERROR, EXIT_USER_ERROR, ConfigError, HandpipeError, Issue
+from handpipe.errors import EXIT_CRITERIA, EXIT_STAGE_ERROR, EXIT_USER_ERROR, ConfigError, HandpipeError, Issue
 
 app = typer.Typer(
     name="handpipe",
@@ -62,6 +62,59 @@ def build(
     _echo(f"  tendons   {art.out_dir / 'tendons.csv'}, tendons.json")
     _echo(f"  resolved  {art.resolved}")
     _echo(f"  summary   {art.build_json}")
+
+
+@app.command()
+def simulate(
+    experiment: Path = typer.Argument(..., help="Experiment config (YAML)."),
+    out: Optional[Path] = typer.Option(None, "-o", "--out", help="Output folder. Default: outputs/<experiment>/sim."),
+    progress: bool = typer.Option(True, "--progress/--no-progress", help="Progress bar on long runs (terminals only)."),
+) -> None:
+    """Run an experiment in PyBullet; write build/, trajectory.parquet and metrics.json.
+
+    Exit code 3 when a success criterion of the experiment fails.
+    """
+    from handpipe.simulate.experiment import load_experiment
+    from handpipe.simulate.stage import run_simulation
+
+    exp = load_experiment(experiment)
+    out_dir = out if out is not None else Path("outputs") / exp.name / "sim"
+    bar = _progress_bar(exp.n_steps, f"simulate {exp.name}") if progress else None
+    try:
+        art = run_simulation(exp, out_dir, progress=(lambda k, n: bar.update(k - bar.n)) if bar else None)
+    finally:
+        if bar is not None:
+            bar.close()
+    m = art.metrics
+    _echo(f"simulated {exp.name!r} ({exp.mode} drive, hand {exp.hand.name!r}): {exp.duration:g} s in {m['wall_s']:.2f} s, "
+          f"{m['steps']} steps, {m['steps_per_s']:.0f} steps/s, real-time factor {m['real_time_factor']:.2f}")
+    if "rms_rad" in m["tracking"]:
+        _echo(f"  tracking  rms {m['tracking']['rms_rad']:.4f} rad, max {m['tracking']['max_rad']:.4f} rad")
+    if "tendons" in m:
+        peak = max(m["tendons"]["peak_n"].values())
+        _echo(f"  tendons   peak {peak:.2f} N, limit hit in {m['tendons']['limit_hit_samples']} samples")
+    c = m["contacts"]
+    if exp.objects:
+        _echo(f"  contacts  {c['final_count']} links, {c['final_normal_force_n']:.2f} N at the end")
+    for name, o in m["objects"].items():
+        gq = o.get("grasp_quality")
+        extra = f", epsilon {gq['epsilon']:.3g}" if gq else ""
+        _echo(f"  {name:<9} lifted {o['lift_m'] * 1e3:.1f} mm, slip over hold {o['slip_over_hold_m'] * 1e3:.2f} mm{extra}")
+    for name, cr in m["success"]["criteria"].items():
+        _echo(f"  {'PASS' if cr['passed'] else 'FAIL'}  {name}: {cr['value']} (threshold {cr['threshold']})")
+    _echo(f"  trajectory {art.trajectory}")
+    _echo(f"  metrics    {art.metrics_path}")
+    if not art.passed:
+        raise typer.Exit(EXIT_CRITERIA)
+
+
+def _progress_bar(total: int, desc: str):  # type: ignore[no-untyped-def]
+    """A tqdm bar on stderr when it is a terminal (none in CI logs)."""
+    if not sys.stderr.isatty() or total < 5000:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=desc, unit="step", file=sys.stderr)
 
 
 @app.command()

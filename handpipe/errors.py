@@ -15,6 +15,8 @@ from pathlib import Path
 EXIT_USER_ERROR = 2
 #: Exit code of the CLI when a stage fails on valid input.
 EXIT_STAGE_ERROR = 1
+#: Exit code of the CLI when a run completes but misses a success criterion it states.
+EXIT_CRITERIA = 3
 
 
 @dataclass(frozen=True)

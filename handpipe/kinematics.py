@@ -245,3 +245,11 @@ class PinocchioHand:
         v[self._q_index], a[self._q_index] = qd, qdd
         return pin.rnea(self.model, self.data, self.to_pinocchio_q(q), v, a)[self._q_index]
 
+    def mass_matrix(self, q: Sequence[float]) -> np.ndarray:
+        """Joint-space mass matrix M(q) [kg m^2] (CRBA), handpipe joint order."""
+        import pinocchio as pin
+
+        M = pin.crba(self.model, self.data, self.to_pinocchio_q(q))
+        M = np.triu(M) + np.triu(M, 1).T  # crba fills the upper triangle
+        return M[np.ix_(self._q_index, self._q_index)]
+

@@ -119,16 +119,22 @@ class Statics:
     Args:
         kin: tendon kinematics (and, through it, the Pinocchio model for gravity).
         gravity: gravity in the world [m/s^2] (default: -9.81 z); rotated into the hand frame.
+        world_T_hand: pose of the hand in the world (default: the hand config's frame).
     """
 
-    def __init__(self, kin: TendonKinematics, gravity: Sequence[float] = (0.0, 0.0, -GRAVITY)):
+    def __init__(
+        self,
+        kin: TendonKinematics,
+        gravity: Sequence[float] = (0.0, 0.0, -GRAVITY),
+        world_T_hand: Optional[np.ndarray] = None,
+    ):
         self.kin = kin
         self.hand: "HandSpec" = kin.hand
         ts = self.hand.tendon_set
         self.C, self.c0, self.independent = ts.coupling_matrix(self.hand.n_joints)
         self.k = np.asarray(ts.joint_stiffness)
         self.rest = np.asarray(ts.joint_rest)
-        world_R_hand = self.hand.world_T_hand[:3, :3]
+        world_R_hand = (self.hand.world_T_hand if world_T_hand is None else np.asarray(world_T_hand))[:3, :3]
         kin.pin.set_gravity(world_R_hand.T @ np.asarray(gravity, dtype=float))
 
     # ----------------------------------------------------------------- helpers

@@ -1,0 +1,211 @@
+"""Experiment config: what the hand does, in which scene, for how long, and what counts as success.
+
+Lengths in the file's ``units``, angles in its ``angles``; time in s, mass in
+kg, force in N. The hand is a path to a hand config, relative to this file.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal, Optional
+
+from pydantic import Field, field_validator, model_validator
+
+from handpipe.config.base import Model, Name
+from handpipe.config.hand import AngleUnit, LengthUnit, Pose
+
+Positive = Annotated[float, Field(gt=0)]
+NonNeg = Annotated[float, Field(ge=0)]
+
+
+class Physics(Model):
+    """Integration settings."""
+
+    dt: Positive = 0.001
+    """Time step [s]."""
+    duration: Positive = 2.0
+    """Simulated time [s]."""
+    gravity: tuple[float, float, float] = (0.0, 0.0, -9.81)
+    """Gravity in the world [m/s^2]."""
+    solver_iterations: Annotated[int, Field(ge=1, le=1000)] = 50
+    """PyBullet constraint solver iterations per step."""
+    seed: int = 0
+    """Seed of every random choice (recorded with the trajectory)."""
+    inextensible_stiffness: Optional[Positive] = None
+    """Stiffness [N/m] given to inextensible tendons in tendon-space dynamics; without it,
+    such tendons are an error there (dynamics needs a finite stiffness)."""
+
+
+class Table(Model):
+    """A fixed table under the hand."""
+
+    height: float = 0.0
+    """Top surface z [length unit]."""
+    size: tuple[Positive, Positive] = (600.0, 600.0)
+    """Top surface x, y extent [length unit]."""
+    xy: tuple[float, float] = (0.0, 0.0)
+    """Centre of the top surface [length unit]."""
+    friction: NonNeg = 0.8
+    """Lateral friction coefficient."""
+
+
+class SceneObject(Model):
+    """A rigid object: box, sphere, cylinder or an STL mesh."""
+
+    name: Name
+    shape: Literal["box", "sphere", "cylinder", "mesh"]
+    """Shape; box needs size, sphere radius, cylinder radius and height, mesh stl (+ scale)."""
+    size: Optional[tuple[Positive, Positive, Positive]] = None
+    """Box extents [length unit]."""
+    radius: Optional[Positive] = None
+    """Sphere or cylinder radius [length unit]."""
+    height: Optional[Positive] = None
+    """Cylinder height (along its z) [length unit]."""
+    stl: Optional[str] = None
+    """Mesh file, relative to the experiment file; its own unit times 'scale' gives metres."""
+    scale: Positive = 1.0
+    """Mesh scale to metres (e.g. 0.001 for an STL in mm)."""
+    mass: Positive = 0.1
+    """Mass [kg]."""
+    friction: NonNeg = 0.8
+    """Lateral friction coefficient."""
+    pose: Pose = Pose()
+    """Initial pose in the world."""
+
+    @model_validator(mode="after")
+    def _dimensions(self) -> "SceneObject":
+        need = {"box": ("size",), "sphere": ("radius",), "cylinder": ("radius", "height"), "mesh": ("stl",)}[self.shape]
+        missing = [f for f in need if getattr(self, f) is None]
+        if missing:
+            raise ValueError(f"a {self.shape} needs {' and '.join(need)}; missing: {', '.join(missing)}")
+        return self
+
+
+class Scene(Model):
+    """Where the hand is and what is around it."""
+
+    hand_pose: Pose = Pose()
+    """Pose of the hand frame in the world at t = 0."""
+    table: Optional[Table] = None
+    """A table, or none."""
+    objects: tuple[SceneObject, ...] = ()
+
+
+class Keyframe(Model):
+    """A target at a time: a named posture, joint values, actuator pull-ins or tendon tensions."""
+
+    t: NonNeg
+    """Time [s]."""
+    posture: Optional[Name] = None
+    """Joint space: a named posture of the hand."""
+    q: Optional[dict[Name, float]] = None
+    """Joint space: joint values by name [angle unit]; joints not named keep the posture's (or 0)."""
+    pull: Optional[dict[Name, float]] = None
+    """Tendon space: actuator pull-ins by actuator name [length unit]; others 0."""
+    hand_xyz: Optional[tuple[float, float, float]] = None
+    """Move the hand base to this position [length unit] (a driven base), keeping its orientation."""
+
+
+class Gains(Model):
+    """Joint PD gains, scaled to each joint's inertia: kp = M_jj w^2, kd = 2 zeta M_jj w."""
+
+    bandwidth: Positive = 40.0
+    """w [rad/s]; the validator refuses w dt > 0.5, where the explicit PD would go unstable."""
+    damping_ratio: Positive = 1.0
+    """zeta."""
+    feedforward: bool = True
+    """Add inverse-dynamics torques (Pinocchio RNEA) of the reference motion."""
+
+
+class Drive(Model):
+    """How the hand is driven (the paper's drive)."""
+
+    mode: Literal["joint", "tendon", "file"]
+    """joint: PD on interpolated joint keyframes; tendon: actuator pull-ins, tendons pull the joints;
+    file: targets read from a trajectory file (CSV or Parquet)."""
+    keyframes: tuple[Keyframe, ...] = ()
+    """Targets at times, in increasing time."""
+    interpolation: Literal["linear", "cubic", "min_jerk"] = "min_jerk"
+    """Between keyframes: linear, cubic (C1, zero end velocities) or minimum jerk (C2)."""
+    file: Optional[str] = None
+    """file mode: CSV or Parquet with 'time' and q/<joint> (joint targets) or u/<actuator> columns."""
+    gains: Gains = Gains()
+
+    @field_validator("keyframes")
+    @classmethod
+    def _ordered(cls, v: tuple[Keyframe, ...]) -> tuple[Keyframe, ...]:
+        for k, (a, b) in enumerate(zip(v[:-1], v[1:])):
+            if b.t <= a.t:
+                raise ValueError(f"keyframe times must increase: keyframes[{k + 1}].t = {b.t} follows {a.t}")
+        return v
+
+    @model_validator(mode="after")
+    def _mode(self) -> "Drive":
+        if self.mode == "file":
+            if self.file is None:
+                raise ValueError("mode 'file' needs 'file' (a CSV or Parquet trajectory)")
+        elif not self.keyframes:
+            raise ValueError(f"mode {self.mode!r} needs at least one keyframe")
+        for k, kf in enumerate(self.keyframes):
+            joint = kf.posture is not None or kf.q is not None
+            if self.mode == "joint" and kf.pull is not None:
+                raise ValueError(f"keyframes[{k}]: 'pull' is for mode 'tendon'; joint mode takes posture or q")
+            if self.mode == "tendon" and joint:
+                raise ValueError(f"keyframes[{k}]: posture/q are for mode 'joint'; tendon mode takes pull")
+        return self
+
+
+class Success(Model):
+    """Criteria the run must meet; a failed one makes ``handpipe simulate`` exit with code 3."""
+
+    max_tracking_rms: Optional[Positive] = None
+    """Largest RMS joint tracking error [rad] (joint mode)."""
+    max_tension_limit_hits: Optional[Annotated[int, Field(ge=0)]] = None
+    """Most samples in which a tendon sits at its upper tension limit."""
+    lifted: Optional[Name] = None
+    """This object must be lifted by at least min_lift and held over the hold window."""
+    min_lift: Positive = 20.0
+    """[length unit]."""
+    max_slip: Positive = 5.0
+    """Largest object displacement over the hold window [length unit]."""
+    min_contacts: Optional[Annotated[int, Field(ge=0)]] = None
+    """Fewest finger links touching objects at the end."""
+    touching: tuple[Name, ...] = ()
+    """Links (or fingers: any of their links) that must touch an object at the end."""
+    final_posture: Optional[Name] = None
+    """The final posture must be within final_posture_tol of this named posture."""
+    final_posture_tol: Positive = 0.05
+    """[rad], per joint."""
+
+
+class Outputs(Model):
+    """What to record."""
+
+    rate: Positive = 100.0
+    """Samples per second in the trajectory."""
+
+
+class Metrics(Model):
+    """How metrics are computed."""
+
+    hold_window: Optional[tuple[NonNeg, NonNeg]] = None
+    """[start, end] time [s] over which the object must not move; default: the last 20% of the run."""
+
+
+class ExperimentConfig(Model):
+    """An experiment: a hand, a scene, a drive, outputs, metrics and success criteria."""
+
+    name: Name
+    """Experiment name; the output folder is named after it."""
+    hand: str
+    """Hand config file, relative to this file."""
+    units: LengthUnit
+    """Length unit of this file."""
+    angles: AngleUnit
+    """Angle unit of this file."""
+    description: str = ""
+    physics: Physics = Physics()
+    scene: Scene = Scene()
+    drive: Drive
+    outputs: Outputs = Outputs()
+    metrics: Metrics = Metrics()
+    success: Success = Success()

@@ -1,0 +1,1 @@
+"""The simulate stage: experiments in PyBullet with tendon actuation."""

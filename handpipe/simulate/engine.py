@@ -1,0 +1,396 @@
+"""One experiment in PyBullet (DIRECT): the hand, its tendons, a table, objects.
+
+Each step: read q, qd; compute the drive's joint torques (joint PD with
+inverse-dynamics feedforward, or tendon tensions through R(q)^T f), add the
+passive joint springs and damping, apply them with TORQUE_CONTROL (default
+motors disabled first), step. Mimic couplings are JOINT_GEAR constraints.
+A driven base is a floating base held by a JOINT_FIXED constraint whose
+target moves. Nothing here writes files: the result is a Trajectory and the
+final contacts; :mod:`handpipe.simulate.stage` writes them.
+"""
+
+from __future__ import annotations
+
+import time as _time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Optional
+
+import numpy as np
+
+from handpipe.errors import SimulationError
+from handpipe.simulate.experiment import ExperimentSpec
+from handpipe.tendons import TendonKinematics
+from handpipe.trajectory import Trajectory, build_trajectory
+
+#: Largest force [N] the base-holding and gear constraints may use.
+CONSTRAINT_FORCE_N = 1e4
+
+
+@dataclass(frozen=True)
+class Contact:
+    """A contact between a hand link and an object at the end of the run (world frame)."""
+
+    link: str
+    obj: str
+    point: np.ndarray  # on the object [m]
+    normal: np.ndarray  # into the object (the direction the finger pushes)
+    force: float  # normal force [N]
+
+
+@dataclass(frozen=True)
+class SimResult:
+    """What a run produced: the trajectory, the final contacts and timings."""
+
+    trajectory: Trajectory
+    final_contacts: tuple[Contact, ...]
+    steps: int
+    wall_s: float
+    object_friction: dict[str, float]
+
+
+class _World:
+    """PyBullet client, bodies and index maps for one run."""
+
+    def __init__(self, exp: ExperimentSpec, urdf: Path):
+        p = import_pybullet()
+
+        self.p = p
+        self.cid = p.connect(p.DIRECT)
+        c = self.cid
+        p.resetSimulation(physicsClientId=c)
+        p.setPhysicsEngineParameter(
+            fixedTimeStep=exp.dt, numSolverIterations=exp.solver_iterations, deterministicOverlappingPairs=1, physicsClientId=c
+        )
+        p.setGravity(*exp.gravity, physicsClientId=c)
+        hand = exp.hand
+        pos, orn = _pos_orn(exp.world_T_hand)
+        flags = p.URDF_USE_INERTIA_FROM_FILE
+        self.floating = exp.base is not None
+        try:
+            self.body = p.loadURDF(str(urdf), pos, orn, useFixedBase=not self.floating, flags=flags, physicsClientId=c)
+        except p.error as e:
+            raise SimulationError(f"PyBullet cannot load {urdf}: {e}") from e
+        self.joint_index: dict[str, int] = {}
+        self.link_index: dict[str, int] = {hand.palm_link: -1}
+        for i in range(p.getNumJoints(self.body, physicsClientId=c)):
+            info = p.getJointInfo(self.body, i, physicsClientId=c)
+            self.joint_index[info[1].decode()] = i
+            self.link_index[info[12].decode()] = i
+        self.link_name = {i: n for n, i in self.link_index.items()}
+        self.joints = [self.joint_index[j] for j in hand.joint_names]
+        # handpipe models every passive effect itself: no Bullet damping anywhere.
+        for link in self.link_index.values():
+            p.changeDynamics(self.body, link, linearDamping=0.0, angularDamping=0.0, jointDamping=0.0, physicsClientId=c)
+        p.setJointMotorControlArray(
+            self.body, self.joints, p.VELOCITY_CONTROL, forces=[0.0] * len(self.joints), physicsClientId=c
+        )
+        for cpl in hand.tendon_set.couplings:
+            leader = self.joint_index[hand.joint_names[cpl.leader]]
+            follower = self.joint_index[hand.joint_names[cpl.follower]]
+            gear = p.createConstraint(
+                self.body, leader, self.body, follower, p.JOINT_GEAR, [0, 0, 1], [0, 0, 0], [0, 0, 0], physicsClientId=c
+            )
+            # JOINT_GEAR keeps dq_parent + r dq_child = 0; q_f = ratio q_l needs r = -1/ratio.
+            p.changeConstraint(gear, gearRatio=-1.0 / cpl.ratio, maxForce=CONSTRAINT_FORCE_N, physicsClientId=c)
+        self.base_constraint = None
+        if self.floating:
+            inertial_pos, inertial_orn = p.getDynamicsInfo(self.body, -1, physicsClientId=c)[3:5]
+            # The constraint's parent frame is the base's inertial frame; put it on the palm link frame.
+            self.palm_in_inertial = p.invertTransform(inertial_pos, inertial_orn)
+            self.base_constraint = p.createConstraint(
+                self.body, -1, -1, -1, p.JOINT_FIXED, [0, 0, 0], self.palm_in_inertial[0], pos,
+                parentFrameOrientation=self.palm_in_inertial[1], childFrameOrientation=orn, physicsClientId=c,
+            )
+            p.changeConstraint(self.base_constraint, pos, orn, maxForce=CONSTRAINT_FORCE_N, physicsClientId=c)
+            self.base_orn = orn
+        self.table = None
+        if exp.table is not None:
+            tb = exp.table
+            half = [tb.size[0] / 2, tb.size[1] / 2, 0.01]
+            shape = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=c)
+            self.table = p.createMultiBody(0.0, shape, -1, [tb.xy[0], tb.xy[1], tb.height - 0.01], physicsClientId=c)
+            p.changeDynamics(self.table, -1, lateralFriction=tb.friction, physicsClientId=c)
+        self.objects: dict[str, int] = {}
+        for o in exp.objects:
+            self.objects[o.name] = self._object(o)
+        for link in self.link_index.values():
+            p.changeDynamics(self.body, link, lateralFriction=1.0, physicsClientId=c)
+
+    def _object(self, o) -> int:  # type: ignore[no-untyped-def]
+        p, c = self.p, self.cid
+        if o.shape == "box":
+            shape = p.createCollisionShape(p.GEOM_BOX, halfExtents=(o.size / 2).tolist(), physicsClientId=c)
+        elif o.shape == "sphere":
+            shape = p.createCollisionShape(p.GEOM_SPHERE, radius=o.radius, physicsClientId=c)
+        elif o.shape == "cylinder":
+            shape = p.createCollisionShape(p.GEOM_CYLINDER, radius=o.radius, height=o.height, physicsClientId=c)
+        else:
+            shape = p.createCollisionShape(p.GEOM_MESH, fileName=str(o.stl), meshScale=[o.scale] * 3, physicsClientId=c)
+        pos, orn = _pos_orn(o.pose)
+        body = p.createMultiBody(o.mass, shape, -1, pos, orn, physicsClientId=c)
+        p.changeDynamics(body, -1, lateralFriction=o.friction, spinningFriction=0.001, rollingFriction=0.0001, physicsClientId=c)
+        return body
+
+    def state(self) -> tuple[np.ndarray, np.ndarray]:
+        states = self.p.getJointStates(self.body, self.joints, physicsClientId=self.cid)
+        return np.array([s[0] for s in states]), np.array([s[1] for s in states])
+
+    def close(self) -> None:
+        self.p.disconnect(self.cid)
+
+
+def import_pybullet():  # type: ignore[no-untyped-def]
+    """Import pybullet without its build banner on stdout (it prints from C on first import)."""
+    import sys
+
+    if "pybullet" in sys.modules:
+        return sys.modules["pybullet"]
+    import os
+
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        with open(os.devnull, "wb") as null:
+            os.dup2(null.fileno(), 1)
+            import pybullet
+
+            import ctypes
+
+            ctypes.CDLL(None).fflush(None)  # the banner sits in C's stdio buffer until flushed
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+    return pybullet
+
+
+def _pos_orn(T: np.ndarray) -> tuple[list[float], list[float]]:
+    from scipy.spatial.transform import Rotation
+
+    return T[:3, 3].tolist(), Rotation.from_matrix(T[:3, :3]).as_quat().tolist()
+
+
+class _Actuators:
+    """First-order actuators with position, speed and force limits."""
+
+    def __init__(self, exp: ExperimentSpec):
+        acts = list(exp.hand.tendon_set.actuators.values())
+        self.min = np.array([a.min_pull for a in acts])
+        self.max = np.array([a.max_pull for a in acts])
+        self.speed = np.array([a.max_speed for a in acts])
+        self.force = np.array([a.max_force for a in acts])
+        self.tau = np.array([a.time_constant for a in acts])
+        self.u = np.zeros(len(acts))
+
+    def step(self, command: np.ndarray, dt: float) -> np.ndarray:
+        """Advance the pull-ins [m] toward ``command`` by one step ``dt`` [s]."""
+        target = np.clip(command, self.min, self.max)
+        rate = np.where(self.tau > 0, (target - self.u) / np.maximum(self.tau, 1e-12), (target - self.u) / dt)
+        rate = np.clip(rate, -self.speed, self.speed)
+        self.u = np.clip(self.u + rate * dt, self.min, self.max)
+        return self.u
+
+
+def simulate(exp: ExperimentSpec, urdf: Path, progress: Optional[Callable[[int, int], None]] = None) -> SimResult:
+    """Run ``exp`` with the hand built at ``urdf``; returns the trajectory sampled at the output rate."""
+    world = _World(exp, urdf)
+    try:
+        return _run(exp, world, progress)
+    finally:
+        world.close()
+
+
+def _run(exp: ExperimentSpec, world: _World, progress) -> SimResult:  # type: ignore[no-untyped-def]
+    p, c = world.p, world.cid
+    hand = exp.hand
+    n = hand.n_joints
+    ts = hand.tendon_set
+    k_spring, q_rest, c_damp = np.asarray(ts.joint_stiffness), np.asarray(ts.joint_rest), np.asarray(ts.joint_damping)
+    tendon_mode = exp.mode == "tendon"
+    kin = TendonKinematics(hand) if hand.tendons else None
+    tendons = hand.tendons
+    m = len(tendons)
+    k_t = np.array([t.stiffness if t.stiffness is not None else (exp.inextensible_stiffness or 0.0) for t in tendons])
+    c_t = np.array([t.damping for t in tendons])
+    f0 = np.array([t.pretension for t in tendons])
+    rest_len = np.array([t.rest_length for t in tendons])
+    f_max = np.array([t.tension_limits[1] for t in tendons])
+    gain = np.array([t.gain for t in tendons])
+    act_names = hand.actuator_names
+    act_of = np.array([act_names.index(t.actuator) for t in tendons], dtype=int)
+    actuators = _Actuators(exp)
+
+    pin = kin.pin if kin is not None else None
+    if pin is None:
+        from handpipe.build import kinematic_model
+
+        pin = kinematic_model(hand)
+    pin.set_gravity(exp.world_T_hand[:3, :3].T @ exp.gravity)
+    w, zeta = exp.bandwidth, exp.damping_ratio
+
+    q0 = exp.targets(0.0)[0] if not tendon_mode else np.array(ts.reference)
+    for j, v in zip(world.joints, q0):
+        p.resetJointState(world.body, j, float(v), 0.0, physicsClientId=c)
+
+    steps = exp.n_steps
+    dt = exp.dt
+    every = max(1, int(round(1.0 / (exp.output_rate * dt))))
+    rec: dict[str, list] = {k: [] for k in ("time", "q", "qd", "q_ref", "tau", "tension", "length", "u", "u_ref")}
+    rec_obj: dict[str, list] = {o: [] for o in world.objects}
+    contact_links = [l for f in hand.fingers for l in (*f.link_names, f.tip_name)] + [hand.palm_link]
+    rec_contact: dict[str, list] = {l: [] for l in contact_links}
+    rec_tip: dict[str, list] = {f.name: [] for f in hand.fingers}
+    tip_index = [world.link_index[f.tip_name] for f in hand.fingers]
+    t0 = _time.perf_counter()
+    f = np.zeros(m)
+    L = np.zeros(m)
+    u = np.zeros(len(act_names))
+    u_cmd = np.zeros(len(act_names))
+    K_joint, C_joint = np.diag(k_spring), np.diag(c_damp)
+    for k in range(steps + 1):
+        t = k * dt
+        q, qd = world.state()
+        if exp.base is not None:
+            pos = exp.base(t)[0]
+            p.changeConstraint(world.base_constraint, pos.tolist(), world.base_orn, maxForce=CONSTRAINT_FORCE_N, physicsClientId=c)
+        M = pin.mass_matrix(q)
+        h = pin.rnea(q, qd, np.zeros(n))  # Coriolis, centrifugal and gravity torques
+        # Torques evaluated at (q, qd) explicitly, and the stiffness K and damping C that are
+        # integrated implicitly (stiff tendons and strong damping on light phalanges would
+        # otherwise need a far smaller step).
+        tau_e = -k_spring * (q - q_rest)
+        K, C = K_joint, C_joint
+        q_ref = q0
+        if tendon_mode:
+            u_cmd = exp.targets(t)[0]
+            u = actuators.step(u_cmd, dt)
+            L, R = kin.evaluate(q)  # type: ignore[union-attr]
+            ldot = -R @ qd
+            f_el = f0 + k_t * (L - (rest_len - gain * u[act_of]))
+            f = np.clip(f_el + c_t * ldot, 0.0, f_max)
+            linear = (f > 0.0) & (f < f_max)
+            # A motor that cannot hold the sum of its tendons' tensions lets them all give.
+            for a in range(len(act_names)):
+                mask = act_of == a
+                total = f[mask].sum()
+                if total > actuators.force[a]:
+                    f[mask] *= actuators.force[a] / total
+                    linear[mask] = False
+            Rl = R[linear]
+            tau_e = tau_e + R[~linear].T @ f[~linear] + Rl.T @ f_el[linear]
+            K = K + Rl.T @ (k_t[linear, None] * Rl)
+            C = C + Rl.T @ (c_t[linear, None] * Rl)
+        else:
+            q_ref, qd_ref, qdd_ref = exp.targets(t)
+            # Computed-torque PD: the bandwidth w is the same on every joint whatever its inertia.
+            acc = w**2 * (q_ref - q) + 2 * zeta * w * (qd_ref - qd)
+            if exp.feedforward:
+                acc = acc + qdd_ref
+                tau_e = tau_e + h + k_spring * (q_ref - q_rest) + c_damp * qd_ref
+            tau_e = tau_e + M @ acc
+            if kin is not None:
+                L = kin.lengths(q)
+        A = M + dt * C + dt * dt * K
+        qd_next = np.linalg.solve(A, M @ qd + dt * (tau_e - h))
+        tau = h + M @ (qd_next - qd) / dt
+        if k % every == 0:
+            rec["time"].append(t)
+            rec["q"].append(q)
+            rec["qd"].append(qd)
+            rec["q_ref"].append(np.asarray(q_ref, dtype=float))
+            rec["tau"].append(tau)
+            rec["tension"].append(f.copy())
+            rec["length"].append(L.copy())
+            rec["u"].append(u.copy())
+            rec["u_ref"].append(np.asarray(u_cmd, dtype=float).copy())
+            for name, body in world.objects.items():
+                pos, orn = p.getBasePositionAndOrientation(body, physicsClientId=c)
+                rec_obj[name].append((*pos, *orn))
+            sums = _contacts_by_link(world)
+            for link in contact_links:
+                rec_contact[link].append(sums.get(link, (0.0, np.full(3, np.nan))))
+            tips = p.getLinkStates(world.body, tip_index, computeForwardKinematics=True, physicsClientId=c)
+            for fi, st in zip(hand.fingers, tips):
+                rec_tip[fi.name].append(st[4])
+        if k == steps:
+            break
+        p.setJointMotorControlArray(world.body, world.joints, p.TORQUE_CONTROL, forces=tau.tolist(), physicsClientId=c)
+        p.stepSimulation(physicsClientId=c)
+        if progress is not None and k % 1000 == 0:
+            progress(k, steps)
+    wall = _time.perf_counter() - t0
+    final = _final_contacts(world)
+    traj = _trajectory(exp, rec, rec_obj, rec_contact, rec_tip)
+    friction = {o.name: o.friction for o in exp.objects}
+    return SimResult(trajectory=traj, final_contacts=final, steps=steps, wall_s=wall, object_friction=friction)
+
+
+def _contacts_by_link(world: _World) -> dict[str, tuple[float, np.ndarray]]:
+    """Total normal force [N] and force-weighted mean contact point [m] per hand link, over all objects."""
+    p, c = world.p, world.cid
+    acc: dict[int, list] = {}
+    for body in world.objects.values():
+        for cp in p.getContactPoints(world.body, body, physicsClientId=c):
+            link, pos_b, force = cp[3], np.array(cp[6]), cp[9]
+            if force <= 0:
+                continue
+            a = acc.setdefault(link, [0.0, np.zeros(3)])
+            a[0] += force
+            a[1] += force * pos_b
+    return {world.link_name[l]: (fsum, v / fsum) for l, (fsum, v) in acc.items()}
+
+
+def _final_contacts(world: _World) -> tuple[Contact, ...]:
+    p, c = world.p, world.cid
+    out = []
+    for name, body in world.objects.items():
+        for cp in p.getContactPoints(world.body, body, physicsClientId=c):
+            if cp[9] <= 0:
+                continue
+            # contactNormalOnB points from B (the object) toward A (the finger): the push is its opposite.
+            out.append(Contact(world.link_name[cp[3]], name, np.array(cp[6]), -np.array(cp[7]), float(cp[9])))
+    return tuple(out)
+
+
+def _trajectory(exp, rec, rec_obj, rec_contact, rec_tip) -> Trajectory:  # type: ignore[no-untyped-def]
+    hand = exp.hand
+    groups: dict[str, dict[str, np.ndarray]] = {}
+
+    def stack(key: str, names) -> dict[str, np.ndarray]:  # type: ignore[no-untyped-def]
+        arr = np.array(rec[key], dtype=float).reshape(len(rec["time"]), -1)
+        return {nm: arr[:, i] for i, nm in enumerate(names)}
+
+    groups["q"] = stack("q", hand.joint_names)
+    groups["qd"] = stack("qd", hand.joint_names)
+    groups["q_ref"] = stack("q_ref", hand.joint_names)
+    groups["tau"] = stack("tau", hand.joint_names)
+    if hand.tendons:
+        groups["tension"] = stack("tension", hand.tendon_names)
+        groups["length"] = stack("length", hand.tendon_names)
+        groups["u"] = stack("u", hand.actuator_names)
+        groups["u_ref"] = stack("u_ref", hand.actuator_names)
+    groups["object"] = {}
+    for name, rows in rec_obj.items():
+        arr = np.array(rows, dtype=float)
+        groups["object"][name] = {k: arr[:, i] for i, k in enumerate(("x", "y", "z", "qx", "qy", "qz", "qw"))}
+    if exp.objects:
+        groups["contact"] = {}
+        for link, rows in rec_contact.items():
+            forces = np.array([r[0] for r in rows], dtype=float)
+            pts = np.array([r[1] for r in rows], dtype=float)
+            groups["contact"][link] = {"force": forces, "x": pts[:, 0], "y": pts[:, 1], "z": pts[:, 2]}
+    groups["tip"] = {}
+    for finger, rows in rec_tip.items():
+        arr = np.array(rows, dtype=float)
+        groups["tip"][finger] = {"x": arr[:, 0], "y": arr[:, 1], "z": arr[:, 2]}
+    from handpipe import __version__
+
+    meta = {
+        "experiment": exp.name,
+        "hand": hand.name,
+        "mode": exp.mode,
+        "dt": repr(exp.dt),
+        "seed": str(exp.seed),
+        "handpipe_version": __version__,
+    }
+    return build_trajectory(np.array(rec["time"], dtype=float), groups, meta)

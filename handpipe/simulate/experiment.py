@@ -1,0 +1,325 @@
+"""ExperimentConfig (user units) -> ExperimentSpec (SI, names checked, schedules built).
+
+Also where the stability of the chosen time step is checked: an explicit
+PD or a stiff tendon on a light phalanx goes unstable when ``w dt`` grows,
+with ``w = sqrt(stiffness / inertia)``; such a config is refused with the
+largest time step that would work.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+
+from handpipe.config.experiment import ExperimentConfig
+from handpipe.config.load import Marks, load_model
+from handpipe.errors import ConfigError, Issue
+from handpipe.kinematics import pose_matrix
+from handpipe.resolve import HandSpec, load_hand
+from handpipe.simulate.drive import Schedule
+from handpipe.templates import ANGLE_SCALE, LENGTH_SCALE
+
+#: Largest w dt accepted (explicit integration of a stiff joint goes unstable near 1).
+MAX_OMEGA_DT = 0.5
+
+
+@dataclass(frozen=True)
+class ObjectSpec:
+    """A scene object in SI: shape, dimensions [m], mass [kg], friction, world pose (4x4)."""
+
+    name: str
+    shape: str
+    size: Optional[np.ndarray]
+    radius: Optional[float]
+    height: Optional[float]
+    stl: Optional[Path]
+    scale: float
+    mass: float
+    friction: float
+    pose: np.ndarray
+
+
+@dataclass(frozen=True)
+class TableSpec:
+    """The table top: height [m], size [m], centre xy [m], friction."""
+
+    height: float
+    size: tuple[float, float]
+    xy: tuple[float, float]
+    friction: float
+
+
+@dataclass(frozen=True)
+class ExperimentSpec:
+    """A resolved experiment.
+
+    Attributes:
+        targets: joint mode: (n,) joint targets over time; tendon mode: (actuators,) pull-ins [m].
+        base: positions of the hand base over time (3,) [m], or None for a fixed base.
+        keyframe_times: the keyframes' times [s] (for metrics at keyframes).
+    """
+
+    name: str
+    config: ExperimentConfig
+    source: Optional[Path]
+    hand: HandSpec
+    hand_path: Path
+    dt: float
+    duration: float
+    gravity: np.ndarray
+    solver_iterations: int
+    seed: int
+    inextensible_stiffness: Optional[float]
+    world_T_hand: np.ndarray
+    table: Optional[TableSpec]
+    objects: tuple[ObjectSpec, ...]
+    mode: str
+    targets: Schedule
+    base: Optional[Schedule]
+    keyframe_times: np.ndarray
+    bandwidth: float
+    damping_ratio: float
+    feedforward: bool
+    output_rate: float
+    hold_window: tuple[float, float]
+    length_scale: float
+
+    @property
+    def n_steps(self) -> int:
+        return int(round(self.duration / self.dt))
+
+
+def load_experiment(path: Path | str) -> ExperimentSpec:
+    """Read, validate and resolve an experiment file (and the hand it names).
+
+    Raises:
+        ConfigError: every problem, with file:line and field path.
+    """
+    path = Path(path)
+    cfg, marks = load_model(ExperimentConfig, path)
+    return resolve_experiment(cfg, marks=marks, base_dir=path.parent, source=path)
+
+
+def resolve_experiment(
+    cfg: ExperimentConfig, *, marks: Optional[Marks] = None, base_dir: Optional[Path] = None, source: Optional[Path] = None
+) -> ExperimentSpec:
+    """Resolve a validated experiment config into SI, checking names against its hand."""
+    marks = marks or Marks(source)
+    base_dir = base_dir or Path.cwd()
+    issues: list[Issue] = []
+
+    def add(loc: tuple, msg: str) -> None:
+        issues.append(marks.issue(loc, msg))
+
+    hand_path = (base_dir / cfg.hand).resolve()
+    if not hand_path.is_file():
+        raise ConfigError([marks.issue(("hand",), f"hand config not found: {hand_path}")])
+    hand = load_hand(hand_path)  # its own errors name the hand file
+    ls, ang = LENGTH_SCALE[cfg.units], ANGLE_SCALE[cfg.angles]
+    ph = cfg.physics
+
+    world_T_hand = _pose(cfg.scene.hand_pose, ls, ang) @ hand.world_T_hand
+    table = None
+    if cfg.scene.table is not None:
+        tb = cfg.scene.table
+        table = TableSpec(tb.height * ls, (tb.size[0] * ls, tb.size[1] * ls), (tb.xy[0] * ls, tb.xy[1] * ls), tb.friction)
+    objects = []
+    seen: set[str] = set()
+    for i, o in enumerate(cfg.scene.objects):
+        if o.name in seen:
+            add(("scene", "objects", i, "name"), f"duplicate object name {o.name!r}")
+        seen.add(o.name)
+        stl = None
+        if o.stl is not None:
+            stl = (base_dir / o.stl).resolve()
+            if not stl.is_file():
+                add(("scene", "objects", i, "stl"), f"STL file not found: {stl}")
+        objects.append(
+            ObjectSpec(
+                name=o.name, shape=o.shape, size=np.asarray(o.size) * ls if o.size else None,
+                radius=o.radius * ls if o.radius else None, height=o.height * ls if o.height else None,
+                stl=stl, scale=o.scale, mass=o.mass, friction=o.friction, pose=_pose(o.pose, ls, ang),
+            )
+        )
+
+    drive = cfg.drive
+    n = hand.n_joints
+    times: list[float] = []
+    rows: list[np.ndarray] = []
+    base_rows: list[Optional[np.ndarray]] = []
+    if drive.mode == "joint":
+        current = np.clip(np.zeros(n), hand.joint_limits[:, 0], hand.joint_limits[:, 1])
+        for k, kf in enumerate(drive.keyframes):
+            loc = ("drive", "keyframes", k)
+            if kf.posture is not None:
+                if kf.posture not in hand.postures:
+                    add(loc + ("posture",), f"unknown posture {kf.posture!r}; postures of {hand.name}: {', '.join(hand.postures) or '(none)'}")
+                else:
+                    current = hand.postures[kf.posture].copy()
+            target = current.copy()
+            for name, v in (kf.q or {}).items():
+                if name not in hand.joint_names:
+                    add(loc + ("q", name), f"unknown joint {name!r}; joints: {', '.join(hand.joint_names)}")
+                    continue
+                j = hand.joint_names.index(name)
+                target[j] = v * ang
+                lo, hi = hand.joint_limits[j]
+                if not lo - 1e-12 <= target[j] <= hi + 1e-12:
+                    add(loc + ("q", name), f"{v:g} is outside the joint's limits [{lo / ang:g}, {hi / ang:g}]")
+            target = _couple(hand, target)
+            current = target
+            times.append(kf.t)
+            rows.append(target)
+            base_rows.append(np.asarray(kf.hand_xyz) * ls if kf.hand_xyz is not None else None)
+    elif drive.mode == "tendon":
+        if not hand.tendons:
+            add(("drive", "mode"), f"hand {hand.name!r} has no tendons; use mode 'joint'")
+        acts = hand.actuator_names
+        for k, kf in enumerate(drive.keyframes):
+            row = np.zeros(len(acts))
+            for name, v in (kf.pull or {}).items():
+                if name not in acts:
+                    add(("drive", "keyframes", k, "pull", name), f"unknown actuator {name!r}; actuators: {', '.join(acts) or '(none)'}")
+                    continue
+                a = hand.tendon_set.actuators[name]
+                row[acts.index(name)] = v * ls
+                if not a.min_pull - 1e-12 <= v * ls <= a.max_pull + 1e-12:
+                    add(("drive", "keyframes", k, "pull", name), f"pull-in {v:g} is outside the actuator's range [{a.min_pull / ls:g}, {a.max_pull / ls:g}]")
+            times.append(kf.t)
+            rows.append(row)
+            base_rows.append(np.asarray(kf.hand_xyz) * ls if kf.hand_xyz is not None else None)
+        for i, t in enumerate(hand.tendons):
+            if t.stiffness is None and ph.inextensible_stiffness is None:
+                add(("physics", "inextensible_stiffness"),
+                    f"tendon {t.name!r} is inextensible; tendon-space dynamics needs a finite stiffness: "
+                    "set physics.inextensible_stiffness [N/m] or the tendon's stiffness in the hand")
+                break
+    else:
+        times, rows, base_rows = _file_targets(hand, base_dir / (drive.file or ""), add)
+
+    if issues:
+        raise ConfigError(issues)
+    base = _base_schedule(times, base_rows, world_T_hand, drive.interpolation)
+    targets = Schedule(np.asarray(times), np.asarray(rows), drive.interpolation)
+    window = cfg.metrics.hold_window or (0.8 * ph.duration, ph.duration)
+    if not (0 <= window[0] < window[1] <= ph.duration + 1e-12):
+        raise ConfigError([marks.issue(("metrics", "hold_window"), f"hold window {list(window)} must lie within [0, duration = {ph.duration}] and be increasing")])
+    spec = ExperimentSpec(
+        name=cfg.name, config=cfg, source=source, hand=hand, hand_path=hand_path, dt=ph.dt, duration=ph.duration,
+        gravity=np.asarray(ph.gravity, dtype=float), solver_iterations=ph.solver_iterations, seed=ph.seed,
+        inextensible_stiffness=ph.inextensible_stiffness, world_T_hand=world_T_hand, table=table,
+        objects=tuple(objects), mode=drive.mode, targets=targets, base=base,
+        keyframe_times=np.asarray(times, dtype=float), bandwidth=drive.gains.bandwidth,
+        damping_ratio=drive.gains.damping_ratio, feedforward=drive.gains.feedforward,
+        output_rate=cfg.outputs.rate, hold_window=(float(window[0]), float(window[1])), length_scale=ls,
+    )
+    _check_success(spec, marks)
+    _check_stability(spec, marks)
+    return spec
+
+
+def _pose(p, ls: float, ang: float) -> np.ndarray:  # type: ignore[no-untyped-def]
+    if p.matrix is not None:
+        out = np.asarray(p.matrix, dtype=float)
+        out[:3, 3] *= ls
+        return out
+    return pose_matrix(np.asarray(p.xyz or (0, 0, 0)) * ls, np.asarray(p.rpy or (0, 0, 0)) * ang)
+
+
+def _couple(hand: HandSpec, q: np.ndarray) -> np.ndarray:
+    """Make followers agree with their leaders."""
+    for c in hand.tendon_set.couplings:
+        q[c.follower] = c.ratio * q[c.leader] + c.offset
+    return q
+
+
+def _base_schedule(times, base_rows, world_T_hand, interpolation) -> Optional[Schedule]:  # type: ignore[no-untyped-def]
+    if all(b is None for b in base_rows):
+        return None
+    current = world_T_hand[:3, 3].copy()
+    filled = []
+    for b in base_rows:
+        if b is not None:
+            current = b
+        filled.append(current)
+    return Schedule(np.asarray(times), np.asarray(filled), interpolation)
+
+
+def _file_targets(hand: HandSpec, path: Path, add) -> tuple[list[float], list[np.ndarray], list]:  # type: ignore[no-untyped-def]
+    from handpipe import trajectory as tr
+
+    if not path.is_file():
+        add(("drive", "file"), f"trajectory file not found: {path}")
+        return [0.0], [np.zeros(hand.n_joints)], [None]
+    traj = tr.read_parquet(path) if path.suffix == ".parquet" else tr.read_csv(path)
+    joints = [j for j in traj.joint_names() if j in hand.joint_names]
+    missing = [j for j in hand.joint_names if j not in traj.joint_names()]
+    if not joints or missing:
+        add(("drive", "file"), f"{path} must have q/<joint> columns for every joint; missing: {', '.join(missing[:6])}{'...' if len(missing) > 6 else ''}")
+        return [0.0], [np.zeros(hand.n_joints)], [None]
+    Q = traj.matrix("q", hand.joint_names)
+    return list(traj.time), list(Q), [None] * len(traj.time)
+
+
+def _check_success(spec: ExperimentSpec, marks: Marks) -> None:
+    s = spec.config.success
+    issues = []
+    names = [o.name for o in spec.objects]
+    if s.lifted is not None and s.lifted not in names:
+        issues.append(marks.issue(("success", "lifted"), f"unknown object {s.lifted!r}; objects: {', '.join(names) or '(none)'}"))
+    valid = set(spec.hand.frame_names) | {f.name for f in spec.hand.fingers} | {spec.hand.palm_link}
+    for i, t in enumerate(s.touching):
+        if t not in valid:
+            issues.append(marks.issue(("success", "touching", i), f"unknown link or finger {t!r}; fingers: {', '.join(f.name for f in spec.hand.fingers)}"))
+    if s.final_posture is not None and s.final_posture not in spec.hand.postures:
+        issues.append(marks.issue(("success", "final_posture"), f"unknown posture {s.final_posture!r}; postures: {', '.join(spec.hand.postures)}"))
+    if issues:
+        raise ConfigError(issues)
+
+
+def joint_inertias(hand: HandSpec) -> np.ndarray:
+    """Diagonal of the joint-space mass matrix at the reference posture [kg m^2] (Pinocchio CRBA)."""
+    import pinocchio as pin
+
+    from handpipe.build import kinematic_model
+
+    ph = kinematic_model(hand)
+    M = pin.crba(ph.model, ph.data, ph.to_pinocchio_q(hand.tendon_set.reference))
+    return np.diag(M)[ph._q_index].copy()
+
+
+def _check_stability(spec: ExperimentSpec, marks: Marks) -> None:
+    """Refuse a time step at which the PD or the tendon stiffness would make the explicit loop unstable."""
+    hand = spec.hand
+    M = joint_inertias(hand)
+    stiffness = np.array(hand.tendon_set.joint_stiffness, dtype=float)
+    what = ["joint spring"] * hand.n_joints
+    if spec.mode in ("joint", "file"):
+        omega = np.full(hand.n_joints, spec.bandwidth)
+        what = ["PD bandwidth"] * hand.n_joints
+    else:
+        from handpipe.tendons import TendonKinematics
+
+        R = TendonKinematics(hand).moment_arms(hand.tendon_set.reference)
+        k_t = np.array([t.stiffness or spec.inextensible_stiffness or 0.0 for t in hand.tendons])
+        stiffness = stiffness + (k_t[:, None] * R**2).sum(axis=0) if len(k_t) else stiffness
+        omega = np.sqrt(stiffness / M)
+        what = ["tendon stiffness"] * hand.n_joints
+    worst = int(np.argmax(omega))
+    if omega[worst] * spec.dt > MAX_OMEGA_DT:
+        dt_max = MAX_OMEGA_DT / omega[worst]
+        raise ConfigError(
+            [
+                marks.issue(
+                    ("physics", "dt"),
+                    f"time step {spec.dt:g} s is too large: joint {hand.joint_names[worst]} ({what[worst]}, inertia "
+                    f"{M[worst]:.3g} kg m^2) has w = {omega[worst]:.0f} rad/s and w dt = {omega[worst] * spec.dt:.2f} > "
+                    f"{MAX_OMEGA_DT}; use dt <= {math.floor(dt_max * 1e6) / 1e6:g} s"
+                    + (" or a lower drive.gains.bandwidth" if spec.mode != "tendon" else ""),
+                )
+            ]
+        )
