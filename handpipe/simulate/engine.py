@@ -149,18 +149,22 @@ def import_pybullet():  # type: ignore[no-untyped-def]
     import os
 
     sys.stdout.flush()
-    saved = os.dup(1)
+    sys.stderr.flush()
+    saved = (os.dup(1), os.dup(2))
     try:
         with open(os.devnull, "wb") as null:
             os.dup2(null.fileno(), 1)
-            import pybullet
-
+            os.dup2(null.fileno(), 2)
             import ctypes
 
-            ctypes.CDLL(None).fflush(None)  # the banner sits in C's stdio buffer until flushed
+            import pybullet
+
+            ctypes.CDLL(None).fflush(None)  # the banner may sit in C's stdio buffers until flushed
     finally:
-        os.dup2(saved, 1)
-        os.close(saved)
+        os.dup2(saved[0], 1)
+        os.dup2(saved[1], 2)
+        os.close(saved[0])
+        os.close(saved[1])
     return pybullet
 
 
