@@ -101,8 +101,9 @@ def test_tension_law_pulls_only_and_clips():
     spec = load_hand(HANDS_DIR / "gripper3.yaml")
     t = spec.tendons[0]
     assert tension(t, t.rest_length - 1e-3, 0.0, 0.0) == 0.0  # slack
-    assert tension(t, t.rest_length, 0.0, 1e-3) == pytest.approx(20.0)  # 1 mm pull-in on 20 N/mm
-    assert tension(t, t.rest_length, 0.0, 0.01) == 60.0  # clipped to its limit
+    assert tension(t, t.rest_length, 0.0, 1e-3) == pytest.approx(t.stiffness * 1e-3)  # 1 mm pull-in
+    assert tension(t, t.rest_length, 0.0, 0.1) == t.tension_limits[1] == 60.0  # clipped to its limit
+    assert tension(t, t.rest_length, -0.01, 1e-3) == pytest.approx(t.stiffness * 1e-3 - 0.01 * t.damping)
     inext = load_hand(HANDS_DIR / "paper_hand.yaml")
     f2 = inext.tendons[inext.tendon_names.index("f2_flexor")]
     with pytest.raises(ValueError, match="inextensible"):

@@ -65,7 +65,7 @@ actuators:
 tendons:
   - name: left_flexor
     actuator: close
-    stiffness: 20000       # Dyneema line, N/m
+    stiffness: 2000        # series-elastic: Dyneema line and a 2 N/mm spring at the motor, N/m
     tension_limits: [0, 60]
     path:
       - {link: palm, xyz: [-30, -4, -14]}
@@ -75,7 +75,7 @@ tendons:
       - {link: left_l2, xyz: [38, 9, 0]}
   - name: right_flexor
     actuator: close
-    stiffness: 20000
+    stiffness: 2000
     tension_limits: [0, 60]
     path:
       - {link: palm, xyz: [30, -4, -14]}
@@ -85,7 +85,7 @@ tendons:
       - {link: right_l2, xyz: [38, 9, 0]}
   - name: opposed_flexor
     actuator: close
-    stiffness: 20000
+    stiffness: 2000
     tension_limits: [0, 60]
     path:
       - {link: palm, xyz: [0, -66, -14]}
