@@ -71,9 +71,9 @@ postures:
     middle: [85, 0, 90, 70]
     ring: [85, 0, 90, 70]
     little: [85, 0, 90, 70]
-  pinch:                 # tip to tip: thumb and index tip frames within 1 mm
-    thumb: [39, -9, 76, 89]
-    index: [90, 19, 65, 47]
+  pinch:                 # tip to tip, pads facing: thumb and index tip frames within 1 mm
+    thumb: [-20, -10, 82, -10]
+    index: [26, 20, 71, 90]
   spread:
     thumb: [60, 0, 0, 0]
     index: [0, -15, 0, 0]
