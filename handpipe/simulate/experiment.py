@@ -1,14 +1,12 @@
 """ExperimentConfig (user units) -> ExperimentSpec (SI, names checked, schedules built).
 
-Also where the stability of the chosen time step is checked: an explicit
-PD or a stiff tendon on a light phalanx goes unstable when ``w dt`` grows,
-with ``w = sqrt(stiffness / inertia)``; such a config is refused with the
-largest time step that would work.
+Also where the stability of the chosen time step is checked: the explicit
+joint PD goes unstable when its bandwidth times the step grows; such a config
+is refused with the largest time step that would work.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional
@@ -281,45 +279,25 @@ def _check_success(spec: ExperimentSpec, marks: Marks) -> None:
         raise ConfigError(issues)
 
 
-def joint_inertias(hand: HandSpec) -> np.ndarray:
-    """Diagonal of the joint-space mass matrix at the reference posture [kg m^2] (Pinocchio CRBA)."""
-    import pinocchio as pin
-
-    from handpipe.build import kinematic_model
-
-    ph = kinematic_model(hand)
-    M = pin.crba(ph.model, ph.data, ph.to_pinocchio_q(hand.tendon_set.reference))
-    return np.diag(M)[ph._q_index].copy()
-
-
 def _check_stability(spec: ExperimentSpec, marks: Marks) -> None:
-    """Refuse a time step at which the PD or the tendon stiffness would make the explicit loop unstable."""
-    hand = spec.hand
-    M = joint_inertias(hand)
-    stiffness = np.array(hand.tendon_set.joint_stiffness, dtype=float)
-    what = ["joint spring"] * hand.n_joints
-    if spec.mode in ("joint", "file"):
-        omega = np.full(hand.n_joints, spec.bandwidth)
-        what = ["PD bandwidth"] * hand.n_joints
-    else:
-        from handpipe.tendons import TendonKinematics
+    """Refuse a time step at which the explicit joint PD would go unstable.
 
-        R = TendonKinematics(hand).moment_arms(hand.tendon_set.reference)
-        k_t = np.array([t.stiffness or spec.inextensible_stiffness or 0.0 for t in hand.tendons])
-        stiffness = stiffness + (k_t[:, None] * R**2).sum(axis=0) if len(k_t) else stiffness
-        omega = np.sqrt(stiffness / M)
-        what = ["tendon stiffness"] * hand.n_joints
-    worst = int(np.argmax(omega))
-    if omega[worst] * spec.dt > MAX_OMEGA_DT:
-        dt_max = MAX_OMEGA_DT / omega[worst]
+    The PD is a computed-torque law, so every joint sees the same bandwidth
+    ``w`` whatever its inertia; explicit integration needs ``w dt`` well below
+    1. Tendon stiffness, joint springs and damping are integrated implicitly by
+    the engine and set no such limit.
+    """
+    if spec.mode == "tendon":
+        return
+    wdt = spec.bandwidth * spec.dt
+    if wdt > MAX_OMEGA_DT:
         raise ConfigError(
             [
                 marks.issue(
                     ("physics", "dt"),
-                    f"time step {spec.dt:g} s is too large: joint {hand.joint_names[worst]} ({what[worst]}, inertia "
-                    f"{M[worst]:.3g} kg m^2) has w = {omega[worst]:.0f} rad/s and w dt = {omega[worst] * spec.dt:.2f} > "
-                    f"{MAX_OMEGA_DT}; use dt <= {math.floor(dt_max * 1e6) / 1e6:g} s"
-                    + (" or a lower drive.gains.bandwidth" if spec.mode != "tendon" else ""),
+                    f"time step {spec.dt:g} s is too large for the joint PD: bandwidth {spec.bandwidth:g} rad/s gives "
+                    f"w dt = {wdt:.2f} > {MAX_OMEGA_DT} (unstable); use dt <= {MAX_OMEGA_DT / spec.bandwidth:.6g} s "
+                    "or a lower drive.gains.bandwidth",
                 )
             ]
         )

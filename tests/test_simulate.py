@@ -1,0 +1,231 @@
+"""The simulate stage against independent references: Pinocchio's RNEA, forward statics,
+closed-form interpolation, determinism across processes, and the shipped experiments."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import yaml
+
+from conftest import HANDS_DIR, ROOT
+from handpipe.cli import main
+from handpipe.simulate.drive import Schedule
+from handpipe.simulate.experiment import load_experiment
+from handpipe.simulate.stage import run_simulation
+from handpipe.trajectory import read_parquet
+
+EXPERIMENTS = ROOT / "configs" / "experiments"
+SHIPPED_EXPERIMENTS = sorted(p.stem for p in EXPERIMENTS.glob("*.yaml"))
+
+
+def experiment(tmp_path, **cfg):
+    """Write an experiment YAML (hand paths relative to configs/hands) and load it."""
+    cfg.setdefault("units", "mm")
+    cfg.setdefault("angles", "deg")
+    cfg["hand"] = str(HANDS_DIR / cfg["hand"])
+    path = tmp_path / f"{cfg['name']}.yaml"
+    path.write_text(yaml.safe_dump(cfg, sort_keys=False))
+    return load_experiment(path)
+
+
+# ------------------------------------------------------------------ schedules
+def test_min_jerk_and_linear_schedules_match_closed_forms():
+    times, values = np.array([0.0, 2.0]), np.array([[0.0], [1.0]])
+    mj = Schedule(times, values, "min_jerk")
+    for s in (0.1, 0.25, 0.5, 0.9):
+        x, v, a = mj(2.0 * s)
+        assert x[0] == pytest.approx(10 * s**3 - 15 * s**4 + 6 * s**5)
+        assert v[0] == pytest.approx((30 * s**2 - 60 * s**3 + 30 * s**4) / 2.0)
+        assert a[0] == pytest.approx((60 * s - 180 * s**2 + 120 * s**3) / 4.0)
+    lin = Schedule(times, values, "linear")
+    assert lin(0.5)[0][0] == pytest.approx(0.25) and lin(0.5)[1][0] == pytest.approx(0.5)
+    assert lin(-1)[0][0] == 0.0 and lin(5)[0][0] == 1.0 and lin(5)[1][0] == 0.0
+
+
+def test_cubic_schedule_passes_through_keyframes_with_zero_end_velocity():
+    t = np.array([0.0, 1.0, 1.5, 3.0])
+    v = np.array([[0.0, 1.0], [1.0, 0.0], [0.5, 0.5], [2.0, -1.0]])
+    cs = Schedule(t, v, "cubic")
+    for ti, vi in zip(t[1:-1], v[1:-1]):
+        np.testing.assert_allclose(cs(ti)[0], vi, atol=1e-12)
+    np.testing.assert_allclose(cs(1e-9)[1], 0.0, atol=1e-6)
+    # Central differences of the position give the velocity.
+    h = 1e-6
+    np.testing.assert_allclose((cs(1.2 + h)[0] - cs(1.2 - h)[0]) / (2 * h), cs(1.2)[1], rtol=1e-6)
+
+
+# ------------------------------------------------------------------ dynamics
+def test_free_motion_torques_match_pinocchio_rnea(tmp_path):
+    """PyBullet's applied torques vs RNEA on the recorded (q, qd, qdd), gravity on, no contacts."""
+    from handpipe.build import kinematic_model
+
+    exp = experiment(
+        tmp_path, name="free", hand="human_hand.yaml",
+        physics={"dt": 0.001, "duration": 0.6},
+        scene={"hand_pose": {"rpy": [90, 0, 30]}},  # gravity acts in the fingers' flexion planes
+        drive={"mode": "joint", "keyframes": [{"t": 0, "posture": "open"}, {"t": 0.6, "posture": "cylinder"}]},
+        outputs={"rate": 1000},
+    )
+    art = run_simulation(exp, tmp_path / "run")
+    tr = art.result.trajectory
+    q, qd, tau = tr.matrix("q"), tr.matrix("qd"), tr.matrix("tau")
+    dt = exp.dt
+    model = kinematic_model(exp.hand)
+    model.set_gravity(exp.world_T_hand[:3, :3].T @ exp.gravity)
+    worst = 0.0
+    scale = np.abs(tau).max()
+    for k in range(len(q) - 1):
+        # PyBullet integrates semi-implicitly: qd[k+1] = qd[k] + dt qdd(q[k], qd[k], tau[k]).
+        qdd = (qd[k + 1] - qd[k]) / dt
+        worst = max(worst, float(np.abs(model.rnea(q[k], qd[k], qdd) - tau[k]).max()))
+    # Both libraries solve the same rigid-body equations in double precision; what remains is
+    # PyBullet's joint-velocity rounding over one step: relative error ~1e-9 of the torques.
+    assert worst < 1e-6 * scale, (worst, scale)
+    assert scale > 1e-3  # a real motion with real torques
+
+
+def test_slow_flexor_pull_ends_at_forward_statics(tmp_path):
+    from handpipe.statics import Statics
+    from handpipe.tendons import TendonKinematics
+
+    exp = load_experiment(EXPERIMENTS / "tendon_sweep.yaml")
+    art = run_simulation(exp, tmp_path / "sweep")
+    q_end = art.result.trajectory.matrix("q")[-1]
+    pull = exp.targets(exp.duration)[0]
+    statics = Statics(TendonKinematics(exp.hand), gravity=exp.gravity, world_T_hand=exp.world_T_hand)
+    expected = statics.forward(dict(zip(exp.hand.actuator_names, pull)), gravity=True)
+    assert np.abs(q_end - expected.q).max() < 0.02
+    assert np.abs(q_end).max() > 0.5  # the fingers did curl
+    f_end = art.result.trajectory.matrix("tension")[-1]
+    np.testing.assert_allclose(f_end, expected.tensions, rtol=0.02)
+
+
+def test_gear_constraint_holds_the_coupling(tmp_path):
+    exp = experiment(
+        tmp_path, name="coupled", hand="paper_hand.yaml",
+        physics={"dt": 0.001, "duration": 1.5, "inextensible_stiffness": 20000},
+        drive={"mode": "tendon", "interpolation": "linear",
+               "keyframes": [{"t": 0, "pull": {"f3_motor": 0}}, {"t": 1.0, "pull": {"f3_motor": 20}}]},
+    )
+    tr = run_simulation(exp, tmp_path / "run").result.trajectory
+    j4, j5 = tr.matrix("q", ["f3_j4", "f3_j5"]).T
+    assert j4.max() > 0.3
+    np.testing.assert_allclose(j5, 0.8 * j4, atol=2e-3)  # JOINT_GEAR, ratio 0.8
+
+
+# ------------------------------------------------------------- experiments
+@pytest.fixture(scope="module")
+def shipped_runs(tmp_path_factory):
+    runs = {}
+    for name in SHIPPED_EXPERIMENTS:
+        out = tmp_path_factory.mktemp(name) / "sim"
+        rc = main(["simulate", str(EXPERIMENTS / f"{name}.yaml"), "-o", str(out), "--no-progress"])
+        runs[name] = (rc, out)
+    return runs
+
+
+@pytest.mark.parametrize("name", SHIPPED_EXPERIMENTS)
+def test_shipped_experiment_passes_its_criteria(shipped_runs, name):
+    rc, out = shipped_runs[name]
+    metrics = json.loads((out / "metrics.json").read_text())
+    failed = {k: v for k, v in metrics["success"]["criteria"].items() if not v["passed"]}
+    assert rc == 0 and metrics["success"]["passed"], failed
+    assert metrics["success"]["criteria"], "an experiment must state success criteria"
+    tr = read_parquet(out / "trajectory.parquet")
+    if tr.tendon_names():
+        f = tr.matrix("tension")
+        limits = np.array([t.tension_limits[1] for t in load_experiment(EXPERIMENTS / f"{name}.yaml").hand.tendons])
+        assert f.min() >= 0.0 and (f <= limits + 1e-9).all()
+    # Fingertips at keyframes in metrics.json are the trajectory's, interpolated.
+    for t, tips in metrics["fingertips_at_keyframes_m"].items():
+        row = tr.at(float(t))
+        for finger, xyz in tips.items():
+            assert xyz == pytest.approx([row[f"tip/{finger}/{a}"] for a in "xyz"])
+
+
+def test_grasp_object_is_held_not_just_touched(shipped_runs):
+    rc, out = shipped_runs["power_grasp"]
+    m = json.loads((out / "metrics.json").read_text())
+    can = m["objects"]["can"]
+    assert can["lift_m"] > 0.04 and can["slip_over_hold_m"] < 0.003
+    tr = read_parquet(out / "trajectory.parquet")
+    z_can, z_tip = tr.matrix("object/can", ["z"])[:, 0], tr.matrix("tip/left", ["z"])[:, 0]
+    held = tr.time >= 3.8
+    # The can rises with the hand: over the hold window it keeps its height below the fingertips.
+    np.testing.assert_allclose(z_can[held] - z_tip[held], (z_can - z_tip)[held][0], atol=0.003)
+    assert can["grasp_quality"]["force_closure"] and can["grasp_quality"]["epsilon"] > 0
+
+
+def test_same_experiment_gives_byte_identical_trajectory(tmp_path):
+    digests = []
+    for k in range(2):
+        out = tmp_path / f"run{k}"
+        subprocess.run(
+            [sys.executable, "-m", "handpipe", "simulate", str(EXPERIMENTS / "power_grasp.yaml"), "-o", str(out)],
+            check=True, capture_output=True,
+        )
+        digests.append(hashlib.sha256((out / "trajectory.parquet").read_bytes()).hexdigest())
+    assert digests[0] == digests[1]
+
+
+def test_file_drive_replays_a_trajectory(tmp_path):
+    from handpipe.trajectory import build_trajectory, write_csv
+
+    spec = load_experiment(EXPERIMENTS / "figure8_postures.yaml")
+    t = np.linspace(0, 2.0, 41)
+    q = np.array([spec.targets(x)[0] for x in t])
+    traj = build_trajectory(t, {"q": {j: q[:, k] for k, j in enumerate(spec.hand.joint_names)}}, {})
+    write_csv(traj, tmp_path / "targets.csv")
+    exp = experiment(
+        tmp_path, name="replay", hand="paper_hand.yaml", physics={"duration": 2.0},
+        drive={"mode": "file", "file": str(tmp_path / "targets.csv"), "interpolation": "linear"},
+        success={"max_tracking_rms": 0.01},
+    )
+    art = run_simulation(exp, tmp_path / "run")
+    assert art.passed
+    tr = art.result.trajectory
+    np.testing.assert_allclose(tr.matrix("q_ref")[-1], q[-1], atol=1e-12)
+
+
+# ------------------------------------------------------------- bad configs
+BAD = [
+    ("hand: ../nope/missing.yaml\n", "hand", "hand config not found"),
+    ("drive:\n  mode: joint\n  keyframes:\n    - {t: 0, posture: open}\n    - {t: 1, posture: clench}\n", "drive.keyframes[1].posture", "unknown posture 'clench'"),
+    ("drive:\n  mode: joint\n  keyframes:\n    - {t: 1, posture: open}\n    - {t: 0.5, posture: curl}\n", "drive.keyframes", "keyframe times must increase"),
+    ("physics: {dt: 0.02}\n", "physics.dt", "too large for the joint PD"),
+    ("scene:\n  objects:\n    - {name: b, shape: torus, radius: 5}\n", "scene.objects[0].shape", "'box', 'sphere', 'cylinder' or 'mesh'"),
+    ("scene:\n  objects:\n    - {name: b, shape: cylinder, radius: 5}\n", "scene.objects[0]", "needs radius and height"),
+    ("scene:\n  objects:\n    - {name: b, shape: mesh, stl: nowhere.stl}\n", "scene.objects[0].stl", "STL file not found"),
+    ("drive:\n  mode: tendon\n  keyframes:\n    - {t: 0, pull: {nomotor: 1}}\n", "drive.keyframes[0].pull.nomotor", "unknown actuator 'nomotor'"),
+    ("drive:\n  mode: joint\n  keyframes:\n    - {t: 0, q: {f1_j9: 10}}\n", "drive.keyframes[0].q.f1_j9", "unknown joint 'f1_j9'"),
+    ("success: {lifted: cup}\n", "success.lifted", "unknown object 'cup'"),
+    ("drive:\n  mode: tendon\n  keyframes:\n    - {t: 0, pull: {f3_motor: 1}}\n", "physics.inextensible_stiffness", "inextensible"),
+]
+
+
+@pytest.mark.parametrize("fragment, path, words", BAD)
+def test_bad_experiment_config(tmp_path, capsys, fragment, path, words):
+    base = {
+        "name": "bad", "hand": "../../configs/hands/paper_hand.yaml", "units": "mm", "angles": "deg",
+        "drive": {"mode": "joint", "keyframes": [{"t": 0, "posture": "open"}]},
+    }
+    override = yaml.safe_load(fragment)
+    doc = {**base, **override}
+    text = yaml.safe_dump(doc, sort_keys=False)
+    sub = tmp_path / "a" / "b"
+    sub.mkdir(parents=True)
+    (sub / "exp.yaml").write_text(text.replace("../../configs", str(ROOT / "configs")) if "nope" not in fragment else text)
+    out = tmp_path / "out"
+    assert main(["simulate", str(sub / "exp.yaml"), "-o", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err and all(line.startswith("error: ") for line in err)
+    hit = [line for line in err if f": {path}: " in line]
+    assert hit, err
+    assert words in hit[0], hit[0]
+    assert str(sub / "exp.yaml") in hit[0] and hit[0].split(":")[2].isdigit()
+    assert not out.exists()
