@@ -192,6 +192,8 @@ class PinocchioHand:
 
     def to_pinocchio_q(self, q: Sequence[float]) -> np.ndarray:
         """handpipe joint vector [rad] -> Pinocchio configuration vector."""
+        if self._identity_order:
+            return np.asarray(q, dtype=float)
         out = np.zeros(self.model.nq)  # type: ignore[attr-defined]
         out[self._q_index] = np.asarray(q, dtype=float)
         return out
@@ -240,6 +242,8 @@ class PinocchioHand:
         """Inverse dynamics torques [N m] (Newton-Euler), handpipe joint order."""
         import pinocchio as pin
 
+        if self._identity_order:
+            return pin.rnea(self.model, self.data, np.asarray(q, float), np.asarray(qd, float), np.asarray(qdd, float)).copy()
         nv = self.model.nv  # type: ignore[attr-defined]
         v, a = np.zeros(nv), np.zeros(nv)
         v[self._q_index], a[self._q_index] = qd, qdd
@@ -250,6 +254,17 @@ class PinocchioHand:
         import pinocchio as pin
 
         M = pin.crba(self.model, self.data, self.to_pinocchio_q(q))
-        M = np.triu(M) + np.triu(M, 1).T  # crba fills the upper triangle
+        M = np.triu(M) + np.triu(M, 1).T  # Pinocchio < 4 fills only the upper triangle
+        if self._identity_order:
+            return M
         return M[np.ix_(self._q_index, self._q_index)]
+
+    @property
+    def _identity_order(self) -> bool:
+        """Whether handpipe's joint order is Pinocchio's (then no reordering is needed)."""
+        cached = self.__dict__.get("_identity_cache")
+        if cached is None:
+            cached = bool(np.array_equal(self._q_index, np.arange(self.model.nq)))  # type: ignore[attr-defined]
+            self.__dict__["_identity_cache"] = cached
+        return cached
 

@@ -149,3 +149,20 @@ def test_pinocchio_jacobian_matches_finite_differences_of_dh(built):
                     np.testing.assert_allclose(J[3:, k], expected, atol=1e-12)
                 else:
                     np.testing.assert_allclose(J[:, k], 0.0, atol=1e-15)
+
+
+def test_mass_matrix_is_symmetric_and_matches_rnea(built):
+    from handpipe.kinematics import PinocchioHand
+
+    spec, art = built("human_hand")
+    ph = PinocchioHand.from_urdf(art.urdf, spec.joint_names, spec.frame_names)
+    ph.set_gravity([0, 0, -9.81])
+    rng = np.random.default_rng(12)
+    for q in random_postures(spec, n=5, seed=13):
+        M = ph.mass_matrix(q)
+        np.testing.assert_array_equal(M, M.T)
+        assert np.linalg.eigvalsh(M).min() > 0
+        qdd = rng.normal(size=spec.n_joints)
+        zero = np.zeros(spec.n_joints)
+        # M qdd = RNEA(q, 0, qdd) - RNEA(q, 0, 0): the inertia part of inverse dynamics.
+        np.testing.assert_allclose(M @ qdd, ph.rnea(q, zero, qdd) - ph.rnea(q, zero, zero), atol=1e-12)

@@ -18,6 +18,8 @@ from typing import Callable, Optional
 
 import numpy as np
 
+from scipy.linalg.lapack import dposv
+
 from handpipe.errors import SimulationError
 from handpipe.simulate.experiment import ExperimentSpec
 from handpipe.tendons import TendonKinematics
@@ -186,10 +188,17 @@ class _Actuators:
         self.tau = np.array([a.time_constant for a in acts])
         self.u = np.zeros(len(acts))
 
+        # Per-actuator response time: a zero time constant follows the command within one step.
+        self._inv_tau = 1.0 / np.where(self.tau > 0, self.tau, np.inf)
+        self._ideal = bool((self.tau == 0).all() and np.isinf(self.speed).all())
+
     def step(self, command: np.ndarray, dt: float) -> np.ndarray:
         """Advance the pull-ins [m] toward ``command`` by one step ``dt`` [s]."""
         target = np.clip(command, self.min, self.max)
-        rate = np.where(self.tau > 0, (target - self.u) / np.maximum(self.tau, 1e-12), (target - self.u) / dt)
+        if self._ideal:
+            self.u = target
+            return self.u
+        rate = np.where(self.tau > 0, (target - self.u) * self._inv_tau, (target - self.u) / dt)
         rate = np.clip(rate, -self.speed, self.speed)
         self.u = np.clip(self.u + rate * dt, self.min, self.max)
         return self.u
@@ -274,12 +283,11 @@ def _run(exp: ExperimentSpec, world: _World, progress) -> SimResult:  # type: ig
             f = np.clip(f_el + c_t * ldot, 0.0, f_max)
             linear = (f > 0.0) & (f < f_max)
             # A motor that cannot hold the sum of its tendons' tensions lets them all give.
-            for a in range(len(act_names)):
-                mask = act_of == a
-                total = f[mask].sum()
-                if total > actuators.force[a]:
-                    f[mask] *= actuators.force[a] / total
-                    linear[mask] = False
+            totals = np.bincount(act_of, weights=f, minlength=len(act_names))
+            give = (totals > actuators.force)[act_of]
+            if give.any():
+                f = np.where(give, f * (actuators.force / np.maximum(totals, 1e-300))[act_of], f)
+                linear &= ~give
             Rl = R[linear]
             tau_e = tau_e + R[~linear].T @ f[~linear] + Rl.T @ f_el[linear]
             K = K + Rl.T @ (k_t[linear, None] * Rl)
@@ -295,7 +303,7 @@ def _run(exp: ExperimentSpec, world: _World, progress) -> SimResult:  # type: ig
             if kin is not None:
                 L = kin.lengths(q)
         A = M + dt * C + dt * dt * K
-        qd_next = np.linalg.solve(A, M @ qd + dt * (tau_e - h))
+        qd_next = _solve_spd(A, M @ qd + dt * (tau_e - h))
         tau = h + M @ (qd_next - qd) / dt
         if k % every == 0:
             rec["time"].append(t)
@@ -327,6 +335,14 @@ def _run(exp: ExperimentSpec, world: _World, progress) -> SimResult:  # type: ig
     traj = _trajectory(exp, rec, rec_obj, rec_contact, rec_tip)
     friction = {o.name: o.friction for o in exp.objects}
     return SimResult(trajectory=traj, final_contacts=final, steps=steps, wall_s=wall, object_friction=friction)
+
+
+def _solve_spd(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Solve A x = b for a symmetric positive definite A (LAPACK dposv: a Cholesky, no checks)."""
+    _, x, info = dposv(A, b)
+    if info != 0:
+        raise SimulationError(f"the implicit step's matrix is not positive definite (LAPACK info {info})")
+    return x
 
 
 def _contacts_by_link(world: _World) -> dict[str, tuple[float, np.ndarray]]:
