@@ -230,3 +230,12 @@ def test_bad_experiment_config(tmp_path, capsys, fragment, path, words):
     assert words in hit[0], hit[0]
     assert str(sub / "exp.yaml") in hit[0] and hit[0].split(":")[2].isdigit()
     assert not out.exists()
+
+
+@pytest.mark.parametrize("pull_mm", [14, 24])
+def test_power_grasp_does_not_hinge_on_the_exact_pull(tmp_path, pull_mm):
+    text = (EXPERIMENTS / "power_grasp.yaml").read_text().replace("close: 18", f"close: {pull_mm}")
+    text = text.replace("hand: ../hands/gripper3.yaml", f"hand: {HANDS_DIR / 'gripper3.yaml'}")
+    (tmp_path / "pg.yaml").write_text(text)
+    art = run_simulation(load_experiment(tmp_path / "pg.yaml"), tmp_path / "run")
+    assert art.passed, {k: v for k, v in art.metrics["success"]["criteria"].items() if not v["passed"]}

@@ -10,7 +10,7 @@ angles: deg
 physics: {dt: 0.001, duration: 5.0, gravity: [0, 0, -9.81], solver_iterations: 80, seed: 0}
 scene:
   hand_pose: {xyz: [0, 0, 126], rpy: [180, 0, 0]}
-  table: {height: 0, size: [400, 400], friction: 0.6}
+  table: {height: 0, size: [400, 400], friction: 1.0}
   objects:
     - {name: can, shape: cylinder, radius: 25, height: 90, mass: 0.12, friction: 1.0, pose: {xyz: [0, 30, 45]}}
 drive:
@@ -18,9 +18,9 @@ drive:
   interpolation: linear
   keyframes:
     - {t: 0.0, pull: {close: 0}, hand_xyz: [0, 0, 126]}
-    - {t: 1.5, pull: {close: 20}}
-    - {t: 2.0, pull: {close: 20}, hand_xyz: [0, 0, 126]}
-    - {t: 3.5, pull: {close: 20}, hand_xyz: [0, 0, 186]}
+    - {t: 1.5, pull: {close: 18}}
+    - {t: 2.0, pull: {close: 18}, hand_xyz: [0, 0, 126]}
+    - {t: 3.5, pull: {close: 18}, hand_xyz: [0, 0, 186]}
 outputs: {rate: 100}
 metrics:
   hold_window: [3.8, 5.0]
