@@ -181,30 +181,43 @@ def fk(
 
 
 @app.command()
-def validate(files: List[Path] = typer.Argument(..., help="Config files to check.")) -> None:
-    """Check configs; print every problem with file:line and field path."""
-    from handpipe.resolve import load_hand
-
+def validate(files: List[Path] = typer.Argument(..., help="Hand or experiment configs to check.")) -> None:
+    """Check hand and experiment configs; print every problem with file:line and field path."""
     issues = []
     for path in files:
         try:
-            spec = load_hand(path)
+            _echo(f"ok: {path} ({_validate_one(path)})")
         except ConfigError as e:
             issues.extend(e.issues)
-            continue
-        _echo(f"ok: {path} (hand {spec.name!r}: {len(spec.fingers)} fingers, {spec.n_joints} joints)")
     if issues:
         raise ConfigError(issues)
 
 
+def _validate_one(path: Path) -> str:
+    """Validate one file as a hand or, when it has a 'drive', as an experiment; describe it."""
+    from handpipe.config.load import read_yaml
+
+    data, _ = read_yaml(path)
+    if isinstance(data, dict) and "drive" in data:
+        from handpipe.simulate.experiment import load_experiment
+
+        exp = load_experiment(path)
+        return f"experiment {exp.name!r}: {exp.mode} drive of hand {exp.hand.name!r}, {exp.duration:g} s"
+    from handpipe.resolve import load_hand
+
+    spec = load_hand(path)
+    return f"hand {spec.name!r}: {len(spec.fingers)} fingers, {spec.n_joints} joints, {len(spec.tendons)} tendons"
+
+
 @app.command()
-def schema(kind: str = typer.Argument("hand", help="Which config: hand.")) -> None:
+def schema(kind: str = typer.Argument("hand", help="Which config: hand or experiment.")) -> None:
     """Print the JSON Schema of a config file, for editor completion."""
     import json
 
+    from handpipe.config.experiment import ExperimentConfig
     from handpipe.config.hand import HandConfig
 
-    schemas = {"hand": HandConfig}
+    schemas = {"hand": HandConfig, "experiment": ExperimentConfig}
     if kind not in schemas:
         raise typer.BadParameter(f"unknown config kind {kind!r}; valid: {', '.join(schemas)}")
     _echo(json.dumps(schemas[kind].model_json_schema(), indent=2))

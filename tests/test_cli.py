@@ -99,3 +99,19 @@ def test_fk_command_json_matches_dh(capsys):
     for name, M in frames.items():
         np.testing.assert_allclose(M, T[name], atol=1e-15)
     assert main(["fk", str(HANDS_DIR / "human_hand.yaml"), "-p", "nope"]) == 2
+
+
+def test_validate_experiments_and_experiment_schema(capsys):
+    import jsonschema
+    import yaml
+
+    from conftest import ROOT
+
+    experiments = sorted((ROOT / "configs" / "experiments").glob("*.yaml"))
+    assert main(["validate", *map(str, experiments)]) == 0
+    out = capsys.readouterr().out
+    assert out.count("ok: ") == len(experiments) and "experiment 'power_grasp': tendon drive of hand 'gripper3'" in out
+    assert main(["schema", "experiment"]) == 0
+    schema = json.loads(capsys.readouterr().out)
+    for path in experiments:
+        jsonschema.validate(yaml.safe_load(path.read_text()), schema)
