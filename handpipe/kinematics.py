@@ -254,10 +254,14 @@ class PinocchioHand:
         import pinocchio as pin
 
         M = pin.crba(self.model, self.data, self.to_pinocchio_q(q))
-        M = np.triu(M) + np.triu(M, 1).T  # Pinocchio < 4 fills only the upper triangle
-        if self._identity_order:
-            return M
-        return M[np.ix_(self._q_index, self._q_index)]
+        cache = self.__dict__.setdefault("_mass_cache", {})
+        if "full" not in cache:
+            # Pinocchio 4 returns the whole symmetric matrix, older releases only its upper triangle.
+            cache["full"] = bool(np.abs(np.tril(M, -1)).max(initial=0.0) > 0)
+            cache["ix"] = np.ix_(self._q_index, self._q_index)
+        if not cache["full"]:
+            M = np.triu(M) + np.triu(M, 1).T
+        return M if self._identity_order else M[cache["ix"]]
 
     @property
     def _identity_order(self) -> bool:

@@ -239,3 +239,21 @@ def test_power_grasp_does_not_hinge_on_the_exact_pull(tmp_path, pull_mm):
     (tmp_path / "pg.yaml").write_text(text)
     art = run_simulation(load_experiment(tmp_path / "pg.yaml"), tmp_path / "run")
     assert art.passed, {k: v for k, v in art.metrics["success"]["criteria"].items() if not v["passed"]}
+
+
+def test_held_object_stays_put_then_falls_freely(tmp_path):
+    exp = experiment(
+        tmp_path, name="handover", hand="paper_hand.yaml", physics={"duration": 0.5},
+        scene={"objects": [{"name": "ball", "shape": "sphere", "radius": 5, "mass": 0.01,
+                            "pose": {"xyz": [300, 0, 500]}, "held_until": 0.2}]},
+        drive={"mode": "joint", "keyframes": [{"t": 0, "posture": "open"}]},
+        outputs={"rate": 1000},
+    )
+    tr = run_simulation(exp, tmp_path / "run").result.trajectory
+    z = tr.matrix("object/ball", ["z"])[:, 0]
+    t = tr.time
+    np.testing.assert_allclose(z[t <= 0.2], 0.5, atol=1e-6)
+    # After the release: free fall, z = z0 - g (t - t_release)^2 / 2 (Bullet's step: within dt g t).
+    late = t >= 0.3
+    expected = 0.5 - 0.5 * 9.81 * (t[late] - 0.2) ** 2
+    np.testing.assert_allclose(z[late], expected, atol=9.81 * 0.3 * 0.001 * 2)

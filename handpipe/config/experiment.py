@@ -70,6 +70,8 @@ class SceneObject(Model):
     """Lateral friction coefficient."""
     pose: Pose = Pose()
     """Initial pose in the world."""
+    held_until: Optional[NonNeg] = None
+    """Hold the object fixed at its pose until this time [s] (handed over, then released)."""
 
     @model_validator(mode="after")
     def _dimensions(self) -> "SceneObject":

@@ -114,8 +114,16 @@ class _World:
             self.table = p.createMultiBody(0.0, shape, -1, [tb.xy[0], tb.xy[1], tb.height - 0.01], physicsClientId=c)
             p.changeDynamics(self.table, -1, lateralFriction=tb.friction, physicsClientId=c)
         self.objects: dict[str, int] = {}
+        self.holds: list[tuple[float, int]] = []  # (release time [s], constraint id)
         for o in exp.objects:
             self.objects[o.name] = self._object(o)
+            if o.held_until is not None:
+                pos, orn = _pos_orn(o.pose)
+                hold = p.createConstraint(
+                    self.objects[o.name], -1, -1, -1, p.JOINT_FIXED, [0, 0, 0], [0, 0, 0], pos,
+                    childFrameOrientation=orn, physicsClientId=c,
+                )
+                self.holds.append((o.held_until, hold))
         for link in self.link_index.values():
             p.changeDynamics(self.body, link, lateralFriction=1.0, physicsClientId=c)
 
@@ -263,6 +271,9 @@ def _run(exp: ExperimentSpec, world: _World, progress) -> SimResult:  # type: ig
     for k in range(steps + 1):
         t = k * dt
         q, qd = world.state()
+        for release, hold in [h for h in world.holds if h[0] <= t]:
+            p.removeConstraint(hold, physicsClientId=c)
+            world.holds.remove((release, hold))
         if exp.base is not None:
             pos = exp.base(t)[0]
             p.changeConstraint(world.base_constraint, pos.tolist(), world.base_orn, maxForce=CONSTRAINT_FORCE_N, physicsClientId=c)

@@ -39,6 +39,7 @@ class ObjectSpec:
     mass: float
     friction: float
     pose: np.ndarray
+    held_until: Optional[float] = None
 
 
 @dataclass(frozen=True)
@@ -141,6 +142,7 @@ def resolve_experiment(
                 name=o.name, shape=o.shape, size=np.asarray(o.size) * ls if o.size else None,
                 radius=o.radius * ls if o.radius else None, height=o.height * ls if o.height else None,
                 stl=stl, scale=o.scale, mass=o.mass, friction=o.friction, pose=_pose(o.pose, ls, ang),
+                held_until=o.held_until,
             )
         )
 
