@@ -269,7 +269,7 @@ def resolve_hand(
     return HandSpec(
         name=cfg.name,
         density=cfg.density,
-        world_T_hand=_pose(cfg.frame, ls, ang, default_rot=np.eye(3)),
+        world_T_hand=pose_to_matrix(cfg.frame, ls, ang),
         palm=palm,
         fingers=tuple(fingers),
         postures=postures,
@@ -280,7 +280,12 @@ def resolve_hand(
     )
 
 
-def _pose(p: Pose, ls: float, ang: float, default_rot: np.ndarray) -> np.ndarray:
+def pose_to_matrix(p: Pose, ls: float, ang: float, default_rot: Optional[np.ndarray] = None) -> np.ndarray:
+    """A config Pose as a 4x4 in SI: lengths times ``ls`` [m/unit], angles times ``ang`` [rad/unit].
+
+    Without ``rpy`` the rotation is ``default_rot`` (identity when not given).
+    """
+    default_rot = np.eye(3) if default_rot is None else default_rot
     if p.matrix is not None:
         out = np.asarray(p.matrix, dtype=float)
         out[:3, 3] *= ls
@@ -344,7 +349,7 @@ def _resolve_finger(
         motion=table.motion, limits=limits, phalanx=table.phalanx,
     )
     total = sum(lengths)
-    mount = _pose(fc.base, ls, ang, default_rot=np.eye(3))
+    mount = pose_to_matrix(fc.base, ls, ang)
     base = mount.copy()
     base[:3, :3] = snap(mount[:3, :3] @ default_mount_rotation(table))
     limits.setflags(write=False)

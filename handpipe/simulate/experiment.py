@@ -16,8 +16,7 @@ import numpy as np
 from handpipe.config.experiment import ExperimentConfig
 from handpipe.config.load import Marks, load_model
 from handpipe.errors import ConfigError, Issue
-from handpipe.kinematics import pose_matrix
-from handpipe.resolve import HandSpec, load_hand
+from handpipe.resolve import HandSpec, load_hand, pose_to_matrix
 from handpipe.simulate.drive import Schedule
 from handpipe.templates import ANGLE_SCALE, LENGTH_SCALE
 
@@ -121,7 +120,7 @@ def resolve_experiment(
     ls, ang = LENGTH_SCALE[cfg.units], ANGLE_SCALE[cfg.angles]
     ph = cfg.physics
 
-    world_T_hand = _pose(cfg.scene.hand_pose, ls, ang) @ hand.world_T_hand
+    world_T_hand = pose_to_matrix(cfg.scene.hand_pose, ls, ang) @ hand.world_T_hand
     table = None
     if cfg.scene.table is not None:
         tb = cfg.scene.table
@@ -141,7 +140,7 @@ def resolve_experiment(
             ObjectSpec(
                 name=o.name, shape=o.shape, size=np.asarray(o.size) * ls if o.size else None,
                 radius=o.radius * ls if o.radius else None, height=o.height * ls if o.height else None,
-                stl=stl, scale=o.scale, mass=o.mass, friction=o.friction, pose=_pose(o.pose, ls, ang),
+                stl=stl, scale=o.scale, mass=o.mass, friction=o.friction, pose=pose_to_matrix(o.pose, ls, ang),
                 held_until=o.held_until,
             )
         )
@@ -220,14 +219,6 @@ def resolve_experiment(
     _check_success(spec, marks)
     _check_stability(spec, marks)
     return spec
-
-
-def _pose(p, ls: float, ang: float) -> np.ndarray:  # type: ignore[no-untyped-def]
-    if p.matrix is not None:
-        out = np.asarray(p.matrix, dtype=float)
-        out[:3, 3] *= ls
-        return out
-    return pose_matrix(np.asarray(p.xyz or (0, 0, 0)) * ls, np.asarray(p.rpy or (0, 0, 0)) * ang)
 
 
 def _couple(hand: HandSpec, q: np.ndarray) -> np.ndarray:
