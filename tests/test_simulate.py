@@ -257,3 +257,19 @@ def test_held_object_stays_put_then_falls_freely(tmp_path):
     late = t >= 0.3
     expected = 0.5 - 0.5 * 9.81 * (t[late] - 0.2) ** 2
     np.testing.assert_allclose(z[late], expected, atol=9.81 * 0.3 * 0.001 * 2)
+
+
+def test_stl_object_rests_on_the_table_at_its_height(tmp_path):
+    import trimesh
+
+    trimesh.creation.box(extents=[40, 30, 20]).export(tmp_path / "block.stl")  # millimetres
+    exp = experiment(
+        tmp_path, name="mesh", hand="paper_hand.yaml", physics={"duration": 0.8},
+        scene={"table": {"height": 10}, "objects": [
+            {"name": "block", "shape": "mesh", "stl": str(tmp_path / "block.stl"), "scale": 0.001,
+             "mass": 0.05, "pose": {"xyz": [200, 0, 40]}}]},
+        drive={"mode": "joint", "keyframes": [{"t": 0, "posture": "open"}]},
+    )
+    tr = run_simulation(exp, tmp_path / "run").result.trajectory
+    # Dropped from 40 mm, it settles with its centre half its height (10 mm) above the 10 mm table.
+    assert tr.matrix("object/block", ["z"])[-1, 0] == pytest.approx(0.020, abs=1e-3)
