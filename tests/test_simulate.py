@@ -273,3 +273,14 @@ def test_stl_object_rests_on_the_table_at_its_height(tmp_path):
     tr = run_simulation(exp, tmp_path / "run").result.trajectory
     # Dropped from 40 mm, it settles with its centre half its height (10 mm) above the 10 mm table.
     assert tr.matrix("object/block", ["z"])[-1, 0] == pytest.approx(0.020, abs=1e-3)
+
+
+@pytest.mark.parametrize("change", [("mass: 0.01", "mass: 0.02"), ("xyz: [-23.2, -88.1, 9.2]", "xyz: [-22.2, -87.1, 10.2]")])
+def test_pinch_holds_a_heavier_or_misplaced_sphere(tmp_path, change):
+    text = (EXPERIMENTS / "pinch.yaml").read_text().replace(*change)
+    text = text.replace("hand: ../hands/thumb_index.yaml", f"hand: {HANDS_DIR / 'thumb_index.yaml'}")
+    (tmp_path / "p.yaml").write_text(text)
+    art = run_simulation(load_experiment(tmp_path / "p.yaml"), tmp_path / "run")
+    assert art.passed, {k: v for k, v in art.metrics["success"]["criteria"].items() if not v["passed"]}
+    touching = {c["link"] for c in art.metrics["contacts"]["points"]}
+    assert touching == {"thumb_l4", "index_l4"}  # held by the two distal pads only
