@@ -10,8 +10,11 @@ Cases, all on the human hand's URDF (20 joints, 26 links), PyBullet DIRECT, dt =
   (b) raw + Python PD: getJointStates, one numpy PD, setJointMotorControlArray(TORQUE_CONTROL)
   (c) handpipe, tendon drive: its 25 tendons pull (FDPs of all fingers pulled in), tensions,
       R(q)^T f, implicit springs/damping via Pinocchio CRBA + RNEA, TORQUE_CONTROL, recording at 100 Hz
-Ratio = steps/s of the case over steps/s of (a). The target for (c) is >= 0.5: the tendon
-work costs no more than the stepping itself.
+  (d) as (c) with physics.substeps = 8: the tendons and the controller run at 1 kHz, PyBullet
+      integrates at 8 kHz with the torques held (control decimation); counted in physics steps
+  (a8) raw stepping at the same 0.125 ms physics step, no limits active (the baseline of (d))
+Ratio = physics steps/s of the case over those of its raw baseline. The target is >= 0.5: the
+tendon work costs no more than the stepping itself.
 """
 
 from __future__ import annotations
@@ -31,7 +34,7 @@ name: bench_tendon
 hand: {hand}
 units: mm
 angles: deg
-physics: {{dt: 0.001, duration: {duration}}}
+physics: {{dt: 0.001, duration: {duration}, substeps: {substeps}}}
 drive:
   mode: tendon
   interpolation: linear
@@ -62,12 +65,14 @@ def main(argv: list[str] | None = None) -> int:
     hand = load_hand(C.CONFIGS / "human_hand.yaml")
     urdf = build(hand, tmp / "build").urdf
     duration = a.steps / 1000.0
-    (tmp / "exp.yaml").write_text(EXPERIMENT.format(hand=C.CONFIGS / "human_hand.yaml", duration=duration))
+    (tmp / "exp.yaml").write_text(EXPERIMENT.format(hand=C.CONFIGS / "human_hand.yaml", duration=duration, substeps=1))
     exp = load_experiment(tmp / "exp.yaml")
+    (tmp / "exp8.yaml").write_text(EXPERIMENT.format(hand=C.CONFIGS / "human_hand.yaml", duration=duration / 8, substeps=8))
+    exp8 = load_experiment(tmp / "exp8.yaml")
 
-    def raw(pd: bool, gravity: bool = True) -> float:
+    def raw(pd: bool, gravity: bool = True, dt: float = 0.001) -> float:
         c = pb.connect(pb.DIRECT)
-        pb.setPhysicsEngineParameter(fixedTimeStep=0.001, numSolverIterations=50, physicsClientId=c)
+        pb.setPhysicsEngineParameter(fixedTimeStep=dt, numSolverIterations=50, physicsClientId=c)
         pb.setGravity(0, 0, -9.81 if gravity else 0.0, physicsClientId=c)
         body = pb.loadURDF(str(urdf), useFixedBase=True, flags=pb.URDF_USE_INERTIA_FROM_FILE, physicsClientId=c)
         joints = [i for i in range(pb.getNumJoints(body, physicsClientId=c)) if pb.getJointInfo(body, i, physicsClientId=c)[2] == pb.JOINT_REVOLUTE]
@@ -88,27 +93,31 @@ def main(argv: list[str] | None = None) -> int:
         pb.disconnect(c)
         return a.steps / dt
 
-    def ours() -> float:
-        res = simulate(exp, urdf)
-        return res.steps / res.wall_s
+    def ours(e=exp, substeps: int = 1) -> float:  # type: ignore[no-untyped-def]
+        res = simulate(e, urdf)
+        return res.steps * substeps / res.wall_s
 
-    r_raw, r_raw_g, r_pd, r_ours = [], [], [], []
+    r_raw, r_raw_g, r_pd, r_ours, r_raw8, r_ours8 = [], [], [], [], [], []
     for _ in range(a.repeats):  # interleaved, so machine noise hits all cases alike
         r_raw.append(raw(False, gravity=False))
         r_raw_g.append(raw(False))
         r_pd.append(raw(True))
         r_ours.append(ours())
+        r_raw8.append(raw(False, gravity=False, dt=0.000125))
+        r_ours8.append(ours(exp8, 8))
     base = C.median(r_raw)
     rows = [
         ["(a) raw PyBullet stepSimulation, no limits active", base, 1.0],
         ["(a2) raw, gravity on: fingers resting on limits", C.median(r_raw_g), C.median(r_raw_g) / base],
         ["(b) raw + Python PD (states, numpy, TORQUE_CONTROL)", C.median(r_pd), C.median(r_pd) / base],
         ["(c) handpipe tendon drive, 25 tendons, recording", C.median(r_ours), C.median(r_ours) / base],
+        ["(a8) raw PyBullet at a 0.125 ms step, no limits active", C.median(r_raw8), 1.0],
+        ["(d) handpipe tendon drive, control 1 kHz, physics 8 kHz", C.median(r_ours8), C.median(r_ours8) / C.median(r_raw8)],
     ]
     env = C.environment()
     print(C.format_environment(env))
     print(f"{a.steps} steps x {a.repeats} repeats (interleaved); medians of steps/s\n")
-    print(C.table(["case", "steps/s", "ratio vs (a)"], [[r[0], f"{r[1]:.0f}", f"{r[2]:.2f}"] for r in rows], align="lrr"))
+    print(C.table(["case", "physics steps/s", "ratio vs raw"], [[r[0], f"{r[1]:.0f}", f"{r[2]:.2f}"] for r in rows], align="lrr"))
     C.write_json(a.json, {"environment": env, "rows": [dict(zip(["case", "steps_per_s", "ratio"], r)) for r in rows]})
     return 0
 

@@ -90,11 +90,16 @@ def test_free_motion_torques_match_pinocchio_rnea(tmp_path):
     assert scale > 1e-3  # a real motion with real torques
 
 
-def test_slow_flexor_pull_ends_at_forward_statics(tmp_path):
+@pytest.mark.parametrize("substeps", [1, 4])
+def test_slow_flexor_pull_ends_at_forward_statics(tmp_path, substeps):
     from handpipe.statics import Statics
     from handpipe.tendons import TendonKinematics
 
-    exp = load_experiment(EXPERIMENTS / "tendon_sweep.yaml")
+    text = (EXPERIMENTS / "tendon_sweep.yaml").read_text().replace("seed: 0}", f"seed: 0, substeps: {substeps}}}")
+    text = text.replace("hand: ../hands/gripper3.yaml", f"hand: {HANDS_DIR / 'gripper3.yaml'}")
+    (tmp_path / "sweep.yaml").write_text(text)
+    exp = load_experiment(tmp_path / "sweep.yaml")
+    assert exp.substeps == substeps
     art = run_simulation(exp, tmp_path / "sweep")
     q_end = art.result.trajectory.matrix("q")[-1]
     pull = exp.targets(exp.duration)[0]

@@ -28,6 +28,9 @@ class Physics(Model):
     """Gravity in the world [m/s^2]."""
     solver_iterations: Annotated[int, Field(ge=1, le=1000)] = 50
     """PyBullet constraint solver iterations per step."""
+    substeps: Annotated[int, Field(ge=1, le=64)] = 1
+    """Physics substeps per control step: PyBullet integrates dt / substeps with the
+    torques held, while tendons and controllers run once per dt (control decimation)."""
     seed: int = 0
     """Seed of every random choice (recorded with the trajectory)."""
     inextensible_stiffness: Optional[Positive] = None

@@ -62,7 +62,8 @@ class _World:
         c = self.cid
         p.resetSimulation(physicsClientId=c)
         p.setPhysicsEngineParameter(
-            fixedTimeStep=exp.dt, numSolverIterations=exp.solver_iterations, deterministicOverlappingPairs=1, physicsClientId=c
+            fixedTimeStep=exp.dt, numSubSteps=exp.substeps, numSolverIterations=exp.solver_iterations,
+            deterministicOverlappingPairs=1, physicsClientId=c,
         )
         p.setGravity(*exp.gravity, physicsClientId=c)
         hand = exp.hand

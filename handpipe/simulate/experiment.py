@@ -70,6 +70,7 @@ class ExperimentSpec:
     duration: float
     gravity: np.ndarray
     solver_iterations: int
+    substeps: int
     seed: int
     inextensible_stiffness: Optional[float]
     world_T_hand: np.ndarray
@@ -209,7 +210,8 @@ def resolve_experiment(
         raise ConfigError([marks.issue(("metrics", "hold_window"), f"hold window {list(window)} must lie within [0, duration = {ph.duration}] and be increasing")])
     spec = ExperimentSpec(
         name=cfg.name, config=cfg, source=source, hand=hand, hand_path=hand_path, dt=ph.dt, duration=ph.duration,
-        gravity=np.asarray(ph.gravity, dtype=float), solver_iterations=ph.solver_iterations, seed=ph.seed,
+        gravity=np.asarray(ph.gravity, dtype=float), solver_iterations=ph.solver_iterations, substeps=ph.substeps,
+        seed=ph.seed,
         inextensible_stiffness=ph.inextensible_stiffness, world_T_hand=world_T_hand, table=table,
         objects=tuple(objects), mode=drive.mode, targets=targets, base=base,
         keyframe_times=np.asarray(times, dtype=float), bandwidth=drive.gains.bandwidth,
