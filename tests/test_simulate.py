@@ -289,3 +289,64 @@ def test_pinch_holds_a_heavier_or_misplaced_sphere(tmp_path, change):
     assert art.passed, {k: v for k, v in art.metrics["success"]["criteria"].items() if not v["passed"]}
     touching = {c["link"] for c in art.metrics["contacts"]["points"]}
     assert touching == {"thumb_l4", "index_l4"}  # held by the two distal pads only
+
+
+def test_force_controlled_tendon_gives_the_spring_balance(tmp_path):
+    # Planar two-joint finger, one flexor (radii 10 and 7 mm) under tension control, springs,
+    # no gravity: at rest K q = R^T f, so q = R f / k per joint.
+    (tmp_path / "planar.yaml").write_text(
+        "name: planar\nunits: mm\nangles: deg\n"
+        "fingers:\n  - {name: f, type: index2, lengths: [40, 30], joint_limits: [[-90, 170], [-90, 170]]}\n"
+        "joints: {f_j1: {stiffness: 0.3, damping: 0.002}, f_j2: {stiffness: 0.1, damping: 0.002}}\n"
+        "tendons:\n  - {name: flexor, pulleys: [{joint: f_j1, radius: 10}, {joint: f_j2, radius: 7}]}\n"
+    )
+    exp = experiment(
+        tmp_path, name="force", hand=str(tmp_path / "planar.yaml"),
+        physics={"duration": 3.0, "gravity": [0, 0, 0]},
+        drive={"mode": "tendon", "interpolation": "linear",
+               "keyframes": [{"t": 0, "tension": {"flexor": 0}}, {"t": 1.0, "tension": {"flexor": 5.0}}]},
+    )
+    tr = run_simulation(exp, tmp_path / "run").result.trajectory
+    np.testing.assert_allclose(tr.matrix("q")[-1], [0.010 * 5.0 / 0.3, 0.007 * 5.0 / 0.1], atol=2e-3)
+    np.testing.assert_allclose(tr.matrix("tension")[-1], [5.0])
+
+
+def test_actuator_first_order_response_and_limits():
+    from types import SimpleNamespace
+
+    from handpipe.simulate.engine import _Actuators
+    from handpipe.resolve_tendons import ActuatorSpec
+
+    spec = SimpleNamespace(hand=SimpleNamespace(tendon_set=SimpleNamespace(actuators={
+        "slow": ActuatorSpec("slow", ("a",), 0.0, 0.02, float("inf"), 100.0, 0.05),
+        "fast": ActuatorSpec("fast", ("b",), 0.0, 0.02, 0.01, 100.0, 0.0),
+    })))
+    act = _Actuators(spec)
+    dt, u = 1e-4, []
+    for _ in range(2000):  # 0.2 s of a 10 mm step command
+        u.append(act.step(np.array([0.01, 0.01]), dt).copy())
+    u = np.array(u)
+    t = dt * np.arange(1, 2001)
+    # First order, tau = 50 ms: u = 10 mm (1 - exp(-t / tau)), to the explicit step's accuracy.
+    np.testing.assert_allclose(u[:, 0], 0.01 * (1 - np.exp(-t / 0.05)), atol=2e-5)
+    # No lag but a 10 mm/s speed limit: a ramp u = 10 mm/s * t (2 mm after the 0.2 s here).
+    np.testing.assert_allclose(u[:, 1], np.minimum(0.01 * t, 0.01), atol=1e-12)
+    act.step(np.array([1.0, -1.0]), 10.0)
+    assert act.u[0] <= 0.02 and act.u[1] >= 0.0  # position limits hold whatever the command
+
+
+def test_file_drive_replays_actuator_pull_ins(tmp_path):
+    from handpipe.trajectory import build_trajectory, write_parquet
+
+    exp = load_experiment(EXPERIMENTS / "tendon_sweep.yaml")
+    first = run_simulation(exp, tmp_path / "first").result.trajectory
+    targets = build_trajectory(first.time, {"u": {"close": first.matrix("u_ref")[:, 0]}}, {})
+    write_parquet(targets, tmp_path / "pulls.parquet")
+    again = experiment(
+        tmp_path, name="replay_pull", hand="gripper3.yaml", physics={"duration": 5.0},
+        scene={"hand_pose": {"xyz": [0, 0, 300]}},
+        drive={"mode": "file", "file": str(tmp_path / "pulls.parquet"), "interpolation": "linear"},
+    )
+    assert again.mode == "tendon"
+    second = run_simulation(again, tmp_path / "second").result.trajectory
+    np.testing.assert_allclose(second.matrix("q")[-1], first.matrix("q")[-1], atol=1e-3)

@@ -106,6 +106,9 @@ class Keyframe(Model):
     """Joint space: joint values by name [angle unit]; joints not named keep the posture's (or 0)."""
     pull: Optional[dict[Name, float]] = None
     """Tendon space: actuator pull-ins by actuator name [length unit]; others 0."""
+    tension: Optional[dict[Name, NonNeg]] = None
+    """Tendon space: tensions by tendon name [N]; a tendon named in any keyframe is
+    force-controlled for the whole run (it keeps its last commanded tension)."""
     hand_xyz: Optional[tuple[float, float, float]] = None
     """Move the hand base to this position [length unit] (a driven base), keeping its orientation."""
 
@@ -132,7 +135,8 @@ class Drive(Model):
     interpolation: Literal["linear", "cubic", "min_jerk"] = "min_jerk"
     """Between keyframes: linear, cubic (C1, zero end velocities) or minimum jerk (C2)."""
     file: Optional[str] = None
-    """file mode: CSV or Parquet with 'time' and q/<joint> (joint targets) or u/<actuator> columns."""
+    """file mode: CSV or Parquet with 'time' and q/<joint> columns for every joint (joint-space
+    targets) or u/<actuator> columns for every actuator (pull-in targets, tendon space)."""
     gains: Gains = Gains()
 
     @field_validator("keyframes")
@@ -152,10 +156,10 @@ class Drive(Model):
             raise ValueError(f"mode {self.mode!r} needs at least one keyframe")
         for k, kf in enumerate(self.keyframes):
             joint = kf.posture is not None or kf.q is not None
-            if self.mode == "joint" and kf.pull is not None:
-                raise ValueError(f"keyframes[{k}]: 'pull' is for mode 'tendon'; joint mode takes posture or q")
+            if self.mode == "joint" and (kf.pull is not None or kf.tension is not None):
+                raise ValueError(f"keyframes[{k}]: 'pull' and 'tension' are for mode 'tendon'; joint mode takes posture or q")
             if self.mode == "tendon" and joint:
-                raise ValueError(f"keyframes[{k}]: posture/q are for mode 'joint'; tendon mode takes pull")
+                raise ValueError(f"keyframes[{k}]: posture/q are for mode 'joint'; tendon mode takes pull or tension")
         return self
 
 

@@ -241,6 +241,7 @@ def _run(exp: ExperimentSpec, world: _World, progress) -> SimResult:  # type: ig
     act_names = hand.actuator_names
     act_of = np.array([act_names.index(t.actuator) for t in tendons], dtype=int)
     actuators = _Actuators(exp)
+    force_tendons = list(exp.force_tendons)
 
     pin = kin.pin if kin is not None else None
     if pin is None:
@@ -294,6 +295,10 @@ def _run(exp: ExperimentSpec, world: _World, progress) -> SimResult:  # type: ig
             f_el = f0 + k_t * (L - (rest_len - gain * u[act_of]))
             f = np.clip(f_el + c_t * ldot, 0.0, f_max)
             linear = (f > 0.0) & (f < f_max)
+            if force_tendons:
+                # Force-controlled tendons pull with their commanded tension, whatever their length.
+                f[force_tendons] = np.clip(exp.tensions(t)[0], 0.0, f_max[force_tendons])  # type: ignore[misc]
+                linear[force_tendons] = False
             # A motor that cannot hold the sum of its tendons' tensions lets them all give.
             totals = np.bincount(act_of, weights=f, minlength=len(act_names))
             give = (totals > actuators.force)[act_of]

@@ -56,7 +56,9 @@ class ExperimentSpec:
     """A resolved experiment.
 
     Attributes:
+        mode: "joint" or "tendon" (a file drive resolves to one of them by its columns).
         targets: joint mode: (n,) joint targets over time; tendon mode: (actuators,) pull-ins [m].
+        force_tendons: indices of force-controlled tendons; tensions: their tension schedule [N].
         base: positions of the hand base over time (3,) [m], or None for a fixed base.
         keyframe_times: the keyframes' times [s] (for metrics at keyframes).
     """
@@ -79,6 +81,8 @@ class ExperimentSpec:
     mode: str
     targets: Schedule
     base: Optional[Schedule]
+    force_tendons: tuple[int, ...]
+    tensions: Optional[Schedule]
     keyframe_times: np.ndarray
     bandwidth: float
     damping_ratio: float
@@ -148,6 +152,9 @@ def resolve_experiment(
 
     drive = cfg.drive
     n = hand.n_joints
+    mode = drive.mode
+    force_tendons: tuple[int, ...] = ()
+    tension_rows: list[np.ndarray] = []
     times: list[float] = []
     rows: list[np.ndarray] = []
     base_rows: list[Optional[np.ndarray]] = []
@@ -192,19 +199,22 @@ def resolve_experiment(
             times.append(kf.t)
             rows.append(row)
             base_rows.append(np.asarray(kf.hand_xyz) * ls if kf.hand_xyz is not None else None)
+        force_tendons, tension_rows = _tension_rows(hand, drive.keyframes, add)
+    else:
+        mode, times, rows, base_rows = _file_targets(hand, base_dir / (drive.file or ""), add)
+    if mode == "tendon":
         for i, t in enumerate(hand.tendons):
-            if t.stiffness is None and ph.inextensible_stiffness is None:
+            if t.stiffness is None and ph.inextensible_stiffness is None and i not in force_tendons:
                 add(("physics", "inextensible_stiffness"),
                     f"tendon {t.name!r} is inextensible; tendon-space dynamics needs a finite stiffness: "
                     "set physics.inextensible_stiffness [N/m] or the tendon's stiffness in the hand")
                 break
-    else:
-        times, rows, base_rows = _file_targets(hand, base_dir / (drive.file or ""), add)
 
     if issues:
         raise ConfigError(issues)
     base = _base_schedule(times, base_rows, world_T_hand, drive.interpolation)
     targets = Schedule(np.asarray(times), np.asarray(rows), drive.interpolation)
+    tensions = Schedule(np.asarray(times), np.asarray(tension_rows), drive.interpolation) if force_tendons else None
     window = cfg.metrics.hold_window or (0.8 * ph.duration, ph.duration)
     if not (0 <= window[0] < window[1] <= ph.duration + 1e-12):
         raise ConfigError([marks.issue(("metrics", "hold_window"), f"hold window {list(window)} must lie within [0, duration = {ph.duration}] and be increasing")])
@@ -213,7 +223,8 @@ def resolve_experiment(
         gravity=np.asarray(ph.gravity, dtype=float), solver_iterations=ph.solver_iterations, substeps=ph.substeps,
         seed=ph.seed,
         inextensible_stiffness=ph.inextensible_stiffness, world_T_hand=world_T_hand, table=table,
-        objects=tuple(objects), mode=drive.mode, targets=targets, base=base,
+        objects=tuple(objects), mode=mode, targets=targets, base=base,
+        force_tendons=force_tendons, tensions=tensions,
         keyframe_times=np.asarray(times, dtype=float), bandwidth=drive.gains.bandwidth,
         damping_ratio=drive.gains.damping_ratio, feedforward=drive.gains.feedforward,
         output_rate=cfg.outputs.rate, hold_window=(float(window[0]), float(window[1])), length_scale=ls,
@@ -242,20 +253,50 @@ def _base_schedule(times, base_rows, world_T_hand, interpolation) -> Optional[Sc
     return Schedule(np.asarray(times), np.asarray(filled), interpolation)
 
 
-def _file_targets(hand: HandSpec, path: Path, add) -> tuple[list[float], list[np.ndarray], list]:  # type: ignore[no-untyped-def]
+def _tension_rows(hand: HandSpec, keyframes, add) -> tuple[tuple[int, ...], list[np.ndarray]]:  # type: ignore[no-untyped-def]
+    """Force-controlled tendons (named in any keyframe's 'tension') and their tension per keyframe [N]."""
+    names = hand.tendon_names
+    force: list[int] = []
+    for k, kf in enumerate(keyframes):
+        for name in kf.tension or {}:
+            if name not in names:
+                add(("drive", "keyframes", k, "tension", name), f"unknown tendon {name!r}; tendons: {', '.join(names) or '(none)'}")
+            elif names.index(name) not in force:
+                force.append(names.index(name))
+    rows, current = [], np.zeros(len(force))
+    for k, kf in enumerate(keyframes):
+        for name, v in (kf.tension or {}).items():
+            if name in names:
+                i = names.index(name)
+                current[force.index(i)] = v
+                hi = hand.tendons[i].tension_limits[1]
+                if v > hi:
+                    add(("drive", "keyframes", k, "tension", name), f"tension {v:g} N is above the tendon's limit {hi:g} N")
+        rows.append(current.copy())
+    return tuple(force), rows
+
+
+def _file_targets(hand: HandSpec, path: Path, add) -> tuple[str, list[float], list[np.ndarray], list]:  # type: ignore[no-untyped-def]
+    """Targets from a trajectory file: joint space with q/<joint>, tendon space with u/<actuator>."""
     from handpipe import trajectory as tr
 
+    dummy = ("joint", [0.0], [np.zeros(hand.n_joints)], [None])
     if not path.is_file():
         add(("drive", "file"), f"trajectory file not found: {path}")
-        return [0.0], [np.zeros(hand.n_joints)], [None]
+        return dummy
     traj = tr.read_parquet(path) if path.suffix == ".parquet" else tr.read_csv(path)
-    joints = [j for j in traj.joint_names() if j in hand.joint_names]
-    missing = [j for j in hand.joint_names if j not in traj.joint_names()]
-    if not joints or missing:
-        add(("drive", "file"), f"{path} must have q/<joint> columns for every joint; missing: {', '.join(missing[:6])}{'...' if len(missing) > 6 else ''}")
-        return [0.0], [np.zeros(hand.n_joints)], [None]
-    Q = traj.matrix("q", hand.joint_names)
-    return list(traj.time), list(Q), [None] * len(traj.time)
+    missing_q = [j for j in hand.joint_names if j not in traj.joint_names()]
+    if not missing_q:
+        return "joint", list(traj.time), list(traj.matrix("q", hand.joint_names)), [None] * len(traj.time)
+    missing_u = [a for a in hand.actuator_names if a not in traj.actuator_names()]
+    if hand.actuator_names and not missing_u:
+        return "tendon", list(traj.time), list(traj.matrix("u", hand.actuator_names)), [None] * len(traj.time)
+    add(
+        ("drive", "file"),
+        f"{path} needs q/<joint> columns for every joint (missing: {', '.join(missing_q[:6])}"
+        f"{'...' if len(missing_q) > 6 else ''}) or u/<actuator> columns for every actuator",
+    )
+    return dummy
 
 
 def _check_success(spec: ExperimentSpec, marks: Marks) -> None:
