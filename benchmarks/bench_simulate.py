@@ -3,16 +3,22 @@
     .venv/bin/python benchmarks/bench_simulate.py            # 3000 steps x 5 repeats
     .venv/bin/python benchmarks/bench_simulate.py --quick
 
-Cases, all on the human hand's URDF (20 joints, 26 links), PyBullet DIRECT, dt = 1 ms, gravity:
-  (a) raw: loadURDF + stepSimulation only, no Python work per step (the baseline); joints start
-      mid-range and gravity is off, so no joint-limit constraint is ever active (the cheapest step)
-  (a2) the same with gravity on: the idle fingers fall onto their limits (shows what limits cost)
+Cases, all on the human hand's URDF (20 joints, 26 links), PyBullet DIRECT, dt = 1 ms:
+  (a) raw: the very world handpipe's simulation builds for this experiment (same PyBullet
+      settings: gravity, solver iterations, deterministic pairs, motors off), stepSimulation only,
+      no Python work per step (the baseline: "the stepping itself")
+  (a1) raw: plain loadURDF, gravity off, joints mid-range, so no joint-limit constraint is ever
+      active (the cheapest possible step, for scale)
+  (a2) as (a1) with gravity on (the upright fingers stay mostly off their limits)
+  Note: (a) starts, like the experiment, at the reference posture q = 0, where the PIP and DIP
+  joints sit on their lower limits: Bullet then solves limit constraints on every step, which is
+  what makes a step of this world cost about 100 us instead of 20-50 us.
   (b) raw + Python PD: getJointStates, one numpy PD, setJointMotorControlArray(TORQUE_CONTROL)
   (c) handpipe, tendon drive: its 25 tendons pull (FDPs of all fingers pulled in), tensions,
       R(q)^T f, implicit springs/damping via Pinocchio CRBA + RNEA, TORQUE_CONTROL, recording at 100 Hz
   (d) as (c) with physics.substeps = 8: the tendons and the controller run at 1 kHz, PyBullet
       integrates at 8 kHz with the torques held (control decimation); counted in physics steps
-  (a8) raw stepping at the same 0.125 ms physics step, no limits active (the baseline of (d))
+  (a8) raw stepping of handpipe's world with the same 8 substeps (the baseline of (d))
 Ratio = physics steps/s of the case over those of its raw baseline. The target is >= 0.5: the
 tendon work costs no more than the stepping itself.
 """
@@ -93,26 +99,40 @@ def main(argv: list[str] | None = None) -> int:
         pb.disconnect(c)
         return a.steps / dt
 
+    def raw_world(e=exp, substeps: int = 1) -> float:  # type: ignore[no-untyped-def]
+        from handpipe.simulate.engine import _World
+
+        world = _World(e, urdf)
+        t0 = C.now_ns()
+        for _ in range(a.steps // substeps):
+            world.p.stepSimulation(physicsClientId=world.cid)
+        dt = (C.now_ns() - t0) / 1e9
+        world.close()
+        return (a.steps // substeps) * substeps / dt
+
     def ours(e=exp, substeps: int = 1) -> float:  # type: ignore[no-untyped-def]
         res = simulate(e, urdf)
         return res.steps * substeps / res.wall_s
 
-    r_raw, r_raw_g, r_pd, r_ours, r_raw8, r_ours8 = [], [], [], [], [], []
+    r_world, r_world8, r_raw, r_raw_g, r_pd, r_ours, r_ours8 = [], [], [], [], [], [], []
     for _ in range(a.repeats):  # interleaved, so machine noise hits all cases alike
+        r_world.append(raw_world())
+        r_world8.append(raw_world(exp8, 8))
         r_raw.append(raw(False, gravity=False))
         r_raw_g.append(raw(False))
         r_pd.append(raw(True))
         r_ours.append(ours())
-        r_raw8.append(raw(False, gravity=False, dt=0.000125))
         r_ours8.append(ours(exp8, 8))
-    base = C.median(r_raw)
+    base = C.median(r_world)
+    base8 = C.median(r_world8)
     rows = [
-        ["(a) raw PyBullet stepSimulation, no limits active", base, 1.0],
-        ["(a2) raw, gravity on: fingers resting on limits", C.median(r_raw_g), C.median(r_raw_g) / base],
+        ["(a) raw stepping of handpipe's own world for this experiment", base, 1.0],
+        ["(a1) raw loadURDF, gravity off, no limit active (for scale)", C.median(r_raw), C.median(r_raw) / base],
+        ["(a2) raw loadURDF, gravity on, joints start mid-range", C.median(r_raw_g), C.median(r_raw_g) / base],
         ["(b) raw + Python PD (states, numpy, TORQUE_CONTROL)", C.median(r_pd), C.median(r_pd) / base],
         ["(c) handpipe tendon drive, 25 tendons, recording", C.median(r_ours), C.median(r_ours) / base],
-        ["(a8) raw PyBullet at a 0.125 ms step, no limits active", C.median(r_raw8), 1.0],
-        ["(d) handpipe tendon drive, control 1 kHz, physics 8 kHz", C.median(r_ours8), C.median(r_ours8) / C.median(r_raw8)],
+        ["(a8) raw stepping of handpipe's world, 8 substeps per step", base8, 1.0],
+        ["(d) handpipe tendon drive, control 1 kHz, physics 8 kHz", C.median(r_ours8), C.median(r_ours8) / base8],
     ]
     env = C.environment()
     print(C.format_environment(env))

@@ -350,3 +350,15 @@ def test_file_drive_replays_actuator_pull_ins(tmp_path):
     assert again.mode == "tendon"
     second = run_simulation(again, tmp_path / "second").result.trajectory
     np.testing.assert_allclose(second.matrix("q")[-1], first.matrix("q")[-1], atol=1e-3)
+
+
+@pytest.mark.parametrize("kind", ["linear", "cubic", "min_jerk"])
+def test_schedule_sample_equals_pointwise_evaluation(kind):
+    t = np.array([0.0, 0.7, 1.5, 3.0])
+    v = np.random.default_rng(14).normal(size=(4, 3))
+    sch = Schedule(t, v, kind)
+    times = np.linspace(-0.5, 3.5, 401)
+    x, xd, xdd = sch.sample(times)
+    for i, ti in enumerate(times):
+        for got, want in zip((x[i], xd[i], xdd[i]), sch(ti)):
+            np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)

@@ -67,3 +67,32 @@ class Schedule:
         dp = 30 * s**2 * (1 - s) ** 2
         ddp = 60 * s * (1 - s) * (1 - 2 * s)
         return values[k] + p * dv, dp * dv / h, ddp * dv / h**2
+
+    def sample(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Targets, rates and second derivatives at many times at once: three (T, d) arrays."""
+        t = np.asarray(times, dtype=float)
+        knots, values = self.times, self.values
+        T, d = len(t), self.dim
+        if len(knots) == 1:
+            return np.repeat(values[:1], T, axis=0), np.zeros((T, d)), np.zeros((T, d))
+        inside = (t > knots[0]) & (t < knots[-1])
+        x = np.where(t[:, None] <= knots[0], values[0], values[-1]).astype(float)
+        v, a = np.zeros((T, d)), np.zeros((T, d))
+        ti = t[inside]
+        if self._spline is not None:  # type: ignore[attr-defined]
+            sp = self._spline  # type: ignore[attr-defined]
+            x[inside], v[inside], a[inside] = sp(ti), sp(ti, 1), sp(ti, 2)
+            return x, v, a
+        k = np.searchsorted(knots, ti, side="right") - 1
+        h = (knots[k + 1] - knots[k])[:, None]
+        s = (ti[:, None] - knots[k][:, None]) / h
+        dv = values[k + 1] - values[k]
+        if self.interpolation == "linear":
+            x[inside], v[inside] = values[k] + s * dv, dv / h
+            return x, v, a
+        p = s**3 * (10 - 15 * s + 6 * s**2)
+        dp = 30 * s**2 * (1 - s) ** 2
+        ddp = 60 * s * (1 - s) * (1 - 2 * s)
+        x[inside], v[inside], a[inside] = values[k] + p * dv, dp * dv / h, ddp * dv / h**2
+        return x, v, a
+

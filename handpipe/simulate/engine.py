@@ -201,6 +201,12 @@ class _Actuators:
         self._inv_tau = 1.0 / np.where(self.tau > 0, self.tau, np.inf)
         self._ideal = bool((self.tau == 0).all() and np.isinf(self.speed).all())
 
+    def trajectory(self, commands: np.ndarray, dt: float) -> np.ndarray:
+        """Pull-ins [m] at every step for commands (steps, actuators): the actuators run open loop."""
+        if self._ideal:
+            return np.clip(commands, self.min, self.max)
+        return np.array([self.step(cmd, dt).copy() for cmd in commands]).reshape(commands.shape)
+
     def step(self, command: np.ndarray, dt: float) -> np.ndarray:
         """Advance the pull-ins [m] toward ``command`` by one step ``dt`` [s]."""
         target = np.clip(command, self.min, self.max)
@@ -265,22 +271,28 @@ def _run(exp: ExperimentSpec, world: _World, progress) -> SimResult:  # type: ig
     rec_tip: dict[str, list] = {f.name: [] for f in hand.fingers}
     tip_index = [world.link_index[f.tip_name] for f in hand.fingers]
     t0 = _time.perf_counter()
+    # Commands depend on time only: evaluate them for every step at once.
+    times = dt * np.arange(steps + 1)
+    cmd_x, cmd_v, cmd_a = exp.targets.sample(times)
+    base_x = exp.base.sample(times)[0] if exp.base is not None else None
+    tension_x = exp.tensions.sample(times)[0] if exp.tensions is not None else None
+    u_all = actuators.trajectory(cmd_x, dt) if tendon_mode else None
     f = np.zeros(m)
     L = np.zeros(m)
     u = np.zeros(len(act_names))
     u_cmd = np.zeros(len(act_names))
     K_joint, C_joint = np.diag(k_spring), np.diag(c_damp)
+    zero_n = np.zeros(n)
     for k in range(steps + 1):
-        t = k * dt
+        t = times[k]
         q, qd = world.state()
         for release, hold in [h for h in world.holds if h[0] <= t]:
             p.removeConstraint(hold, physicsClientId=c)
             world.holds.remove((release, hold))
-        if exp.base is not None:
-            pos = exp.base(t)[0]
-            p.changeConstraint(world.base_constraint, pos.tolist(), world.base_orn, maxForce=CONSTRAINT_FORCE_N, physicsClientId=c)
+        if base_x is not None:
+            p.changeConstraint(world.base_constraint, base_x[k].tolist(), world.base_orn, maxForce=CONSTRAINT_FORCE_N, physicsClientId=c)
         M = pin.mass_matrix(q)
-        h = pin.rnea(q, qd, np.zeros(n))  # Coriolis, centrifugal and gravity torques
+        h = pin.rnea(q, qd, zero_n)  # Coriolis, centrifugal and gravity torques
         # Torques evaluated at (q, qd) explicitly, and the stiffness K and damping C that are
         # integrated implicitly (stiff tendons and strong damping on light phalanges would
         # otherwise need a far smaller step).
@@ -288,8 +300,7 @@ def _run(exp: ExperimentSpec, world: _World, progress) -> SimResult:  # type: ig
         K, C = K_joint, C_joint
         q_ref = q0
         if tendon_mode:
-            u_cmd = exp.targets(t)[0]
-            u = actuators.step(u_cmd, dt)
+            u_cmd, u = cmd_x[k], u_all[k]  # type: ignore[index]
             L, R = kin.evaluate(q)  # type: ignore[union-attr]
             ldot = -R @ qd
             f_el = f0 + k_t * (L - (rest_len - gain * u[act_of]))
@@ -297,7 +308,7 @@ def _run(exp: ExperimentSpec, world: _World, progress) -> SimResult:  # type: ig
             linear = (f > 0.0) & (f < f_max)
             if force_tendons:
                 # Force-controlled tendons pull with their commanded tension, whatever their length.
-                f[force_tendons] = np.clip(exp.tensions(t)[0], 0.0, f_max[force_tendons])  # type: ignore[misc]
+                f[force_tendons] = np.clip(tension_x[k], 0.0, f_max[force_tendons])  # type: ignore[index]
                 linear[force_tendons] = False
             # A motor that cannot hold the sum of its tendons' tensions lets them all give.
             totals = np.bincount(act_of, weights=f, minlength=len(act_names))
@@ -310,7 +321,7 @@ def _run(exp: ExperimentSpec, world: _World, progress) -> SimResult:  # type: ig
             K = K + Rl.T @ (k_t[linear, None] * Rl)
             C = C + Rl.T @ (c_t[linear, None] * Rl)
         else:
-            q_ref, qd_ref, qdd_ref = exp.targets(t)
+            q_ref, qd_ref, qdd_ref = cmd_x[k], cmd_v[k], cmd_a[k]
             # Computed-torque PD: the bandwidth w is the same on every joint whatever its inertia.
             acc = w**2 * (q_ref - q) + 2 * zeta * w * (qd_ref - qd)
             if exp.feedforward:
