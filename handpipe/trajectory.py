@@ -20,6 +20,7 @@ column                          unit           meaning
 ``u_ref/<actuator>``            m              commanded actuator pull-in
 ``object/<name>/{x,y,z}``       m              object position in the world
 ``object/<name>/{qx,qy,qz,qw}`` 1              object orientation, unit quaternion (x, y, z, w), world
+``base/<link>/{x,y,z,qx..qw}``  m, 1           pose of the hand's root link (palm) frame in the world
 ``contact/<link>/force``        N              total normal contact force on the link, e.g. ``index_l2``
 ``contact/<link>/{x,y,z}``      m              force-weighted mean contact point, world; NaN when no contact
 ``tip/<finger>/{x,y,z}``        m              fingertip position in the world, e.g. ``tip/index/x``
@@ -92,10 +93,13 @@ SCALAR_GROUPS: Mapping[str, str] = MappingProxyType(
 FIELD_GROUPS: Mapping[str, Mapping[str, str]] = MappingProxyType(
     {
         "object": MappingProxyType({"x": "m", "y": "m", "z": "m", "qx": "1", "qy": "1", "qz": "1", "qw": "1"}),
+        "base": MappingProxyType({"x": "m", "y": "m", "z": "m", "qx": "1", "qy": "1", "qz": "1", "qw": "1"}),
         "contact": MappingProxyType({"force": "N", "x": "m", "y": "m", "z": "m"}),
         "tip": MappingProxyType({"x": "m", "y": "m", "z": "m"}),
     }
 )
+#: Groups that hold rigid poses (position + unit quaternion).
+POSE_GROUPS: tuple[str, ...] = ("object", "base")
 #: Every group prefix a column name may start with.
 PREFIXES: tuple[str, ...] = (*SCALAR_GROUPS, *FIELD_GROUPS)
 #: Unit of the ``time`` column.
@@ -231,18 +235,18 @@ def _check(time: np.ndarray, columns: Mapping[str, np.ndarray]) -> list[_Problem
                     )
                 )
     for (group, obj), have in groups.items():
-        if group == "object":
+        if group in POSE_GROUPS:
             missing = [f for f in (*_XYZ, *_QUAT) if f not in have]
             if missing:
                 probs.append(
                     _Problem(
-                        f"object {obj!r} lacks {', '.join(f'object/{obj}/{f}' for f in missing)}; "
-                        "an object pose needs x, y, z, qx, qy, qz, qw",
-                        f"object/{obj}",
+                        f"{group} {obj!r} lacks {', '.join(f'{group}/{obj}/{f}' for f in missing)}; "
+                        f"a {group} pose needs x, y, z, qx, qy, qz, qw",
+                        f"{group}/{obj}",
                     )
                 )
                 continue
-            cols = [columns[f"object/{obj}/{f}"] for f in _QUAT]
+            cols = [columns[f"{group}/{obj}/{f}"] for f in _QUAT]
             if all(c.ndim == 1 and len(c) == n and np.all(np.isfinite(c)) for c in cols):
                 norm = np.sqrt(sum(c * c for c in cols))
                 off = np.flatnonzero(np.abs(norm - 1.0) > _QUAT_TOL)
@@ -251,7 +255,7 @@ def _check(time: np.ndarray, columns: Mapping[str, np.ndarray]) -> list[_Problem
                         _Problem(
                             f"quaternion (qx, qy, qz, qw) has norm {float(norm[off[0]])!r}, expected 1 "
                             f"(within {_QUAT_TOL:g}; {off.size} such samples)",
-                            f"object/{obj}",
+                            f"{group}/{obj}",
                             int(off[0]),
                         )
                     )
@@ -408,8 +412,9 @@ class Trajectory:
         j = np.clip(np.searchsorted(t, times, side="right") - 1, 0, len(t) - 2)
         w = np.clip((times - t[j]) / (t[j + 1] - t[j]), 0.0, 1.0)
         out = {k: _lerp(v[j], v[j + 1], w) for k, v in self.columns.items()}
-        for obj in self.object_names():
-            keys = [f"object/{obj}/{f}" for f in _QUAT]
+        poses = [(g, n) for g in POSE_GROUPS for n in self._names(g, "x")]
+        for group, obj in poses:
+            keys = [f"{group}/{obj}/{f}" for f in _QUAT]
             a = np.stack([self.columns[k][j] for k in keys], axis=1)
             b = np.stack([self.columns[k][j + 1] for k in keys], axis=1)
             # q and -q are the same rotation: interpolate along the shorter arc.

@@ -362,3 +362,22 @@ def test_schedule_sample_equals_pointwise_evaluation(kind):
     for i, ti in enumerate(times):
         for got, want in zip((x[i], xd[i], xdd[i]), sch(ti)):
             np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
+
+
+def test_trajectory_records_the_palm_pose(shipped_runs):
+    from scipy.spatial.transform import Rotation
+
+    from handpipe.resolve import load_hand
+
+    _, out = shipped_runs["power_grasp"]
+    tr = read_parquet(out / "trajectory.parquet")
+    base = tr.matrix("base/palm", ["x", "y", "z", "qx", "qy", "qz", "qw"])
+    np.testing.assert_allclose(base[0, :3], [0, 0, 0.126], atol=1e-4)  # the experiment's hand pose
+    np.testing.assert_allclose(base[-1, 2], 0.186, atol=2e-3)  # after the 60 mm lift
+    spec = load_hand(HANDS_DIR / "gripper3.yaml")
+    # Palm pose + DH FK of the recorded joints gives the recorded fingertip (PyBullet's own FK).
+    k = len(tr) - 1
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = Rotation.from_quat(base[k, 3:]).as_matrix(), base[k, :3]
+    tip = T @ spec.fk(tr.matrix("q")[k])["left_tip"]
+    np.testing.assert_allclose(tip[:3, 3], [tr.columns[f"tip/left/{a}"][k] for a in "xyz"], atol=1e-6)

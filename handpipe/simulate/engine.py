@@ -97,10 +97,11 @@ class _World:
             # JOINT_GEAR keeps dq_parent + r dq_child = 0; q_f = ratio q_l needs r = -1/ratio.
             p.changeConstraint(gear, gearRatio=-1.0 / cpl.ratio, maxForce=CONSTRAINT_FORCE_N, physicsClientId=c)
         self.base_constraint = None
+        inertial_pos, inertial_orn = p.getDynamicsInfo(self.body, -1, physicsClientId=c)[3:5]
+        # Bullet's base pose is its inertial frame; the palm link frame sits at this offset from it.
+        self.palm_in_inertial = p.invertTransform(inertial_pos, inertial_orn)
         if self.floating:
-            inertial_pos, inertial_orn = p.getDynamicsInfo(self.body, -1, physicsClientId=c)[3:5]
             # The constraint's parent frame is the base's inertial frame; put it on the palm link frame.
-            self.palm_in_inertial = p.invertTransform(inertial_pos, inertial_orn)
             self.base_constraint = p.createConstraint(
                 self.body, -1, -1, -1, p.JOINT_FIXED, [0, 0, 0], self.palm_in_inertial[0], pos,
                 parentFrameOrientation=self.palm_in_inertial[1], childFrameOrientation=orn, physicsClientId=c,
@@ -142,6 +143,11 @@ class _World:
         body = p.createMultiBody(o.mass, shape, -1, pos, orn, physicsClientId=c)
         p.changeDynamics(body, -1, lateralFriction=o.friction, spinningFriction=0.001, rollingFriction=0.0001, physicsClientId=c)
         return body
+
+    def palm_pose(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """World position and quaternion (x, y, z, w) of the palm link frame."""
+        pos, orn = self.p.getBasePositionAndOrientation(self.body, physicsClientId=self.cid)
+        return self.p.multiplyTransforms(pos, orn, *self.palm_in_inertial)
 
     def state(self) -> tuple[np.ndarray, np.ndarray]:
         states = self.p.getJointStates(self.body, self.joints, physicsClientId=self.cid)
@@ -269,6 +275,7 @@ def _run(exp: ExperimentSpec, world: _World, progress) -> SimResult:  # type: ig
     contact_links = [l for f in hand.fingers for l in (*f.link_names, f.tip_name)] + [hand.palm_link]
     rec_contact: dict[str, list] = {l: [] for l in contact_links}
     rec_tip: dict[str, list] = {f.name: [] for f in hand.fingers}
+    rec_base: list = []
     tip_index = [world.link_index[f.tip_name] for f in hand.fingers]
     t0 = _time.perf_counter()
     # Commands depend on time only: evaluate them for every step at once.
@@ -349,6 +356,8 @@ def _run(exp: ExperimentSpec, world: _World, progress) -> SimResult:  # type: ig
             sums = _contacts_by_link(world)
             for link in contact_links:
                 rec_contact[link].append(sums.get(link, (0.0, np.full(3, np.nan))))
+            pos, orn = world.palm_pose()
+            rec_base.append((*pos, *orn))
             tips = p.getLinkStates(world.body, tip_index, computeForwardKinematics=True, physicsClientId=c)
             for fi, st in zip(hand.fingers, tips):
                 rec_tip[fi.name].append(st[4])
@@ -360,7 +369,7 @@ def _run(exp: ExperimentSpec, world: _World, progress) -> SimResult:  # type: ig
             progress(k, steps)
     wall = _time.perf_counter() - t0
     final = _final_contacts(world)
-    traj = _trajectory(exp, rec, rec_obj, rec_contact, rec_tip)
+    traj = _trajectory(exp, rec, rec_obj, rec_contact, rec_tip, rec_base)
     friction = {o.name: o.friction for o in exp.objects}
     return SimResult(trajectory=traj, final_contacts=final, steps=steps, wall_s=wall, object_friction=friction)
 
@@ -400,7 +409,7 @@ def _final_contacts(world: _World) -> tuple[Contact, ...]:
     return tuple(out)
 
 
-def _trajectory(exp, rec, rec_obj, rec_contact, rec_tip) -> Trajectory:  # type: ignore[no-untyped-def]
+def _trajectory(exp, rec, rec_obj, rec_contact, rec_tip, rec_base) -> Trajectory:  # type: ignore[no-untyped-def]
     hand = exp.hand
     groups: dict[str, dict[str, np.ndarray]] = {}
 
@@ -427,6 +436,8 @@ def _trajectory(exp, rec, rec_obj, rec_contact, rec_tip) -> Trajectory:  # type:
             forces = np.array([r[0] for r in rows], dtype=float)
             pts = np.array([r[1] for r in rows], dtype=float)
             groups["contact"][link] = {"force": forces, "x": pts[:, 0], "y": pts[:, 1], "z": pts[:, 2]}
+    base = np.array(rec_base, dtype=float)
+    groups["base"] = {hand.palm_link: {k: base[:, i] for i, k in enumerate(("x", "y", "z", "qx", "qy", "qz", "qw"))}}
     groups["tip"] = {}
     for finger, rows in rec_tip.items():
         arr = np.array(rows, dtype=float)
