@@ -1,0 +1,1 @@
+"""The render stage: headless images and video (OSMesa), rerun logs, plots and reports."""
