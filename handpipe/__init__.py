@@ -8,7 +8,13 @@ Attributes are imported on first use so that ``import handpipe`` stays light.
 from __future__ import annotations
 
 import importlib
+import os
 from typing import Any
+
+# The one place the OpenGL backend is chosen: MuJoCo reads MUJOCO_GL when it is first
+# imported, so it must be set before anything imports mujoco. OSMesa renders without a
+# display (Debian libosmesa6); a user's own MUJOCO_GL (egl, glfw) is left alone.
+os.environ.setdefault("MUJOCO_GL", "osmesa")
 
 __version__ = "0.1.0"
 
