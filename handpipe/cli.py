@@ -118,6 +118,20 @@ def _progress_bar(total: int, desc: str):  # type: ignore[no-untyped-def]
 
 
 @app.command()
+def render(
+    targets: List[Path] = typer.Argument(..., help="Hand configs, build folders or simulate run folders."),
+    out: Optional[Path] = typer.Option(None, "-o", "--out", help="Output folder (one target) or parent folder (several)."),
+    jobs: int = typer.Option(1, "-j", "--jobs", min=1, help="Processes: runs in parallel, frames of one run split."),
+    camera: str = typer.Option("iso", "--camera", help="Camera preset for hands: front, side, top, iso."),
+) -> None:
+    """Pictures: a hand at its named postures, or a run's frames, video, contact sheet, rerun log, plots, report."""
+    from handpipe.render.stage import render_targets
+
+    for target, art in render_targets(targets, out, jobs=jobs, camera=camera, progress=_progress_bar):
+        _echo(f"rendered {target} -> {art.out_dir} ({art.frames} frames in {art.seconds:.1f} s)")
+
+
+@app.command()
 def tendons(
     hand: Path = typer.Argument(..., help="Hand config (YAML)."),
     out: Optional[Path] = typer.Option(None, "-o", "--out", help="Output folder. Default: outputs/<hand>/tendons."),

@@ -186,6 +186,38 @@ class Success(Model):
     """[rad], per joint."""
 
 
+class CameraConfig(Model):
+    """A camera: a preset (front, side, top, iso) or a free camera with a position."""
+
+    name: Name = "iso"
+    """Preset name, or any name for a free camera (then give position)."""
+    position: Optional[tuple[float, float, float]] = None
+    """Free camera position in the world [length unit]."""
+    look_at: Optional[tuple[float, float, float]] = None
+    """Point looked at [length unit]; default: the hand's centre."""
+    fov: Annotated[float, Field(gt=1, lt=179)] = 45.0
+    """Vertical field of view [deg]."""
+
+
+class RenderConfig(Model):
+    """Pictures of the run (handpipe render)."""
+
+    cameras: tuple[CameraConfig, ...] = (CameraConfig(),)
+    """Cameras; frames and video come from each (the first one makes the contact sheet)."""
+    width: Annotated[int, Field(ge=16, le=4096)] = 640
+    """Image width [px]."""
+    height: Annotated[int, Field(ge=16, le=4096)] = 480
+    """Image height [px]."""
+    fps: Positive = 30.0
+    """Frames per second of simulated time, for frames/ and video.mp4."""
+    tendons: bool = True
+    """Draw tendon routes coloured by tension."""
+    contacts: bool = True
+    """Draw contact forces as arrows."""
+    video: bool = True
+    """Write video.mp4."""
+
+
 class Outputs(Model):
     """What to record."""
 
@@ -218,3 +250,4 @@ class ExperimentConfig(Model):
     outputs: Outputs = Outputs()
     metrics: Metrics = Metrics()
     success: Success = Success()
+    render: RenderConfig = RenderConfig()

@@ -10,12 +10,11 @@ from __future__ import annotations
 import io
 import math
 from dataclasses import dataclass
-from pathlib import Path
 from typing import TYPE_CHECKING, Optional, Sequence
 
 import numpy as np
 
-from handpipe.render.scene import DrawModel, pose_frame
+from handpipe.render.scene import DrawModel
 
 if TYPE_CHECKING:
     from handpipe.resolve import HandSpec
@@ -59,7 +58,7 @@ def _free_camera(cam: Camera, center: np.ndarray, extent: float):  # type: ignor
         raise ValueError(f"unknown camera preset {cam.name!r}; presets: {', '.join(PRESETS)}")
     c.lookat[:] = center if cam.look_at is None else cam.look_at
     # Far enough that the whole hand fits the field of view.
-    c.distance = 1.25 * extent / math.tan(math.radians(cam.fov) / 2)
+    c.distance = 1.05 * extent / math.tan(math.radians(cam.fov) / 2)
     c.azimuth, c.elevation = PRESETS[cam.name]
     return c
 

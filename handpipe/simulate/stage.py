@@ -19,8 +19,28 @@ from handpipe.simulate.metrics import compute_metrics
 from handpipe.trajectory import write_parquet
 
 TRAJECTORY = "trajectory.parquet"
+EXPERIMENT = "experiment.yaml"
 METRICS = "metrics.json"
 BUILD_DIR = "build"
+
+
+def run_experiment_yaml(exp: ExperimentSpec) -> str:
+    """The experiment as run, self-contained: its hand is the run folder's own build/resolved.yaml."""
+    import yaml
+
+    from handpipe.resolve import config_to_plain
+
+    doc = config_to_plain(exp.config)
+    doc["hand"] = f"{BUILD_DIR}/resolved.yaml"
+    base = exp.source.parent if exp.source else Path.cwd()
+    for o in doc.get("scene", {}).get("objects", []):
+        if o.get("stl"):
+            o["stl"] = str((base / o["stl"]).resolve())
+    if doc.get("drive", {}).get("file"):
+        doc["drive"]["file"] = str((base / doc["drive"]["file"]).resolve())
+    return "# The experiment as run (written by handpipe simulate); its hand is build/resolved.yaml.\n" + yaml.safe_dump(
+        doc, sort_keys=False, width=120
+    )
 
 
 @dataclass(frozen=True)
@@ -46,6 +66,7 @@ def run_simulation(
     out_dir = Path(out_dir)
     with atomic.staged_dir(out_dir, METRICS) as tmp:
         art = build(exp.hand, tmp / BUILD_DIR)
+        atomic.write_text(tmp / EXPERIMENT, run_experiment_yaml(exp))
         result = simulate(exp, art.urdf, progress=progress)
         write_parquet(result.trajectory, tmp / TRAJECTORY)
         metrics = compute_metrics(exp, result)

@@ -1,0 +1,307 @@
+"""The render stage: pictures of a hand at its postures, or of a simulated run.
+
+A hand (YAML or build folder): ``postures/<name>.png`` and ``contact_sheet.png``.
+A run (a ``handpipe simulate`` folder): ``frames/[<camera>/]NNNNN.png`` at the
+experiment's frame rate, ``video.mp4``, ``contact_sheet.png`` (the keyframes),
+``run.rrd`` (rerun), ``plots/*.png`` and ``report.md``. Frames can be split
+across processes; each process opens its own OSMesa context.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Optional, Sequence
+
+import numpy as np
+
+from handpipe import atomic
+from handpipe.render.images import Camera, Painter, contact_sheet, png_bytes
+from handpipe.render.scene import draw_model, pose_frame
+from handpipe.resolve import HandSpec
+
+MARKER = "render.json"
+
+
+@dataclass(frozen=True)
+class RenderArtifacts:
+    """What a render wrote."""
+
+    out_dir: Path
+    files: tuple[Path, ...]
+    frames: int
+    seconds: float
+
+
+def _framing(dm, pose: Callable[[int], None], n: int) -> tuple[np.ndarray, float]:  # type: ignore[no-untyped-def]
+    """One camera framing (centre, half-extent [m]) that fits the hand in all n poses, so pictures compare."""
+    lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
+    for k in range(n):
+        pose(k)
+        pts = np.array([dm.data.xpos[b] for b in dm.body_id.values()])
+        lo, hi = np.minimum(lo, pts.min(axis=0)), np.maximum(hi, pts.max(axis=0))
+    return (lo + hi) / 2, max(float(np.max(hi - lo)) / 2, 0.02)
+
+
+def render_postures(
+    hand: HandSpec, urdf: Path, out_dir: Path, camera: Camera = Camera("iso"), width: int = 480, height: int = 400
+) -> RenderArtifacts:
+    """The hand at each of its named postures, and a labelled contact sheet (the paper's Figs. 6-8)."""
+    import time
+
+    t0 = time.perf_counter()
+    postures = dict(hand.postures) or {"zero": np.clip(np.zeros(hand.n_joints), *hand.joint_limits.T)}
+    dm = draw_model(hand, urdf, width=width, height=height)
+    painter = Painter(dm, hand, width, height)
+    palm = _pose7(hand.world_T_hand)
+    files: dict[str, bytes] = {}
+    try:
+        qs = list(postures.values())
+        framing = _framing(dm, lambda k: pose_frame(dm, qs[k], palm), len(qs))
+        images = []
+        for name, q in postures.items():
+            pose_frame(dm, q, palm)
+            img = painter.render(camera, framing=framing)
+            images.append(img)
+            files[f"postures/{name}.png"] = png_bytes(img)
+    finally:
+        painter.close()
+    files["contact_sheet.png"] = png_bytes(contact_sheet(images, list(postures), columns=min(4, len(images)), title=hand.name))
+    seconds = time.perf_counter() - t0
+    files[MARKER] = json.dumps({"hand": hand.name, "postures": list(postures), "seconds": seconds}, indent=2).encode()
+    return _write(out_dir, files, len(images), seconds)
+
+
+def render_run(
+    run_dir: Path, out_dir: Path, jobs: int = 1, progress: Optional[Callable[[int], None]] = None
+) -> RenderArtifacts:
+    """Frames, video, keyframe contact sheet, rerun log, plots and report of a simulated run."""
+    import time
+
+    from handpipe.simulate.experiment import load_experiment
+    from handpipe.trajectory import read_parquet
+
+    t0 = time.perf_counter()
+    run_dir = Path(run_dir)
+    exp = load_experiment(run_dir / "experiment.yaml")
+    traj = read_parquet(run_dir / "trajectory.parquet")
+    metrics = json.loads((run_dir / "metrics.json").read_text())
+    rc = exp.config.render
+    ls = exp.length_scale
+    cameras = [
+        Camera(c.name, tuple(np.asarray(c.position) * ls) if c.position else None,
+               tuple(np.asarray(c.look_at) * ls) if c.look_at else None, c.fov)
+        for c in rc.cameras
+    ]
+    n_frames = max(1, int(math.floor(exp.duration * rc.fps + 1e-9)) + 1)
+    times = np.minimum(np.arange(n_frames) / rc.fps, traj.time[-1])
+    files: dict[str, bytes] = {}
+    frames: dict[str, list[np.ndarray]] = {}
+    jobs = max(1, min(jobs, n_frames))
+    chunks = [list(range(n_frames))[k::jobs] for k in range(jobs)]
+    args = [(str(run_dir), cameras, [float(times[i]) for i in idx], rc.width, rc.height, rc.tendons, rc.contacts) for idx in chunks]
+    if jobs == 1:
+        results = [_render_frames(*args[0])]
+    else:
+        # Each worker opens its own OSMesa context; "spawn" keeps the parent's libraries out of it.
+        import multiprocessing as mp
+
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as pool:
+            results = list(pool.map(_render_frames, *zip(*args)))
+    for cam in cameras:
+        ordered: list[Optional[np.ndarray]] = [None] * n_frames
+        for idx, res in zip(chunks, results):
+            for i, img in zip(idx, res[cam.name]):
+                ordered[i] = img
+        frames[cam.name] = ordered  # type: ignore[assignment]
+    for cam in cameras:
+        sub = "frames" if len(cameras) == 1 else f"frames/{cam.name}"
+        for i, img in enumerate(frames[cam.name]):
+            files[f"{sub}/{i:05d}.png"] = png_bytes(img)
+        if progress is not None:
+            progress(n_frames)
+    if rc.video:
+        for cam in cameras:
+            name = "video.mp4" if len(cameras) == 1 else f"video_{cam.name}.mp4"
+            files[name] = _mp4(frames[cam.name], rc.fps)
+    key_times = [float(t) for t in exp.keyframe_times if t <= traj.time[-1]] + [float(traj.time[-1])]
+    labels = [f"t = {t:.2f} s" + _keyframe_label(exp, t) for t in key_times]
+    sheet = _render_frames(str(run_dir), cameras[:1], key_times, rc.width, rc.height, rc.tendons, rc.contacts)
+    files["contact_sheet.png"] = png_bytes(
+        contact_sheet(sheet[cameras[0].name], labels, columns=min(4, len(key_times)), title=f"{exp.name} ({exp.hand.name})")
+    )
+    seconds = time.perf_counter() - t0
+    files[MARKER] = json.dumps(
+        {"experiment": exp.name, "frames": n_frames, "fps": rc.fps, "cameras": [c.name for c in cameras], "seconds": seconds},
+        indent=2,
+    ).encode()
+    art = _write(out_dir, files, n_frames, seconds)
+    _extras(exp, run_dir, traj, metrics, Path(out_dir))
+    return art
+
+
+def _extras(exp, run_dir: Path, traj, metrics: dict, out_dir: Path) -> None:  # type: ignore[no-untyped-def]
+    """rerun log, plots and report, written into the (already complete) render folder."""
+    from handpipe.render.plots import run_plots
+    from handpipe.render.report import write_report
+    from handpipe.render.rerun_log import write_rrd
+
+    write_rrd(exp.hand, run_dir / "build", traj, out_dir / "run.rrd", objects=exp.objects)
+    plots = run_plots(traj, metrics, out_dir / "plots")
+    images = {p.name: p for p in (out_dir / "contact_sheet.png", out_dir / "video.mp4") if p.exists()}
+    write_report(out_dir, metrics, images, plots)
+
+
+def _keyframe_label(exp, t: float) -> str:  # type: ignore[no-untyped-def]
+    for kf in exp.config.drive.keyframes:
+        if abs(kf.t - t) < 1e-9 and kf.posture:
+            return f"  {kf.posture}"
+    return ""
+
+
+def _render_frames(run_dir: str, cameras: list[Camera], times: list[float], width: int, height: int,
+                   tendons: bool, contacts: bool) -> dict[str, list[np.ndarray]]:
+    """Render the run at the given times from every camera (runs in a worker process too)."""
+    from handpipe.simulate.experiment import load_experiment
+    from handpipe.trajectory import read_parquet
+
+    exp = load_experiment(Path(run_dir) / "experiment.yaml")
+    traj = read_parquet(Path(run_dir) / "trajectory.parquet")
+    hand = exp.hand
+    dm = draw_model(hand, Path(run_dir) / "build" / "hand.urdf", table=exp.table, objects=exp.objects, width=width, height=height)
+    painter = Painter(dm, hand, width, height)
+    out: dict[str, list[np.ndarray]] = {c.name: [] for c in cameras}
+    fmax = float(traj.matrix("tension").max()) if traj.tendon_names() else 1.0
+    # A fixed framing over the whole run: the camera does not follow the hand.
+    sample = traj.sample(np.linspace(traj.time[0], traj.time[-1], 12))
+    try:
+        framing = _framing(dm, lambda k: _pose_at(dm, sample, k, exp), len(sample))
+        at = traj.sample(np.asarray(times))
+        for k in range(len(times)):
+            _pose_at(dm, at, k, exp)
+            f = at.matrix("tension")[k] if (tendons and traj.tendon_names()) else None
+            arrows = _arrows(at, k, exp) if contacts else []
+            for cam in cameras:
+                out[cam.name].append(painter.render(cam, tensions=f, tension_scale=max(fmax, 1e-6), contacts=arrows, framing=framing))
+    finally:
+        painter.close()
+    return out
+
+
+def _pose_at(dm, traj, k: int, exp) -> None:  # type: ignore[no-untyped-def]
+    palm = traj.matrix("base/palm", ["x", "y", "z", "qx", "qy", "qz", "qw"])[k] if "base/palm/x" in traj.columns else None
+    objects = {o.name: traj.matrix(f"object/{o.name}", ["x", "y", "z", "qx", "qy", "qz", "qw"])[k] for o in exp.objects}
+    pose_frame(dm, traj.matrix("q")[k], palm, objects)
+
+
+def _arrows(traj, k: int, exp) -> list[tuple[np.ndarray, np.ndarray, float]]:  # type: ignore[no-untyped-def]
+    """Per touching link: from its mean contact point toward the object's centre, scaled by the force."""
+    out = []
+    centres = [traj.matrix(f"object/{o.name}", ["x", "y", "z"])[k] for o in exp.objects]
+    for link in traj.contact_links():
+        force = traj.columns[f"contact/{link}/force"][k]
+        if force > 0 and centres:
+            p = np.array([traj.columns[f"contact/{link}/{a}"][k] for a in "xyz"])
+            if np.all(np.isfinite(p)):
+                centre = min(centres, key=lambda c: float(np.linalg.norm(c - p)))
+                out.append((p, centre, float(force)))
+    return out
+
+
+def _mp4(frames: Sequence[np.ndarray], fps: float) -> bytes:
+    """H.264 MP4 bytes through imageio's ffmpeg wheel (no system ffmpeg)."""
+    import tempfile
+
+    import imageio
+
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "video.mp4"
+        writer = imageio.get_writer(path, fps=fps, codec="libx264", macro_block_size=1, quality=7, ffmpeg_log_level="error")
+        try:
+            for img in frames:
+                writer.append_data(img)
+        finally:
+            writer.close()
+        return path.read_bytes()
+
+
+def _pose7(T: np.ndarray) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    return np.r_[T[:3, 3], Rotation.from_matrix(T[:3, :3]).as_quat()]
+
+
+def _write(out_dir: Path, files: dict[str, bytes], frames: int, seconds: float) -> RenderArtifacts:
+    with atomic.staged_dir(Path(out_dir), MARKER) as tmp:
+        for rel, data in files.items():
+            (tmp / rel).parent.mkdir(parents=True, exist_ok=True)
+            (tmp / rel).write_bytes(data)
+    return RenderArtifacts(Path(out_dir), tuple(sorted(Path(out_dir) / r for r in files)), frames, seconds)
+
+
+def default_jobs() -> int:
+    """All cores."""
+    return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1))
+
+
+def render_target(target: Path, out_dir: Path, jobs: int = 1, camera: str = "iso") -> RenderArtifacts:
+    """Render one target: a run folder (has trajectory.parquet), a build folder (has hand.urdf) or a hand YAML."""
+    import tempfile
+
+    from handpipe.build import build
+    from handpipe.resolve import load_hand
+
+    target = Path(target)
+    if (target / "trajectory.parquet").is_file():
+        return render_run(target, out_dir, jobs=jobs)
+    if (target / "hand.urdf").is_file():
+        return render_postures(load_hand(target / "resolved.yaml"), target / "hand.urdf", out_dir, Camera(camera))
+    hand = load_hand(target)
+    with tempfile.TemporaryDirectory(prefix="handpipe-render-") as tmp:
+        art = build(hand, Path(tmp) / "build")
+        return render_postures(hand, art.urdf, out_dir, Camera(camera))
+
+
+def render_targets(targets: Sequence[Path], out: Optional[Path], jobs: int = 1, camera: str = "iso", progress=None):  # type: ignore[no-untyped-def]
+    """Render several targets; with several jobs, whole targets run in parallel processes.
+
+    Yields (target, RenderArtifacts) as each completes. One target: ``out`` is its folder
+    (default ``<target>/render`` for runs, ``outputs/<hand>/render`` otherwise); several:
+    ``out/<target name>``.
+    """
+    from handpipe.errors import ConfigError, Issue
+
+    if camera not in ("front", "side", "top", "iso"):
+        raise ConfigError([Issue(("--camera",), f"unknown camera preset {camera!r}; valid: front, side, top, iso")])
+    dests = []
+    for t in targets:
+        t = Path(t)
+        if not t.exists():
+            raise ConfigError([Issue((), "no such hand config, build or run folder", file=t)])
+        if out is not None:
+            dests.append(out if len(targets) == 1 else out / t.stem)
+        elif (t / "trajectory.parquet").is_file():
+            dests.append(t.parent / "render" if t.name == "sim" else t / "render")
+        else:
+            dests.append(Path("outputs") / t.stem / "render")
+    if len(targets) == 1 or jobs == 1:
+        for t, d in zip(targets, dests):
+            yield t, render_target(Path(t), d, jobs=jobs, camera=camera)
+        return
+    import multiprocessing as mp
+    from concurrent.futures import as_completed
+
+    with ProcessPoolExecutor(max_workers=min(jobs, len(targets)), mp_context=mp.get_context("spawn")) as pool:
+        futures = {pool.submit(render_target, Path(t), d, 1, camera): t for t, d in zip(targets, dests)}
+        bar = progress(len(futures), "render") if progress else None
+        for fut in as_completed(futures):
+            if bar is not None:
+                bar.update(1)
+            yield futures[fut], fut.result()
+        if bar is not None:
+            bar.close()
+
