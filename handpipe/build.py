@@ -1,7 +1,8 @@
 """The build stage: HandSpec -> a folder of artifacts.
 
 ``hand.urdf``, ``meshes/<link>.stl`` (visual) and ``meshes/<link>_collision.stl``
-(convex), ``tendons.csv`` and ``tendons.json`` (the tendon table), ``resolved.yaml`` (the config in SI with every default filled in)
+(convex), ``tendons.csv`` and ``tendons.json`` (the tendon table), ``hand.mjcf.xml``
+(MuJoCo, native tendons; see :mod:`handpipe.compile.mjcf`), ``resolved.yaml`` (the config in SI with every default filled in)
 and ``build.json`` (input hash, versions, counts, DH tables, masses). The
 folder is assembled under a temporary name and swapped in whole, so a failed
 build leaves the previous output (or nothing) behind.
@@ -20,6 +21,7 @@ import numpy as np
 import yaml
 
 from handpipe import __version__, atomic
+from handpipe.compile.mjcf import mjcf_text
 from handpipe.compile.tendon_table import CSV_NAME, JSON_NAME, structure_report, tendon_csv, tendon_json
 from handpipe.compile.urdf import LinkGeometry, urdf_text
 from handpipe.errors import BuildError
@@ -30,6 +32,7 @@ if TYPE_CHECKING:
     from handpipe.statics import FingerStructure
 
 URDF_NAME = "hand.urdf"
+MJCF_NAME = "hand.mjcf.xml"
 MESH_DIR = "meshes"
 RESOLVED_NAME = "resolved.yaml"
 BUILD_JSON = "build.json"
@@ -118,6 +121,7 @@ def build(hand: HandSpec, out_dir: Path) -> BuildArtifacts:
     urdf = urdf_text(hand, geometry)
     files[URDF_NAME] = urdf.encode()
     structure = _tendon_tables(hand, urdf, files)
+    files[MJCF_NAME] = mjcf_text(hand, urdf, {rel: data for rel, data in files.items() if rel.startswith(MESH_DIR)}).encode()
     resolved = config_to_plain(resolved_config(hand))
     files[RESOLVED_NAME] = (
         "# The hand config with every default filled in, in SI units (m, rad). Written by handpipe build.\n"

@@ -90,3 +90,48 @@ def test_readme_shows_the_seed_hand_contact_sheet():
     assert "docs/img/paper_hand_postures.png" in text
     assert "handpipe render configs/hands/paper_hand.yaml" in text
     assert (ROOT / "docs" / "img" / "paper_hand_postures.png").stat().st_size > 50_000
+
+
+@pytest.fixture(scope="module")
+def swept_run(tmp_path_factory):
+    from handpipe.simulate.experiment import load_experiment
+    from handpipe.simulate.stage import run_simulation
+
+    tmp = tmp_path_factory.mktemp("swept")
+    text = (ROOT / "configs" / "experiments" / "power_grasp.yaml").read_text()
+    text = text.replace("hand: ../hands/gripper3.yaml", f"hand: {HANDS_DIR / 'gripper3.yaml'}")
+    text += "render: {width: 160, height: 120, fps: 8, cameras: [{name: iso}, {name: wide, position: [300, -300, 250], look_at: [0, 30, 60], fov: 50}]}\n"
+    (tmp / "pg.yaml").write_text(text)
+    run_simulation(load_experiment(tmp / "pg.yaml"), tmp / "sim")
+    return tmp / "sim"
+
+
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_render_run_writes_frames_video_sheet_log_plots_report(tmp_path, swept_run, jobs):
+    import imageio.v3 as iio
+    from PIL import Image
+
+    from handpipe.render.stage import render_run
+
+    out = tmp_path / f"r{jobs}"
+    art = render_run(swept_run, out, jobs=jobs)
+    n = int(5.0 * 8) + 1  # duration 5 s at 8 frames/s, both ends included
+    assert art.frames == n
+    for cam in ("iso", "wide"):
+        pngs = sorted((out / "frames" / cam).glob("*.png"))
+        assert len(pngs) == n and np.asarray(Image.open(pngs[0])).shape == (120, 160, 3)
+        frames = iio.imread(out / f"video_{cam}.mp4", plugin="FFMPEG", index=None)
+        assert frames.shape[0] == n and frames.shape[1:3] == (120, 160)  # the video plays back what was asked
+    # The can moves up between the first and last frame: the pictures differ.
+    first, last = (np.asarray(Image.open(out / "frames" / "iso" / f"{k:05d}.png"), dtype=int) for k in (0, n - 1))
+    assert np.abs(first - last).mean() > 2
+    assert (out / "contact_sheet.png").is_file() and (out / "run.rrd").stat().st_size > 10_000
+    assert (out / "plots" / "joints.png").is_file() and "contact_sheet.png" in (out / "report.md").read_text()
+
+
+def test_split_frames_equal_single_process_frames(tmp_path, swept_run):
+    from handpipe.render.stage import render_run
+
+    a, b = render_run(swept_run, tmp_path / "a", jobs=1), render_run(swept_run, tmp_path / "b", jobs=2)
+    for k in (0, 7, 20, 40):
+        assert (a.out_dir / "frames/iso" / f"{k:05d}.png").read_bytes() == (b.out_dir / "frames/iso" / f"{k:05d}.png").read_bytes()

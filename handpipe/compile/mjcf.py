@@ -29,9 +29,9 @@ say, and ``MjSpec.to_xml`` writes it out:
   which is handpipe's pull-only law ``max(0, pretension + k (l - rest_length))``
   at zero pull-in. ``floor`` is a length no posture reaches (0, or less for a
   pulley tendon that could reach a negative length within the joint limits).
-* inextensible tendons: no spring; a length limit ``range = (floor, rest_length)``,
-  the longest length an inextensible tendon allows at zero pull-in (as in
-  :mod:`handpipe.statics`).
+* inextensible tendons: no spring (the same dead band, stiffness 0); a length
+  limit ``range = (floor, rest_length)``, the longest length an inextensible
+  tendon allows at zero pull-in (as in :mod:`handpipe.statics`).
 * tension limits (min, max) [N]: ``actfrcrange = (-max, -min)``, which clamps
   the force of actuators that a later stage puts on the tendon (a MuJoCo
   tendon force is positive when it lengthens the tendon, a tension pulls).
@@ -109,12 +109,12 @@ def _load_urdf(urdf: Union[str, Path]) -> str:
 def _assets(mesh_dir: MeshSource) -> dict[str, bytes]:
     """Mesh bytes by file name: MuJoCo looks assets up by their base name (``strippath``)."""
     if isinstance(mesh_dir, Mapping):
-        items = {Path(rel).name: bytes(data) for rel, data in mesh_dir.items() if rel.lower().endswith(".stl")}
+        items = {Path(rel).name: bytes(data) for rel, data in mesh_dir.items()}
     else:
         folder = Path(mesh_dir)
         if not folder.is_dir():
             raise BuildError(f"mesh folder {folder} does not exist")
-        items = {p.name: p.read_bytes() for p in sorted(folder.glob("*.stl"))}
+        items = {p.name: p.read_bytes() for p in sorted(folder.iterdir()) if p.is_file()}
     return dict(sorted(items.items()))
 
 
@@ -186,6 +186,13 @@ def mjcf_spec(hand: "HandSpec", urdf_path_or_text: Union[str, Path], mesh_dir: M
         j.damping = [float(ts.joint_damping[i]), 0.0, 0.0]
         j.limited = mujoco.mjtLimited.mjLIMITED_TRUE
 
+    # The palm is welded to the world, so MuJoCo's parent-child filter does not spare the first
+    # phalanges, which overlap it at rest: exclude palm contacts up to the first link with length.
+    for f in hand.fingers:
+        for k, link in enumerate(f.link_names):
+            spec.add_exclude(bodyname1=hand.palm_link, bodyname2=link)
+            if f.phalanx_types[k] != "base":
+                break
     for eq in list(spec.equalities):  # the importer's own <mimic> equalities, unnamed
         spec.delete(eq)
     for c in ts.couplings:
@@ -209,10 +216,11 @@ def mjcf_spec(hand: "HandSpec", urdf_path_or_text: Union[str, Path], mesh_dir: M
             for j, r in zip(hand.joint_names, np.asarray(t.moment_arms, dtype=float)):
                 if r != 0.0:
                     tendon.wrap_joint(j, -float(r))
+        slack = t.slack_length  # the rest length for an inextensible tendon
+        # The dead band also for an inextensible tendon: a stiffness given later then pulls only.
+        tendon.springlength = [min(floor, slack) + shift, slack + shift]
         if t.stiffness is not None:
-            slack = t.slack_length
             tendon.stiffness = [float(t.stiffness), 0.0, 0.0]
-            tendon.springlength = [min(floor, slack) + shift, slack + shift]
         else:
             tendon.limited = mujoco.mjtLimited.mjLIMITED_TRUE
             tendon.range = [floor + shift, t.rest_length + shift]

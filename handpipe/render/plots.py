@@ -139,7 +139,7 @@ def _hide_unused(axes, used: int) -> None:  # type: ignore[no-untyped-def]
 def _finger_figure(traj: Trajectory, title: str, ylabel: str, draw) -> Any:  # type: ignore[no-untyped-def]
     groups = finger_groups(traj.joint_names(), traj.finger_tips())
     rows, cols = _grid(len(groups))
-    fig, axes = _figure(rows, cols, 4.4 * cols, 2.9 * rows + 0.6)
+    fig, axes = _figure(rows, cols, max(4.4 * cols, 7.2), 2.9 * rows + 0.6)
     for ax, (finger, joints) in zip(axes.flat, groups.items()):
         for k, j in enumerate(joints):
             draw(ax, j, f"C{k % 10}")
@@ -168,7 +168,12 @@ def joints_figure(traj: Trajectory, metrics: Optional[Mapping[str, Any]] = None,
         if not tendon and ref in traj.columns:
             ax.plot(t, np.degrees(traj.columns[ref]), color=color, lw=1.0, ls="--", label="_" + ref, gid=ref)
 
-    what = "joint angles (tendon drive: no joint commands)" if tendon else "joint angles (solid q, dashed commanded q_ref)"
+    if tendon:
+        what = "joint angles (tendon drive: no joint commands)"
+    elif any(f"q_ref/{j}" in traj.columns for j in traj.joint_names()):
+        what = "joint angles (solid q, dashed commanded q_ref)"
+    else:
+        what = "joint angles"
     return _finger_figure(traj, _title(traj, metrics, what), "angle [deg]", draw)
 
 

@@ -157,7 +157,7 @@ def _tracking(m: Mapping[str, Any]) -> list[str]:
         ]
         per = tr.get("per_joint_rms_rad") or {}
         if per:
-            out += _table(["joint", "RMS error [deg]"], [[j, _scaled(v, deg, "", 3).strip()] for j, v in per.items()]) + [""]
+            out += _table(["joint", "RMS error [deg]"], [[j, _num(v * deg if isinstance(v, (int, float)) else v, 3)] for j, v in per.items()]) + [""]
     if "actuator_rms_m" in tr or "actuator_max_m" in tr:
         out += [
             f"- actuator pull-in error RMS: {_scaled(tr.get('actuator_rms_m'), 1e3, 'mm')}",
