@@ -26,8 +26,9 @@ PRESETS: dict[str, tuple[float, float]] = {
     "top": (90.0, -89.0),
     "iso": (125.0, -28.0),
 }
-#: Tendon line width [m] and contact arrow length per newton [m/N].
-TENDON_WIDTH_M = 0.0012
+#: Tendon line width [px] (drawn as GL lines: capsules would cost OSMesa ~1 ms each) and
+#: contact arrow length per newton [m/N].
+TENDON_WIDTH_PX = 3.0
 ARROW_M_PER_N = 0.01
 
 
@@ -107,7 +108,7 @@ class Painter:
         for route, f in zip(self.tendon_routes(), tensions if tensions is not None else [None] * len(self.hand.tendons)):
             rgba = np.array([0.45, 0.45, 0.45, 1.0]) if f is None else _heat(f / max(tension_scale, 1e-9))
             for a, b in zip(route[:-1], route[1:]):
-                _add_connector(scn, mujoco.mjtGeom.mjGEOM_CAPSULE, TENDON_WIDTH_M, a, b, rgba)
+                _add_connector(scn, mujoco.mjtGeom.mjGEOM_LINE, TENDON_WIDTH_PX, a, b, rgba)
         for point, toward, force in contacts:
             d = np.asarray(toward) - np.asarray(point)
             n = np.linalg.norm(d)

@@ -128,7 +128,7 @@ def render_run(
         for cam in cameras:
             name = "video.mp4" if len(cameras) == 1 else f"video_{cam.name}.mp4"
             files[name] = _mp4(frames[cam.name], rc.fps)
-    key_times = [float(t) for t in exp.keyframe_times if t <= traj.time[-1]] + [float(traj.time[-1])]
+    key_times = sorted({round(float(t), 9) for t in exp.keyframe_times if t <= traj.time[-1]} | {round(float(traj.time[-1]), 9)})
     labels = [f"t = {t:.2f} s" + _keyframe_label(exp, t) for t in key_times]
     sheet = _render_frames(str(run_dir), cameras[:1], key_times, rc.width, rc.height, rc.tendons, rc.contacts)
     files["contact_sheet.png"] = png_bytes(
