@@ -23,7 +23,7 @@ from handpipe.tendons import TendonKinematics
 
 import mujoco  # noqa: E402
 
-N_POSTURES = 20
+N_POSTURES = 100
 TOL = 1e-9  # m (positions, lengths, moment arms), and for rotation matrix entries
 
 
