@@ -27,8 +27,9 @@ PRESETS: dict[str, tuple[float, float]] = {
     "iso": (125.0, -28.0),
 }
 #: Tendon line width [px] (drawn as GL lines: capsules would cost OSMesa ~1 ms each) and
-#: contact arrow length per newton [m/N].
+#: contact arrow length per newton [m/N], up to a longest arrow [m].
 TENDON_WIDTH_PX = 3.0
+ARROW_MAX_M = 0.05
 ARROW_M_PER_N = 0.01
 
 
@@ -113,7 +114,7 @@ class Painter:
             d = np.asarray(toward) - np.asarray(point)
             n = np.linalg.norm(d)
             if n > 0 and force > 0:
-                tip = point + d / n * force * ARROW_M_PER_N
+                tip = point + d / n * min(force * ARROW_M_PER_N, ARROW_MAX_M)
                 _add_connector(scn, mujoco.mjtGeom.mjGEOM_ARROW, 0.002, point, tip, np.array([0.1, 0.8, 0.2, 1.0]))
         return self.renderer.render().copy()
 

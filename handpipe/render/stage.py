@@ -44,7 +44,8 @@ def _framing(dm, pose: Callable[[int], None], n: int) -> tuple[np.ndarray, float
         pose(k)
         pts = np.array([dm.data.xpos[b] for b in dm.body_id.values()])
         lo, hi = np.minimum(lo, pts.min(axis=0)), np.maximum(hi, pts.max(axis=0))
-    return (lo + hi) / 2, max(float(np.max(hi - lo)) / 2, 0.02)
+    # Link frames are on the joint axes: add room for the phalanges' thickness and the palm.
+    return (lo + hi) / 2, max(float(np.max(hi - lo)) / 2, 0.02) * 1.15 + 0.02
 
 
 def render_postures(
