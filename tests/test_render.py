@@ -135,3 +135,13 @@ def test_split_frames_equal_single_process_frames(tmp_path, swept_run):
     a, b = render_run(swept_run, tmp_path / "a", jobs=1), render_run(swept_run, tmp_path / "b", jobs=2)
     for k in (0, 7, 20, 40):
         assert (a.out_dir / "frames/iso" / f"{k:05d}.png").read_bytes() == (b.out_dir / "frames/iso" / f"{k:05d}.png").read_bytes()
+
+
+def test_render_command_on_a_build_folder(tmp_path, built):
+    from handpipe.cli import main
+
+    spec, art = built("gripper3")
+    assert main(["render", str(art.out_dir), "-o", str(tmp_path / "g"), "--camera", "top"]) == 0
+    assert sorted(p.stem for p in (tmp_path / "g" / "postures").glob("*.png")) == sorted(spec.postures)
+    assert main(["render", str(art.out_dir), "-o", str(tmp_path / "x"), "--camera", "nadir"]) == 2
+    assert not (tmp_path / "x").exists()
