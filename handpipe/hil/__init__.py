@@ -1,0 +1,1 @@
+"""Hardware in the loop: replay trajectories on CAN hardware, safely."""

@@ -1,0 +1,1 @@
+"""CAN protocols: CANopen CiA 402 and user DBC files."""
