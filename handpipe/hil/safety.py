@@ -1,0 +1,390 @@
+"""Safety checks of a trajectory before (and while) it is replayed on hardware.
+
+Pure functions on numbers, no bus. Units are each drive's SI unit: positions
+in rad (joint drives) or m (actuator drives), velocities per s, accelerations
+per s^2; times in s, rates in Hz.
+
+* :func:`preflight` resamples target positions at the loop's cycle rate and
+  checks them against position, velocity and acceleration limits; it refuses
+  (lists every violating sample) or clamps (returns safe setpoints and lists
+  every sample it changed).
+* :func:`rate_limit` is one cycle of the same limiter, for the online loop.
+
+Velocities and accelerations are finite differences of consecutive setpoints
+one cycle ``dt = 1 / rate_hz`` apart, ``v[k] = (x[k] - x[k-1]) / dt`` and
+``a[k] = (v[k] - v[k-1]) / dt``, which is what a drive commanded by
+setpoints at the cycle rate sees. The drive is taken to be at rest at the
+first setpoint (``v[0] = 0``; the loop moves it there first) and to hold the
+last one (it must be able to stop within one cycle after it).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from types import MappingProxyType
+from typing import TYPE_CHECKING, Literal, Mapping, NamedTuple, Optional
+
+import numpy as np
+
+if TYPE_CHECKING:  # pragma: no cover
+    from handpipe.config.hardware import HardwareConfig
+
+LimitKind = Literal["position", "velocity", "acceleration"]
+Mode = Literal["refuse", "clamp"]
+
+#: Relative slack of the limit checks, so that values exactly at a limit (up to round-off) pass.
+REL_TOL = 1e-9
+#: A clamped sample that moved less than this from the input counts as unchanged [SI unit].
+CHANGE_TOL = 1e-12
+#: Most cycles clamp mode adds after the end to bring a drive to rest at the last target.
+MAX_TAIL_CYCLES = 100_000
+
+
+@dataclass(frozen=True)
+class ActuatorLimits:
+    """Motion limits of one drive.
+
+    Attributes:
+        min: lowest position [rad or m].
+        max: highest position [rad or m], above ``min``.
+        max_velocity: speed limit [rad/s or m/s], > 0.
+        max_acceleration: acceleration limit [rad/s^2 or m/s^2], > 0.
+    """
+
+    min: float
+    max: float
+    max_velocity: float
+    max_acceleration: float
+
+    def __post_init__(self) -> None:
+        vals = (self.min, self.max, self.max_velocity, self.max_acceleration)
+        if not all(math.isfinite(v) for v in vals):
+            raise ValueError(f"limits must be finite, got {vals}")
+        if not self.min < self.max:
+            raise ValueError(f"min ({self.min}) must be below max ({self.max})")
+        if not (self.max_velocity > 0 and self.max_acceleration > 0):
+            raise ValueError(
+                f"max_velocity and max_acceleration must be > 0, got {self.max_velocity}, {self.max_acceleration}"
+            )
+
+
+def limits_from_config(cfg: "HardwareConfig") -> dict[str, ActuatorLimits]:
+    """The :class:`ActuatorLimits` of every drive of a hardware config, by drive name."""
+    return {
+        d.name: ActuatorLimits(d.min, d.max, d.max_velocity, d.max_acceleration) for d in cfg.actuators
+    }
+
+
+class Violation(NamedTuple):
+    """One sample that breaks a limit (refuse) or that clamping changed (clamp).
+
+    Attributes:
+        actuator: drive name.
+        index: sample index in the resampled setpoints (cycle number).
+        time: time of that sample [s].
+        value: the target there (resampled input) [rad or m].
+        clamped: the safe setpoint there (what clamp mode sends) [rad or m].
+        limit: the limit broken: ``position``, ``velocity`` or ``acceleration``
+            (the first of these, in this order, that the input breaks; for a
+            sample clamp mode changed only to stay within the others' reach,
+            the limit that bound the rate limiter).
+    """
+
+    actuator: str
+    index: int
+    time: float
+    value: float
+    clamped: float
+    limit: LimitKind
+
+
+@dataclass(frozen=True)
+class Preflight:
+    """Result of :func:`preflight`.
+
+    Attributes:
+        ok: the setpoints may be sent (refuse: no violation; clamp: always True).
+        mode: ``refuse`` or ``clamp``.
+        rate_hz: cycle rate of the setpoints [Hz].
+        times: (N,) time of every cycle [s], from the trajectory's first time;
+            clamp mode may add cycles after the end to bring drives to rest.
+        setpoints: drive -> (N,) safe positions [rad or m], read-only; None when refused.
+        violations: every violating (refuse) or changed (clamp) sample, by drive then index.
+    """
+
+    ok: bool
+    mode: Mode
+    rate_hz: float
+    times: np.ndarray
+    setpoints: Optional[Mapping[str, np.ndarray]]
+    violations: tuple[Violation, ...]
+
+
+# --------------------------------------------------------------------------- limiter
+def stopping_velocity(distance: float, max_acceleration: float, dt: float) -> float:
+    """Highest speed [unit/s] for the next cycle from which a drive can still stop within ``distance``.
+
+    Exact for the discrete profile: this cycle moves ``v * dt``, then every
+    cycle the speed drops by at most ``max_acceleration * dt`` until 0; the
+    sum of those moves equals ``distance`` [unit] at the returned ``v``.
+    Returns 0 for ``distance <= 0``.
+    """
+    if not distance > 0:
+        return 0.0
+    step = max_acceleration * dt  # speed change per cycle
+    h = step * dt  # distance unit of the profile
+    m = distance / h
+    # Largest n with n (n + 1) / 2 <= m: a profile of n + 1 cycles at speeds (n + f), ..., f times step.
+    n = int((math.sqrt(1.0 + 8.0 * m) - 1.0) / 2.0)
+    while n * (n + 1) / 2 > m:
+        n -= 1
+    while (n + 1) * (n + 2) / 2 <= m:
+        n += 1
+    f = (m - n * (n + 1) / 2) / (n + 1)
+    return (n + min(max(f, 0.0), 1.0)) * step
+
+
+def _signed_stop(d: float, a: float, dt: float) -> float:
+    return math.copysign(stopping_velocity(abs(d), a, dt), d) if d != 0 else 0.0
+
+
+def _limit_step(
+    x: float,
+    v: float,
+    target: float,
+    target_velocity: float,
+    vmax: float,
+    amax: float,
+    dt: float,
+    lower: float,
+    upper: float,
+) -> tuple[float, float, Optional[LimitKind]]:
+    """One limiter cycle: (new position, new velocity, the limit that bound it or None)."""
+    # Time-optimal tracking of a target moving at target_velocity: close the gap
+    # d (seen from the target) as fast as possible without having to overshoot it.
+    d = (target - x) - target_velocity * dt
+    h = amax * dt * dt
+    one_step = abs(d) <= h  # the gap closes in this cycle: land on the target exactly
+    want = target_velocity + (d / dt if one_step else _signed_stop(d, amax, dt))
+    # Hard limits: speed, acceleration, and staying able to stop inside [lower, upper].
+    acc_lo, acc_hi = v - amax * dt, v + amax * dt
+    lo, hi = max(acc_lo, -vmax), min(acc_hi, vmax)
+    if lo > hi:  # the previous speed was above vmax: slow down as hard as allowed
+        lo = hi = min(max(0.0, acc_lo), acc_hi) if v > 0 else max(min(0.0, acc_hi), acc_lo)
+    stop_hi = stopping_velocity(upper - x, amax, dt) if math.isfinite(upper) else math.inf
+    stop_lo = -stopping_velocity(x - lower, amax, dt) if math.isfinite(lower) else -math.inf
+    s_lo, s_hi = max(lo, stop_lo), min(hi, stop_hi)
+    if s_lo > s_hi:  # cannot stay stoppable (bad previous state): brake as hard as allowed
+        s_lo = s_hi = lo if stop_hi < lo else hi
+    new_v = min(max(want, s_lo), s_hi)
+    bound: Optional[LimitKind] = None
+    if abs(new_v - want) > 1e-12 * vmax:  # round-off of the bounds does not count as binding
+        bound = "velocity" if abs(new_v) >= vmax * (1 - 1e-12) else "acceleration"
+    if bound is None and one_step:
+        new_x = float(target)  # land exactly on it (also what a feasible input keeps unchanged)
+    else:
+        new_x = x + new_v * dt
+    new_x = min(max(new_x, lower), upper)
+    return new_x, (new_x - x) / dt, bound
+
+
+def rate_limit(
+    previous: float,
+    target: float,
+    max_velocity: float,
+    max_acceleration: float,
+    previous_velocity: float,
+    dt: float,
+    *,
+    target_velocity: float = 0.0,
+    lower: float = -math.inf,
+    upper: float = math.inf,
+) -> tuple[float, float]:
+    """One cycle of a velocity- and acceleration-limited tracker, for the online loop.
+
+    Args:
+        previous: last setpoint sent [rad or m].
+        target: where the drive should go [rad or m].
+        max_velocity: speed limit [unit/s], > 0.
+        max_acceleration: acceleration limit [unit/s^2], > 0.
+        previous_velocity: ``(previous - the one before) / dt`` [unit/s].
+        dt: cycle time [s], > 0.
+        target_velocity: how fast the target moves [unit/s] (0 for a fixed set point).
+        lower, upper: position limits [unit]; the output stays inside them and
+            never moves so fast towards one that it could not stop before it.
+
+    Returns:
+        (setpoint [unit], its velocity ``(setpoint - previous) / dt`` [unit/s]).
+        Given a previous state within the limits, ``|velocity| <= max_velocity``
+        and ``|velocity - previous_velocity| / dt <= max_acceleration``; a step
+        of the target is reached, at rest, in the minimum time such a profile
+        allows (to within one cycle), without overshoot.
+    """
+    if not (dt > 0 and max_velocity > 0 and max_acceleration > 0):
+        raise ValueError(f"dt, max_velocity and max_acceleration must be > 0, got {dt}, {max_velocity}, {max_acceleration}")
+    x, v, _ = _limit_step(
+        float(previous), float(previous_velocity), float(target), float(target_velocity),
+        float(max_velocity), float(max_acceleration), float(dt), float(lower), float(upper),
+    )
+    return x, v
+
+
+# --------------------------------------------------------------------------- preflight
+def cycle_times(t0: float, t1: float, rate_hz: float) -> np.ndarray:
+    """Cycle times from ``t0`` at ``rate_hz`` covering [t0, t1] [s]: the last one is at or just past ``t1``."""
+    dt = 1.0 / rate_hz
+    n = int(math.ceil((t1 - t0) * rate_hz - 1e-9)) + 1
+    return t0 + np.arange(max(n, 1)) * dt
+
+
+def _first_violation(x: np.ndarray, lim: ActuatorLimits, dt: float) -> list[Optional[LimitKind]]:
+    """Per sample, the first limit (position, velocity, acceleration) the sequence breaks there."""
+    n = len(x)
+    span = lim.max - lim.min
+    pos_bad = (x < lim.min - REL_TOL * span) | (x > lim.max + REL_TOL * span)
+    v = np.zeros(n)
+    v[1:] = np.diff(x) / dt
+    a = np.zeros(n)
+    a[1:] = np.diff(v) / dt
+    vel_bad = np.abs(v) > lim.max_velocity * (1 + REL_TOL)
+    acc_bad = np.abs(a) > lim.max_acceleration * (1 + REL_TOL)
+    # After the last setpoint the drive holds: it must stop within one cycle.
+    if n and abs(v[-1]) / dt > lim.max_acceleration * (1 + REL_TOL):
+        acc_bad[-1] = True
+    out: list[Optional[LimitKind]] = []
+    for p, vb, ab in zip(pos_bad, vel_bad, acc_bad):
+        out.append("position" if p else "velocity" if vb else "acceleration" if ab else None)
+    return out
+
+
+def _clamp(x: np.ndarray, lim: ActuatorLimits, dt: float) -> tuple[np.ndarray, list[Optional[LimitKind]]]:
+    """Clip positions, then rate-limit sample by sample; adds cycles at the end until at rest."""
+    r = np.clip(x, lim.min, lim.max)
+    out: list[float] = []
+    bounds: list[Optional[LimitKind]] = []
+    pos, vel = float(r[0]), 0.0
+    for k in range(len(r)):
+        rv = (r[k] - r[k - 1]) / dt if k else 0.0
+        pos, vel, b = _limit_step(
+            pos, vel, float(r[k]), float(rv), lim.max_velocity, lim.max_acceleration, dt, lim.min, lim.max
+        )
+        out.append(pos)
+        bounds.append(b)
+    final = float(r[-1])
+    for _ in range(MAX_TAIL_CYCLES):
+        # Done once on the target and slow enough to stop within one cycle (the drive then holds).
+        if abs(pos - final) <= CHANGE_TOL and abs(vel) <= lim.max_acceleration * dt * (1 + REL_TOL):
+            break
+        pos, vel, _b = _limit_step(pos, vel, final, 0.0, lim.max_velocity, lim.max_acceleration, dt, lim.min, lim.max)
+        out.append(pos)
+    return np.asarray(out), bounds
+
+
+def preflight(
+    times: np.ndarray,
+    targets: Mapping[str, np.ndarray],
+    limits: Mapping[str, ActuatorLimits],
+    rate_hz: float,
+    mode: Mode = "refuse",
+) -> Preflight:
+    """Resample targets at the cycle rate and check (or clamp) them against the drives' limits.
+
+    Args:
+        times: (T,) strictly increasing sample times of the targets [s].
+        targets: drive name -> (T,) target positions [rad or m]; every name needs limits.
+        limits: drive name -> its :class:`ActuatorLimits`.
+        rate_hz: cycle rate of the loop [Hz]; targets are linearly interpolated
+            at ``times[0] + k / rate_hz`` (held after the end).
+        mode: ``refuse``: ``ok`` is False if any sample breaks a limit, every
+            such sample is listed, no setpoints. ``clamp``: positions are
+            clipped into [min, max], then velocity and acceleration limited
+            sample by sample (the output never exceeds them); every sample that
+            changed is listed and ``ok`` is True.
+
+    Raises:
+        ValueError: bad arguments (shapes, non-finite values, unknown drives, mode).
+    """
+    if mode not in ("refuse", "clamp"):
+        raise ValueError(f"mode must be 'refuse' or 'clamp', got {mode!r}")
+    if not (isinstance(rate_hz, (int, float)) and math.isfinite(rate_hz) and rate_hz > 0):
+        raise ValueError(f"rate_hz must be a positive number, got {rate_hz!r}")
+    t = np.asarray(times, dtype=float)
+    if t.ndim != 1 or len(t) == 0 or not np.all(np.isfinite(t)):
+        raise ValueError(f"times must be a non-empty 1-D array of finite numbers, got shape {t.shape}")
+    if len(t) > 1 and not np.all(np.diff(t) > 0):
+        raise ValueError("times must be strictly increasing")
+    missing = [n for n in targets if n not in limits]
+    if missing:
+        raise ValueError(f"no limits for {', '.join(missing)}; drives with limits: {', '.join(limits) or 'none'}")
+    if not targets:
+        raise ValueError("no targets")
+    dt = 1.0 / float(rate_hz)
+    grid = cycle_times(float(t[0]), float(t[-1]), float(rate_hz))
+    resampled: dict[str, np.ndarray] = {}
+    for name, values in targets.items():
+        y = np.asarray(values, dtype=float)
+        if y.shape != t.shape:
+            raise ValueError(f"targets[{name!r}] has shape {y.shape}, times {t.shape}")
+        if not np.all(np.isfinite(y)):
+            raise ValueError(f"targets[{name!r}] has non-finite values")
+        resampled[name] = np.interp(grid, t, y)
+
+    violations: list[Violation] = []
+    clamped: dict[str, np.ndarray] = {}
+    for name, x in resampled.items():
+        lim = limits[name]
+        kinds = _first_violation(x, lim, dt)
+        safe, bounds = _clamp(x, lim, dt)
+        clamped[name] = safe
+        for k in range(len(x)):
+            if mode == "refuse":
+                kind = kinds[k]
+            else:
+                changed = abs(safe[k] - x[k]) > CHANGE_TOL
+                kind = (kinds[k] or bounds[k] or "acceleration") if changed else None
+            if kind is not None:
+                violations.append(Violation(name, k, float(grid[k]), float(x[k]), float(safe[k]), kind))
+
+    if mode == "refuse":
+        ok = not violations
+        setpoints = {n: v.copy() for n, v in resampled.items()} if ok else None
+        out_times = grid
+    else:
+        ok = True
+        n = max(len(v) for v in clamped.values())
+        out_times = float(t[0]) + np.arange(n) * dt
+        setpoints = {k: np.concatenate([v, np.full(n - len(v), v[-1])]) for k, v in clamped.items()}
+    out_times.setflags(write=False)
+    if setpoints is not None:
+        for arr in setpoints.values():
+            arr.setflags(write=False)
+    return Preflight(
+        ok=ok,
+        mode=mode,
+        rate_hz=float(rate_hz),
+        times=out_times,
+        setpoints=MappingProxyType(setpoints) if setpoints is not None else None,
+        violations=tuple(violations),
+    )
+
+
+def violations_table(pre: Preflight, max_lines: int = 20) -> str:
+    """The violations of ``pre`` as text: one line per sample, at most ``max_lines``, then a count of the rest."""
+    if not pre.violations:
+        return f"no violations ({pre.mode}, {len(pre.times)} cycles at {pre.rate_hz:g} Hz)"
+    verb = "violate a limit" if pre.mode == "refuse" else "were changed by clamping"
+    lines = [f"{len(pre.violations)} sample(s) {verb}:"]
+    width = max(len("actuator"), *(len(v.actuator) for v in pre.violations[:max_lines]))
+    lines.append(f"  {'actuator':<{width}}  {'index':>6}  {'time [s]':>9}  {'target':>12}  {'clamped':>12}  limit")
+    for v in pre.violations[:max_lines]:
+        lines.append(
+            f"  {v.actuator:<{width}}  {v.index:>6d}  {v.time:>9.4f}  {v.value:>12.6g}  {v.clamped:>12.6g}  {v.limit}"
+        )
+    rest = len(pre.violations) - max_lines
+    if rest > 0:
+        by_drive: dict[str, int] = {}
+        for v in pre.violations[max_lines:]:
+            by_drive[v.actuator] = by_drive.get(v.actuator, 0) + 1
+        lines.append(f"  ... and {rest} more ({', '.join(f'{k}: {n}' for k, n in by_drive.items())})")
+    return "\n".join(lines)

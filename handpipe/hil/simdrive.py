@@ -1,0 +1,354 @@
+"""Simulated CiA 402 drives (CSP, first-order position response) on a CANopen network.
+
+Each :class:`SimulatedCiA402Drive` is a :class:`canopen.LocalNode` loaded from
+``handpipe/data/cia402_drive.eds``.  It follows the CiA 402 state machine from
+controlwords received by RPDO or SDO, tracks the target position (0x607A) in
+OPERATION_ENABLED + CSP with a first-order lag advanced on every SYNC, transmits its
+TPDO (statusword + position) on SYNC, produces heartbeats and supports fault injection.
+
+canopen 2.4 quirks handled here:
+
+* ``LocalNode`` does not write received RPDO data into its object dictionary; an RPDO
+  callback does it (through ``set_data`` so SDO and RPDO writes share one code path).
+* ``LocalNode`` does not react to SYNC; the drive subscribes to COB-ID 0x80 itself.
+* ``NmtSlave`` only starts the heartbeat on the INITIALISING -> PRE-OPERATIONAL
+  transition and does not reboot on an NMT reset command; the drive does both.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+import threading
+from importlib import resources
+from pathlib import Path
+from typing import Iterable
+
+import can
+import canopen
+from canopen.sdo import SdoAbortedError
+
+from handpipe.hil.protocols import cia402 as p
+from handpipe.hil.protocols.cia402 import State
+
+__all__ = ["EDS_PATH", "SimulatedCiA402Drive", "SimDriveHost", "run_drives",
+           "EMCY_FOLLOWING_ERROR"]
+
+EDS_PATH = Path(str(resources.files("handpipe") / "data" / "cia402_drive.eds"))
+SYNC_COB_ID = 0x80
+EMCY_FOLLOWING_ERROR = 0x8611
+_NMT_RESET_NODE, _NMT_RESET_COMM = 0x81, 0x82
+
+
+class SimulatedCiA402Drive:
+    """One simulated CiA 402 drive hosted on a connected :class:`canopen.Network`."""
+
+    def __init__(self, network: canopen.Network, node_id: int, *,
+                 time_constant_s: float = 0.02,
+                 max_speed_counts_s: int = 1_000_000,
+                 following_error_window: int = 1000,
+                 heartbeat_ms: int = 100,
+                 position_window: int = 10,
+                 initial_position: int = 0,
+                 eds: str | Path = EDS_PATH):
+        if not time_constant_s > 0:
+            raise ValueError(f"time_constant_s {time_constant_s!r} must be > 0")
+        self.network = network
+        self.node_id = node_id
+        self.time_constant_s = float(time_constant_s)
+        self.position_window = int(position_window)
+        self._lock = threading.RLock()
+        self.node = canopen.LocalNode(node_id, str(eds))
+        self._put(p.OD_PRODUCER_HEARTBEAT_TIME, 0, int(heartbeat_ms))
+        self._put(p.OD_PROFILE_VELOCITY, 0, int(max_speed_counts_s))
+        self._put(p.OD_FOLLOWING_ERROR_WINDOW, 0, int(following_error_window))
+        self.state = State.NOT_READY_TO_SWITCH_ON
+        self._position = float(initial_position)   # actual (what the encoder reports)
+        self._demand = float(initial_position)     # first-order model output
+        self._velocity = 0.0
+        self._frozen = False
+        self._following_error = False
+        self._last_cw = 0
+        self._last_sync_ts: float | None = None
+        self._sync_count = 0
+        self._pending_rpdo: dict[int, bytes] = {}
+        self._pdo_dirty = False
+        self._closed = False
+        self.node.add_write_callback(self._on_write)
+        network.add_node(self.node)
+        self.node.tpdo.read(from_od=True)
+        self.node.rpdo.read(from_od=True)
+        for rpdo in self.node.rpdo.map.values():
+            rpdo.add_callback(self._on_rpdo)
+        network.subscribe(SYNC_COB_ID, self._on_sync)
+        network.subscribe(0, self._on_nmt)
+        self._boot()
+
+    # --- object dictionary helpers ----------------------------------------------------
+    def _od(self, index, subindex=0):
+        obj = self.node.object_dictionary[index]
+        return obj if subindex == 0 and isinstance(obj, canopen.objectdictionary.ODVariable) \
+            else obj[subindex]
+
+    def _put(self, index, subindex, value):
+        """Store a value without triggering write callbacks (drive-internal update)."""
+        self.node.data_store.setdefault(index, {})[subindex] = self._od(index, subindex).encode_raw(value)
+
+    def _get(self, index, subindex=0):
+        return self._od(index, subindex).decode_raw(self.node.get_data(index, subindex))
+
+    # --- NMT / boot ------------------------------------------------------------------
+    def _boot(self):
+        nmt = self.node.nmt
+        nmt.stop_heartbeat()
+        nmt.send_command(_NMT_RESET_NODE)   # -> INITIALISING, sends boot-up frame
+        nmt.send_command(0x80)              # -> PRE-OPERATIONAL, starts heartbeat (0x1017)
+        with self._lock:
+            self.state = State.SWITCH_ON_DISABLED   # transition 1 after "self test"
+            self._refresh_statusword()
+
+    def _on_nmt(self, can_id, data, timestamp):
+        if len(data) < 2 or data[1] not in (0, self.node_id) or self._closed:
+            return
+        if data[0] in (_NMT_RESET_NODE, _NMT_RESET_COMM):
+            if data[0] == _NMT_RESET_NODE:
+                with self._lock:
+                    self.state = State.NOT_READY_TO_SWITCH_ON
+                    self._following_error = False
+                    self._put(p.OD_ERROR_REGISTER, 0, 0)
+            self._boot()
+
+    @property
+    def nmt_state(self) -> str:
+        return self.node.nmt.state
+
+    def _pdo_active(self) -> bool:
+        return self.node.nmt.state == "OPERATIONAL"
+
+    # --- reception -------------------------------------------------------------------
+    def _on_rpdo(self, pdo_map):
+        if not self._pdo_active() or self._closed:
+            return
+        values = [(var.index, var.subindex, bytes(var.get_data())) for var in pdo_map]
+        trans_type = pdo_map.trans_type if pdo_map.trans_type is not None else 255
+        with self._lock:
+            if trans_type <= 240:          # synchronous RPDO: apply at the next SYNC
+                for index, sub, data in values:
+                    self._pending_rpdo[(index, sub)] = data
+                return
+            for index, sub, data in values:
+                self.node.set_data(index, sub, data)
+
+    def _on_write(self, index, subindex, od, data):
+        """Write callback for SDO downloads and RPDO data (called before storing)."""
+        if index == p.OD_CONTROLWORD:
+            cw, = struct.unpack("<H", bytes(data))
+            with self._lock:
+                self._apply_controlword(cw)
+        elif index == p.OD_MODES_OF_OPERATION:
+            self._put(p.OD_MODES_OF_OPERATION_DISPLAY, 0, struct.unpack("<b", bytes(data))[0])
+        elif 0x1400 <= index <= 0x1BFF:
+            self._pdo_dirty = True
+
+    def _apply_controlword(self, cw: int):
+        rising_reset = bool(cw & p.CW_FAULT_RESET_BIT) and not self._last_cw & p.CW_FAULT_RESET_BIT
+        self._last_cw = cw
+        command = p.command_from_controlword(cw)
+        if command is p.Command.FAULT_RESET and not rising_reset:
+            command = None
+        old = self.state
+        new = p.transition(old, command)
+        if new is old:
+            return
+        if old is State.FAULT:
+            self._following_error = False
+            self._put(p.OD_ERROR_REGISTER, 0, 0)
+            self.node.emcy.reset()
+        if new is State.OPERATION_ENABLED:
+            self._demand = self._position    # bumpless enable
+        self.state = new
+        self._refresh_statusword()
+
+    def _on_sync(self, can_id, data, timestamp):
+        if self._closed:
+            return
+        with self._lock:
+            if self._pdo_dirty:
+                self._pdo_dirty = False
+                self.node.tpdo.read(from_od=False)
+                self.node.rpdo.read(from_od=False)
+            if not self._pdo_active():
+                self._last_sync_ts = timestamp
+                return
+            for (index, sub), value in list(self._pending_rpdo.items()):
+                self.node.set_data(index, sub, value)
+            self._pending_rpdo.clear()
+            period_us = self._get(p.OD_COMM_CYCLE_PERIOD)
+            if period_us:
+                dt = period_us * 1e-6
+            elif self._last_sync_ts is not None:
+                dt = min(max(timestamp - self._last_sync_ts, 0.0), 0.1)
+            else:
+                dt = 0.0
+            self._last_sync_ts = timestamp
+            self._sync_count += 1
+            self.step(dt)
+            for tpdo in self.node.tpdo.map.values():
+                tt = tpdo.trans_type
+                if not tpdo.enabled or tt is None or not 1 <= tt <= 240:
+                    continue
+                if self._sync_count % tt:
+                    continue
+                for var in tpdo:
+                    var.set_data(self.node.get_data(var.index, var.subindex))
+                tpdo.transmit()
+
+    # --- motion model ----------------------------------------------------------------
+    def step(self, dt: float) -> None:
+        """Advance the drive model by *dt* seconds (called on every SYNC)."""
+        with self._lock:
+            if dt > 0 and self.state is State.OPERATION_ENABLED \
+                    and self._get(p.OD_MODES_OF_OPERATION) == p.MODE_CSP:
+                lo = self._get(p.OD_SOFTWARE_POSITION_LIMIT, 1)
+                hi = self._get(p.OD_SOFTWARE_POSITION_LIMIT, 2)
+                target = float(self._get(p.OD_TARGET_POSITION))
+                if lo < hi:
+                    target = min(max(target, lo), hi)
+                delta = (target - self._demand) * (1.0 - math.exp(-dt / self.time_constant_s))
+                vmax = self._get(p.OD_PROFILE_VELOCITY)
+                if vmax:
+                    delta = max(-vmax * dt, min(vmax * dt, delta))
+                self._demand += delta
+                if not self._frozen:
+                    self._velocity = (self._demand - self._position) / dt
+                    self._position = self._demand
+                else:
+                    self._velocity = 0.0
+                window = self._get(p.OD_FOLLOWING_ERROR_WINDOW)
+                if window != 0xFFFFFFFF and abs(self._demand - self._position) > window:
+                    self._following_error = True
+                    self._enter_fault(EMCY_FOLLOWING_ERROR)
+            elif self.state is not State.OPERATION_ENABLED:
+                self._velocity = 0.0
+                self._demand = self._position
+            self._refresh_statusword()
+
+    def _refresh_statusword(self):
+        pos = int(round(self._position))
+        pos = min(max(pos, p.INT32_MIN), p.INT32_MAX)
+        target = self._get(p.OD_TARGET_POSITION)
+        reached = self.state is State.OPERATION_ENABLED and abs(target - pos) <= self.position_window
+        self._put(p.OD_STATUSWORD, 0, p.statusword(self.state, reached, self._following_error))
+        self._put(p.OD_POSITION_ACTUAL_VALUE, 0, pos)
+        vel = int(round(self._velocity))
+        self._put(p.OD_VELOCITY_ACTUAL_VALUE, 0, min(max(vel, p.INT32_MIN), p.INT32_MAX))
+
+    def _enter_fault(self, code: int):
+        self.state = State.FAULT_REACTION_ACTIVE
+        self._velocity = 0.0
+        self._put(p.OD_ERROR_REGISTER, 0, 0x01 | (0x20 if code & 0xF000 == 0x8000 else 0))
+        self.node.emcy.send(code, self._get(p.OD_ERROR_REGISTER))
+        self.state = State.FAULT     # fault reaction is instantaneous in simulation
+        self._refresh_statusword()
+
+    # --- inspection ------------------------------------------------------------------
+    @property
+    def position(self) -> int:
+        return self._get(p.OD_POSITION_ACTUAL_VALUE)
+
+    @property
+    def statusword(self) -> int:
+        return self._get(p.OD_STATUSWORD)
+
+    # --- fault injection -------------------------------------------------------------
+    def stop_heartbeat(self) -> None:
+        self.node.nmt.stop_heartbeat()
+
+    def start_heartbeat(self, period_ms: int | None = None) -> None:
+        if period_ms is not None:
+            self._put(p.OD_PRODUCER_HEARTBEAT_TIME, 0, int(period_ms))
+        self.node.nmt.start_heartbeat(self._get(p.OD_PRODUCER_HEARTBEAT_TIME))
+
+    def raise_emcy(self, code: int = 0x1000) -> None:
+        """Send an EMCY frame with *code* and go to FAULT."""
+        if not 0x0100 <= code <= 0xFFFF:
+            raise ValueError(f"EMCY code 0x{code:X} outside [0x0100, 0xFFFF]")
+        with self._lock:
+            self._enter_fault(code)
+
+    def freeze(self) -> None:
+        """Actual position stops moving (stalled motor); the demand keeps evolving."""
+        with self._lock:
+            self._frozen = True
+
+    def resume(self) -> None:
+        with self._lock:
+            self._frozen = False
+            self._position = self._demand if self.state is State.OPERATION_ENABLED else self._position
+
+    # --- teardown --------------------------------------------------------------------
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        self.node.nmt.stop_heartbeat()
+        self.node.tpdo.stop()
+        for cob_id, cb in ((SYNC_COB_ID, self._on_sync), (0, self._on_nmt)):
+            try:
+                self.network.unsubscribe(cob_id, cb)
+            except (KeyError, ValueError):
+                pass
+        for rpdo in self.node.rpdo.map.values():
+            if rpdo.enabled and rpdo.cob_id in self.network.subscribers:
+                try:
+                    self.network.unsubscribe(rpdo.cob_id, rpdo.on_message)
+                except (KeyError, ValueError):
+                    pass
+        if self.node_id in self.network:
+            del self.network[self.node_id]
+
+
+class SimDriveHost:
+    """Several simulated drives sharing one python-can bus (one canopen Network)."""
+
+    def __init__(self, bus: can.BusABC, node_ids: Iterable[int], *, own_bus: bool = False,
+                 **drive_kwargs):
+        self.bus = bus
+        self.own_bus = own_bus
+        self.network = canopen.Network(bus)
+        self.network.NOTIFIER_CYCLE = 0.05   # default 1 s makes close() block ~1 s
+        self.network.connect()
+        self.drives: dict[int, SimulatedCiA402Drive] = {}
+        try:
+            for nid in node_ids:
+                self.drives[nid] = SimulatedCiA402Drive(self.network, nid, **drive_kwargs)
+        except Exception:
+            self.close()
+            raise
+
+    def __getitem__(self, node_id: int) -> SimulatedCiA402Drive:
+        return self.drives[node_id]
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def close(self) -> None:
+        for drive in self.drives.values():
+            drive.close()
+        if self.network.notifier is not None:
+            self.network.notifier.stop(self.network.NOTIFIER_SHUTDOWN_TIMEOUT)
+            self.network.notifier = None
+        if self.own_bus and self.bus is not None:
+            self.bus.shutdown()
+        self.network.bus = None
+
+
+def run_drives(bus: can.BusABC, node_ids: Iterable[int], **drive_kwargs) -> SimDriveHost:
+    """Host simulated drives with *node_ids* on *bus*; returns a host to ``close()``.
+
+    The bus is not shut down by ``close()`` (it belongs to the caller).
+    """
+    return SimDriveHost(bus, node_ids, **drive_kwargs)
