@@ -26,7 +26,6 @@ from typing import Iterable
 
 import can
 import canopen
-from canopen.sdo import SdoAbortedError
 
 from handpipe.hil.protocols import cia402 as p
 from handpipe.hil.protocols.cia402 import State
