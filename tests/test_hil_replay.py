@@ -1,0 +1,161 @@
+"""Replays on simulated CiA 402 drives (canopen LocalNodes) over a real python-can virtual bus."""
+
+from __future__ import annotations
+
+import json
+import threading
+import uuid
+from pathlib import Path
+
+import can
+import numpy as np
+import pytest
+
+from handpipe.config.hardware import load_hardware
+from handpipe.errors import HardwareError
+from handpipe.hil.replay import replay, targets_from_trajectory
+from handpipe.hil.simdrive import run_drives
+
+ROOT = Path(__file__).resolve().parent.parent
+HW = ROOT / "configs" / "hardware"
+TAU = 0.02
+
+
+@pytest.fixture()
+def paper_rig():
+    hw = load_hardware(HW / "sim_paper_hand.yaml")
+    channel = f"hil-{uuid.uuid4().hex}"
+    drive_bus = can.Bus(interface="virtual", channel=channel)
+    host = run_drives(drive_bus, [d.node_id for d in hw.config.actuators], time_constant_s=TAU,
+                      heartbeat_ms=hw.config.loop.heartbeat_ms, following_error_window=100_000,
+                      max_speed_counts_s=100_000_000)
+    bus = can.Bus(interface="virtual", channel=channel)
+    try:
+        yield hw, bus, host
+    finally:
+        bus.shutdown()
+        host.close()
+        drive_bus.shutdown()
+
+
+def _ramp(hw, seconds=0.6):
+    t = np.linspace(0, seconds, int(seconds * 200) + 1)
+    targets = {}
+    for k, d in enumerate(hw.config.actuators):
+        lo, hi = d.min, d.max
+        mid = 0.5 * (lo + hi)
+        targets[d.name] = mid + 0.25 * (hi - lo) * np.sin(2 * np.pi * t / seconds + k) * np.minimum(1, t / 0.2)
+    # Start where the drives are (0 counts) and ease in, so no acceleration limit is needed.
+    for d in hw.config.actuators:
+        targets[d.name] = np.clip(targets[d.name] * np.minimum(1, t / 0.3) ** 2, d.min, d.max)
+    return t, targets
+
+
+def test_replay_reaches_operation_enabled_tracks_and_disables(paper_rig, tmp_path):
+    hw, bus, host = paper_rig
+    t, targets = _ramp(hw)
+    res = replay(hw, t, targets, tmp_path, bus=bus, mode="clamp")
+    s = res.summary
+    assert res.reason == "completed", s
+    assert s["all_disabled"] and set(s["final_states"].values()) == {"SWITCH ON DISABLED"}
+    assert all(host[d.node_id].state.value == "SWITCH ON DISABLED" for d in hw.config.actuators)
+    # Tracking: a first-order drive lags a setpoint moving at v by about v * tau (plus one cycle of feedback delay).
+    period = 1.0 / hw.config.loop.rate_hz
+    for d in hw.config.actuators:
+        v = np.abs(np.gradient(targets[d.name], t)).max()
+        assert s["tracking"][d.name]["max"] <= v * (TAU + 2 * period) + 1e-4, (d.name, s["tracking"][d.name], v)
+        assert s["tracking"][d.name]["samples"] >= 0.9 * len(np.arange(0, 0.6, period))
+    # The bus log reads back with python-can and holds SYNC, every RPDO and TPDO.
+    ids = [m.arbitration_id for m in can.BLFReader(str(tmp_path / "bus.blf"))]
+    assert ids.count(0x80) >= s["cycles_sent"]
+    for d in hw.config.actuators:
+        assert ids.count(0x200 + d.node_id) >= s["cycles_sent"] and ids.count(0x180 + d.node_id) >= s["cycles_sent"] * 0.9
+    assert json.loads((tmp_path / "hil.json").read_text())["reason"] == "completed"
+    assert s["cycle"]["cycles"] == s["cycles_sent"]
+
+
+def test_out_of_limit_trajectory_is_refused_before_any_frame(paper_rig, tmp_path):
+    hw, bus, host = paper_rig
+    t, targets = _ramp(hw)
+    d0 = hw.config.actuators[0]
+    targets[d0.name] = targets[d0.name] + (d0.max - d0.min)  # far beyond the limit
+    with pytest.raises(HardwareError, match="nothing was sent"):
+        replay(hw, t, targets, tmp_path, bus=bus)
+    assert json.loads((tmp_path / "hil.json").read_text())["reason"] == "refused"
+    assert not (tmp_path / "bus.blf").exists()
+    # The drives heard nothing: no NMT start, still in PRE-OPERATIONAL.
+    assert all(host[d.node_id].nmt_state == "PRE-OPERATIONAL" for d in hw.config.actuators)
+
+
+@pytest.mark.parametrize("fault", ["emcy", "freeze", "heartbeat", "interrupt"])
+def test_faults_end_in_a_controlled_stop(paper_rig, tmp_path, fault):
+    hw, bus, host = paper_rig
+    t, targets = _ramp(hw, seconds=1.5)
+    stop = threading.Event()
+    node = hw.config.actuators[1].node_id
+
+    def inject():
+        if fault == "emcy":
+            host[node].raise_emcy(0x3210)
+        elif fault == "freeze":
+            host[node].freeze()
+        elif fault == "heartbeat":
+            host[node].stop_heartbeat()
+        else:
+            stop.set()
+
+    timer = threading.Timer(0.5, inject)
+    timer.start()
+    try:
+        res = replay(hw, t, targets, tmp_path, bus=bus, mode="clamp", stop=stop)
+    finally:
+        timer.cancel()
+    expected = {"emcy": {"emcy", "fault"}, "freeze": {"following_error", "fault", "emcy"},
+                "heartbeat": {"heartbeat"}, "interrupt": {"interrupted"}}[fault]
+    assert res.reason in expected, res.summary
+    # Ended soon after the fault: within the timeout plus a few cycles, not at the trajectory's end.
+    assert res.summary["ended_after_s"] < 1.5
+    assert all(host[d.node_id].state.value != "OPERATION ENABLED" for d in hw.config.actuators)
+    assert json.loads((tmp_path / "hil.json").read_text())["reason"] == res.reason
+    # No setpoint outside the limits ever went on the bus.
+    for m in can.BLFReader(str(tmp_path / "bus.blf")):
+        for d in hw.config.actuators:
+            if m.arbitration_id == 0x200 + d.node_id and len(m.data) >= 6:
+                value = d.from_counts(int.from_bytes(m.data[2:6], "little", signed=True))
+                assert d.min - 1e-9 <= value <= d.max + 1e-9
+
+
+def test_dry_run_writes_the_setpoint_frames_without_a_bus(tmp_path):
+    hw = load_hardware(HW / "sim_paper_hand.yaml")
+    t, targets = _ramp(hw)
+    res = replay(hw, t, targets, tmp_path, mode="clamp", dry_run=True, log_name="dry.asc")
+    frames = list(can.ASCReader(str(tmp_path / "dry.asc")))
+    assert res.reason == "dry_run" and len(frames) == res.summary["frames"]
+    rpdo = [m for m in frames if m.arbitration_id == 0x200 + hw.config.actuators[0].node_id]
+    assert len(rpdo) == res.cycles
+
+
+def test_replay_a_simulated_gripper_run(tmp_path):
+    from handpipe.simulate.experiment import load_experiment
+    from handpipe.simulate.stage import run_simulation
+
+    hw = load_hardware(HW / "sim_gripper.yaml")
+    traj = run_simulation(load_experiment(ROOT / "configs" / "experiments" / "tendon_sweep.yaml"), tmp_path / "sim").result.trajectory
+    times, targets = targets_from_trajectory(traj, hw)
+    channel = f"hil-{uuid.uuid4().hex}"
+    drive_bus = can.Bus(interface="virtual", channel=channel)
+    host = run_drives(drive_bus, [1], time_constant_s=TAU, heartbeat_ms=hw.config.loop.heartbeat_ms,
+                      following_error_window=100_000, max_speed_counts_s=100_000_000)
+    bus = can.Bus(interface="virtual", channel=channel)
+    try:
+        res = replay(hw, times[:201], {k: v[:201] for k, v in targets.items()}, tmp_path / "hil", bus=bus, mode="clamp")
+    finally:
+        bus.shutdown()
+        host.close()
+        drive_bus.shutdown()
+    assert res.reason == "completed" and res.summary["all_disabled"]
+    from handpipe.trajectory import read_parquet
+
+    fb = read_parquet(tmp_path / "hil" / "feedback.parquet")
+    assert fb.actuator_names() == ("close",)
+    assert np.abs(fb.matrix("u") - fb.matrix("u_ref")).max() < 0.002  # 2 mm on a 25 mm pull over 2 s
