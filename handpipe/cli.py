@@ -13,7 +13,7 @@ from typing import List, Optional
 
 import typer
 
-from handpipe.errors import EXIT_CRITERIA, EXIT_STAGE_ERROR, EXIT_USER_ERROR, ConfigError, HandpipeError, Issue
+from handpipe.errors import EXIT_CRITERIA, EXIT_STAGE_ERROR, EXIT_USER_ERROR, ConfigError, HandpipeError, HardwareError, Issue
 
 app = typer.Typer(
     name="handpipe",
@@ -129,6 +129,90 @@ def render(
 
     for target, art in render_targets(targets, out, jobs=jobs, camera=camera, progress=_progress_bar):
         _echo(f"rendered {target} -> {art.out_dir} ({art.frames} frames in {art.seconds:.1f} s)")
+
+
+@app.command()
+def hil(
+    hardware: Path = typer.Argument(..., help="Hardware config (YAML)."),
+    trajectory: Path = typer.Argument(..., help="trajectory.parquet / .csv, or a simulate run folder."),
+    out: Optional[Path] = typer.Option(None, "-o", "--out", help="Output folder. Default: outputs/hil/<hardware>."),
+    clamp: bool = typer.Option(False, "--clamp", help="Clamp setpoints to the limits (with a report) instead of refusing."),
+    dry_run: bool = typer.Option(False, "--dry-run", help="Encode every frame into the bus log without opening the bus."),
+    log: str = typer.Option("bus.blf", "--log", help="Bus log file name; the suffix picks the format (.blf, .asc, .log, .csv)."),
+) -> None:
+    """Replay a trajectory on the hand's drives over CAN (CiA 402), safely; a virtual bus gets simulated drives."""
+    import logging
+    import signal
+    import threading
+
+    # canopen warns that modes of operation are not in the PDOs: handpipe sets CSP once by SDO, on purpose.
+    logging.getLogger("canopen").setLevel(logging.ERROR)
+    from handpipe.config.hardware import load_hardware
+    from handpipe.hil.replay import replay, targets_from_trajectory
+    from handpipe.trajectory import read_csv, read_parquet
+
+    hw = load_hardware(hardware)
+    path = trajectory / "trajectory.parquet" if trajectory.is_dir() else trajectory
+    traj = read_parquet(path) if path.suffix == ".parquet" else read_csv(path)
+    times, targets = targets_from_trajectory(traj, hw)
+    out_dir = out if out is not None else Path("outputs") / "hil" / hardware.stem
+    stop = threading.Event()
+    previous = signal.signal(signal.SIGINT, lambda *_: stop.set())  # Ctrl-C: a controlled stop, not a traceback
+    sim = None
+    try:
+        if hw.config.bus.interface == "virtual" and not dry_run:
+            import can
+
+            from handpipe.hil.simdrive import run_drives
+
+            drive_bus = can.Bus(interface="virtual", channel=hw.config.bus.channel)
+            sim = (drive_bus, run_drives(drive_bus, [d.node_id for d in hw.config.actuators],
+                                         heartbeat_ms=hw.config.loop.heartbeat_ms))
+            _echo(f"virtual bus {hw.config.bus.channel!r}: simulated CiA 402 drives on nodes "
+                  + ", ".join(str(d.node_id) for d in hw.config.actuators))
+        res = replay(hw, times, targets, out_dir, mode="clamp" if clamp else "refuse", dry_run=dry_run, log_name=log, stop=stop)
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        if sim is not None:
+            sim[1].close()
+            sim[0].shutdown()
+    s = res.summary
+    if res.reason == "dry_run":
+        _echo(f"dry run: {s['frames']} frames over {s['cycles']} cycles written to {out_dir / log}")
+        return
+    c = s["cycle"]
+    _echo(f"hil {res.reason}: {s['cycles_sent']} cycles in {s['ended_after_s']:.2f} s, period mean {c['mean_period_s'] * 1e3:.2f} ms, "
+          f"p99 {c['p99_period_s'] * 1e3:.2f} ms, missed {c['missed_cycles']}; drives: {', '.join(set(s['final_states'].values()))}")
+    for name, tr in s["tracking"].items():
+        _echo(f"  {name:<10} tracking rms {tr['rms']:.3g}, max {tr['max']:.3g}")
+    _echo(f"  log {out_dir / log}, {out_dir / 'feedback.parquet'}, {out_dir / 'hil.json'}")
+    if res.reason != "completed":
+        raise HardwareError(f"the run ended early: {res.reason} ({s['detail']})")
+
+
+@app.command("hil-sim")
+def hil_sim(hardware: Path = typer.Argument(..., help="Hardware config whose drives to simulate.")) -> None:
+    """Run simulated CiA 402 drives for a hardware config on its bus until Ctrl-C (to test a setup)."""
+    import time
+
+    import can
+
+    from handpipe.config.hardware import load_hardware
+    from handpipe.hil.simdrive import run_drives
+
+    hw = load_hardware(hardware)
+    bus = can.Bus(interface=hw.config.bus.interface, channel=hw.config.bus.channel, bitrate=hw.config.bus.bitrate)
+    host = run_drives(bus, [d.node_id for d in hw.config.actuators], heartbeat_ms=hw.config.loop.heartbeat_ms)
+    _echo(f"simulated drives on {hw.config.bus.interface}:{hw.config.bus.channel}, nodes "
+          + ", ".join(str(d.node_id) for d in hw.config.actuators) + " (Ctrl-C stops)")
+    try:
+        while True:
+            time.sleep(0.2)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        host.close()
+        bus.shutdown()
 
 
 @app.command()

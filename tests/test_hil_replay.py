@@ -159,3 +159,22 @@ def test_replay_a_simulated_gripper_run(tmp_path):
     fb = read_parquet(tmp_path / "hil" / "feedback.parquet")
     assert fb.actuator_names() == ("close",)
     assert np.abs(fb.matrix("u") - fb.matrix("u_ref")).max() < 0.002  # 2 mm on a 25 mm pull over 2 s
+
+
+def test_hil_command_on_the_shipped_simulated_gripper(tmp_path, capsys):
+    from handpipe.cli import main
+    from handpipe.trajectory import build_trajectory, read_parquet, write_csv
+
+    t = np.linspace(0, 1.0, 101)  # a minimum-jerk 20 mm pull in 0.8 s: 47 mm/s, 0.18 m/s^2 at most
+    s = np.minimum(1, t / 0.8)
+    write_csv(build_trajectory(t, {"u": {"close": 0.02 * s**3 * (10 - 15 * s + 6 * s**2)}}, {}), tmp_path / "pull.csv")
+    assert main(["hil", str(HW / "sim_gripper.yaml"), str(tmp_path / "pull.csv"), "-o", str(tmp_path / "out")]) == 0
+    out = capsys.readouterr().out
+    assert "hil completed" in out and "SWITCH ON DISABLED" in out
+    fb = read_parquet(tmp_path / "out" / "feedback.parquet")
+    assert fb.matrix("u_ref")[-1, 0] == pytest.approx(0.02, abs=1e-6)
+    # Too fast for the drive's limits: refused, exit 1 for a stage that would not run, nothing on the bus.
+    write_csv(build_trajectory(t, {"u": {"close": 0.02 * (t > 0.1)}}, {}), tmp_path / "step.csv")
+    assert main(["hil", str(HW / "sim_gripper.yaml"), str(tmp_path / "step.csv"), "-o", str(tmp_path / "out2")]) == 1
+    assert "nothing was sent" in capsys.readouterr().err
+    assert not (tmp_path / "out2" / "bus.blf").exists()
