@@ -201,7 +201,10 @@ def hil_sim(hardware: Path = typer.Argument(..., help="Hardware config whose dri
     from handpipe.hil.simdrive import run_drives
 
     hw = load_hardware(hardware)
-    bus = can.Bus(interface=hw.config.bus.interface, channel=hw.config.bus.channel, bitrate=hw.config.bus.bitrate)
+    try:
+        bus = can.Bus(interface=hw.config.bus.interface, channel=hw.config.bus.channel, bitrate=hw.config.bus.bitrate)
+    except Exception as e:  # python-can raises interface-specific errors
+        raise HardwareError(f"cannot open CAN bus {hw.config.bus.interface}:{hw.config.bus.channel}: {e}") from e
     host = run_drives(bus, [d.node_id for d in hw.config.actuators], heartbeat_ms=hw.config.loop.heartbeat_ms)
     _echo(f"simulated drives on {hw.config.bus.interface}:{hw.config.bus.channel}, nodes "
           + ", ".join(str(d.node_id) for d in hw.config.actuators) + " (Ctrl-C stops)")

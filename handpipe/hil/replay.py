@@ -164,7 +164,10 @@ def _run(hw, pre, counts, out_dir: Path, bus, log_path: Path, stop: threading.Ev
             if not node.tpdo[1].wait_for_reception(enable_timeout_s):
                 raise HardwareError(f"drive {name!r} (node {node.id}) sends no feedback")
             node.rpdo[1]["Target position"].raw = node.tpdo[1]["Position actual value"].raw
-            node.state = "OPERATION ENABLED"
+            try:
+                node.state = "OPERATION ENABLED"
+            except RuntimeError as e:  # canopen's state-change timeout
+                raise HardwareError(f"drive {name!r} (node {node.id}) did not reach OPERATION ENABLED: {e}") from e
         net.sync.stop()
         t0 = time.perf_counter()
         with watch.lock:  # a drive that has not beaten yet gets the timeout from now
