@@ -195,16 +195,14 @@ def hil_sim(hardware: Path = typer.Argument(..., help="Hardware config whose dri
     """Run simulated CiA 402 drives for a hardware config on its bus until Ctrl-C (to test a setup)."""
     import time
 
-    import can
-
     from handpipe.config.hardware import load_hardware
+    from handpipe.hil.bus import open_bus
     from handpipe.hil.simdrive import run_drives
 
     hw = load_hardware(hardware)
-    try:
-        bus = can.Bus(interface=hw.config.bus.interface, channel=hw.config.bus.channel, bitrate=hw.config.bus.bitrate)
-    except Exception as e:  # python-can raises interface-specific errors
-        raise HardwareError(f"cannot open CAN bus {hw.config.bus.interface}:{hw.config.bus.channel}: {e}") from e
+
+    opened = open_bus(hw.config.bus)
+    bus = getattr(opened, "bus", opened)
     host = run_drives(bus, [d.node_id for d in hw.config.actuators], heartbeat_ms=hw.config.loop.heartbeat_ms)
     _echo(f"simulated drives on {hw.config.bus.interface}:{hw.config.bus.channel}, nodes "
           + ", ".join(str(d.node_id) for d in hw.config.actuators) + " (Ctrl-C stops)")

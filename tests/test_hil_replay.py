@@ -178,3 +178,53 @@ def test_hil_command_on_the_shipped_simulated_gripper(tmp_path, capsys):
     assert main(["hil", str(HW / "sim_gripper.yaml"), str(tmp_path / "step.csv"), "-o", str(tmp_path / "out2")]) == 1
     assert "nothing was sent" in capsys.readouterr().err
     assert not (tmp_path / "out2" / "bus.blf").exists()
+
+
+def _netns_available() -> bool:
+    import shutil
+    import subprocess
+
+    if not shutil.which("unshare") or not shutil.which("ip"):
+        return False
+    return subprocess.run(["unshare", "--net", "true"], capture_output=True).returncode == 0
+
+
+@pytest.mark.skipif(not _netns_available(), reason="needs unshare --net and iproute2 (network namespaces) on this machine")
+def test_replay_across_processes_over_udp_multicast(tmp_path):
+    """Drives in one process (handpipe hil-sim), the replay in another, over udp_multicast inside a
+    private network namespace (never the host's network)."""
+    import subprocess
+    import sys
+
+    from handpipe.trajectory import build_trajectory, write_csv
+
+    text = (HW / "sim_gripper.yaml").read_text()
+    text = text.replace("hand: ../hands/gripper3.yaml", f"hand: {ROOT / 'configs' / 'hands' / 'gripper3.yaml'}")
+    text = text.replace("interface: virtual", "interface: udp_multicast").replace("channel: handpipe_sim", "channel: 239.74.163.2")
+    (tmp_path / "udp.yaml").write_text(text)
+    t = np.linspace(0, 1.0, 101)
+    s = np.minimum(1, t / 0.8)
+    write_csv(build_trajectory(t, {"u": {"close": 0.02 * s**3 * (10 - 15 * s + 6 * s**2)}}, {}), tmp_path / "pull.csv")
+    py = sys.executable
+    script = f"""
+set -e
+ip link set lo up multicast on
+ip route add 224.0.0.0/4 dev lo
+{py} -m handpipe hil-sim {tmp_path / 'udp.yaml'} > {tmp_path / 'sim.log'} 2>&1 &
+SIM=$!
+sleep 2
+set +e
+timeout 40 {py} -m handpipe hil {tmp_path / 'udp.yaml'} {tmp_path / 'pull.csv'} -o {tmp_path / 'out'}
+RC=$?
+kill -TERM $SIM
+wait $SIM
+exit $RC
+"""
+    res = subprocess.run(["unshare", "--net", "bash", "-c", script], capture_output=True, text=True, timeout=90)
+    assert res.returncode == 0, res.stdout + res.stderr + (tmp_path / "sim.log").read_text()
+    summary = json.loads((tmp_path / "out" / "hil.json").read_text())
+    assert summary["reason"] == "completed" and summary["all_disabled"]
+    assert summary["tracking"]["close"]["max"] < 0.003
+    ids = [m.arbitration_id for m in can.BLFReader(str(tmp_path / "out" / "bus.blf"))]
+    # SYNC and setpoints sent here, TPDOs and heartbeats from the other process.
+    assert ids.count(0x80) >= 90 and ids.count(0x201) >= 90 and ids.count(0x181) >= 80 and ids.count(0x701) >= 5

@@ -120,10 +120,10 @@ def _run(hw, pre, counts, out_dir: Path, bus, log_path: Path, stop: threading.Ev
     hb_timeout = max(timeout, 2.5 * cfg.loop.heartbeat_ms / 1000.0)
     own_bus = bus is None
     if own_bus:
-        try:
-            bus = can.Bus(interface=cfg.bus.interface, channel=cfg.bus.channel, bitrate=cfg.bus.bitrate, fd=cfg.bus.fd)
-        except Exception as e:  # python-can raises interface-specific errors
-            raise HardwareError(f"cannot open CAN bus {cfg.bus.interface}:{cfg.bus.channel}: {e}") from e
+        from handpipe.hil.bus import open_bus
+
+        opened = open_bus(cfg.bus)
+        bus = getattr(opened, "bus", opened)  # the python-can bus itself (NoEcho wraps one)
     logger = _ChannelFreeLog(can.Logger(str(log_path)))
     watch = _Watch()
     net = canopen.Network(bus)
