@@ -148,6 +148,9 @@ def _run(hw, pre, counts, out_dir: Path, bus, log_path: Path, stop: threading.Ev
     try:
         for d in drives:
             node = canopen.BaseNode402(d.node_id, str(EDS_PATH))
+            # canopen's defaults (0.4 s per transition) are tight for a loaded bus or a busy host.
+            node.TIMEOUT_SWITCH_STATE_SINGLE = enable_timeout_s
+            node.TIMEOUT_SWITCH_STATE_FINAL = 2 * enable_timeout_s
             net.add_node(node)
             nodes[d.name] = node
             node.nmt.add_heartbeat_callback(lambda state, nid=d.node_id: _beat(watch, nid))
