@@ -228,3 +228,20 @@ exit $RC
     ids = [m.arbitration_id for m in can.BLFReader(str(tmp_path / "out" / "bus.blf"))]
     # SYNC and setpoints sent here, TPDOs and heartbeats from the other process.
     assert ids.count(0x80) >= 90 and ids.count(0x201) >= 90 and ids.count(0x181) >= 80 and ids.count(0x701) >= 5
+
+
+def test_on_end_rest_moves_to_the_rest_posture_then_disables(paper_rig, tmp_path):
+    hw, bus, host = paper_rig
+    assert hw.config.loop.on_end == "rest"
+    t, targets = _ramp(hw)
+    res = replay(hw, t, targets, tmp_path, bus=bus, mode="clamp")
+    assert res.reason == "completed" and res.summary["all_disabled"]
+    from handpipe.trajectory import read_parquet
+
+    fb = read_parquet(tmp_path / "feedback.parquet")
+    rest = hw.hand.postures[hw.config.loop.rest_posture]
+    for d in hw.config.actuators:
+        goal = rest[hw.hand.joint_names.index(d.name)]
+        assert fb.matrix("q_ref", [d.name])[-1, 0] == pytest.approx(goal, abs=1e-9)
+        assert fb.matrix("q", [d.name])[-1, 0] == pytest.approx(goal, abs=2e-3)  # the drive got there
+    assert fb.time[-1] > t[-1]  # the move came after the trajectory

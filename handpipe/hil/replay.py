@@ -82,6 +82,8 @@ def replay(
     drives = list(cfg.actuators)
     rate = cfg.loop.rate_hz
     period = 1.0 / rate
+    if cfg.loop.on_end == "rest":
+        times, targets = _with_move_to_rest(hw, np.asarray(times, dtype=float), targets)
     pre = preflight(times, targets, limits_from_config(cfg), rate, mode=mode)
     if not pre.ok:
         summary = {"reason": "refused", "violations": len(pre.violations), "table": violations_table(pre)}
@@ -100,6 +102,28 @@ def replay(
         atomic.write_text(out_dir / HIL_JSON, json.dumps(summary, indent=2) + "\n")
         return ReplayResult("dry_run", 0.0, n, summary)
     return _run(hw, pre, counts, out_dir, bus, log_path, stop or threading.Event(), enable_timeout_s)
+
+
+def _with_move_to_rest(hw: "Hardware", times: np.ndarray, targets: dict[str, np.ndarray]) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """Append a minimum-jerk move from the last setpoints to the rest posture (slow enough for every drive)."""
+    cfg = hw.config
+    rest_q = dict(zip(hw.hand.joint_names, hw.hand.postures[cfg.loop.rest_posture]))
+    # Minimum jerk peaks at 1.875 x the mean speed and 5.77 x distance / T^2 in acceleration.
+    duration = 0.2
+    for d in cfg.actuators:
+        goal = rest_q.get(d.name, 0.0) if d.kind == "joint" else 0.0
+        dist = abs(goal - targets[d.name][-1])
+        duration = max(duration, 1.875 * dist / d.max_velocity * 1.1, np.sqrt(5.77 * dist / d.max_acceleration) * 1.1)
+    s = np.linspace(0.0, 1.0, max(int(duration * cfg.loop.rate_hz), 2) + 1)[1:]
+    shape = s**3 * (10 - 15 * s + 6 * s**2)
+    out = {}
+    for d in cfg.actuators:
+        goal = rest_q.get(d.name, 0.0) if d.kind == "joint" else 0.0
+        last = targets[d.name][-1]
+        out[d.name] = np.concatenate([targets[d.name], last + (goal - last) * shape, [goal] * 5])
+    tail = times[-1] + duration * s
+    extra = tail[-1] + np.arange(1, 6) / cfg.loop.rate_hz
+    return np.concatenate([times, tail, extra]), out
 
 
 def _rpdo_frame(node_id: int, controlword: int, target: int, timestamp: float) -> "can.Message":
