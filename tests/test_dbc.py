@@ -26,16 +26,16 @@ def proto():
 
 def test_setpoint_frames_decode_back_with_cantools(proto):
     db = cantools.database.load_file(str(SHIPPED_DBC))
-    for value in (0.0, 0.0123456, -0.5, 1.234567):
+    for value in (0, 12346, -500000, 2_000_000_000):
         frame = proto.encode_setpoint("index_j3", value, enable=True, counter=9)
         assert frame.arbitration_id == 513
         decoded = db.decode_message(frame.arbitration_id, frame.data)
-        assert decoded["position"] == pytest.approx(value, abs=0.5e-6) and decoded["enable"] == 1 and decoded["counter"] == 9
+        assert decoded["position"] == value and decoded["enable"] == 1 and decoded["counter"] == 9
 
 
 def test_out_of_range_setpoint_is_refused(proto):
     with pytest.raises(HardwareError, match="cannot be encoded"):
-        proto.encode_setpoint("close", 5000.0)
+        proto.encode_setpoint("close", 3_000_000_000)
 
 
 def test_unknown_message_or_signal_lists_the_valid_ones():
@@ -51,14 +51,14 @@ def test_replay_against_simulated_device_tracks_and_decodes(proto):
     host = can.Bus(interface="virtual", channel=channel)
     device_bus = can.Bus(interface="virtual", channel=channel)
     log_bus = can.Bus(interface="virtual", channel=channel)
-    device = SimulatedDbcDevice(device_bus, proto, time_constant_s=0.02, rate_hz=200, limits={"close": (0.0, 0.03)})
+    device = SimulatedDbcDevice(device_bus, proto, time_constant_s=0.02, rate_hz=200, limits={"close": (0, 30000)})
     reader = can.BufferedReader()
     notifier = can.Notifier(log_bus, [reader])
     try:
         commanded = []
         t0 = time.perf_counter()
         for k in range(40):  # a 10 mm ramp at 100 Hz, then hold
-            value = min(0.010, 0.0005 * k)
+            value = min(10000, 500 * k)  # counts
             commanded.append(value)
             host.send(proto.encode_setpoint("close", value, counter=k))
             time.sleep(max(0.0, t0 + 0.01 * (k + 1) - time.perf_counter()))
@@ -74,12 +74,12 @@ def test_replay_against_simulated_device_tracks_and_decodes(proto):
         setpoints = [x for x in feedback if isinstance(x, tuple)]
         fbs = [x for x in feedback if not isinstance(x, tuple)]
         # Every setpoint frame on the bus decodes to what was commanded (to the 1e-6 resolution).
-        np.testing.assert_allclose([s[1] for s in setpoints], commanded, atol=0.5e-6)
+        np.testing.assert_array_equal([s[1] for s in setpoints], commanded)
         assert [s[3] for s in setpoints] == list(range(40))
         # The device followed: its last feedback is the last command, enabled, no fault.
-        assert fbs[-1].position == pytest.approx(0.010, abs=2e-6)
+        assert fbs[-1].position == pytest.approx(10000, abs=2)
         assert fbs[-1].enabled and not fbs[-1].fault and fbs[-1].counter == 39
-        assert device.position("close") == pytest.approx(0.010, abs=2e-6)
+        assert device.position("close") == pytest.approx(10000, abs=2)
     finally:
         notifier.stop()
         device.close()
@@ -93,11 +93,11 @@ def test_device_faults_are_reported_in_feedback(proto):
     device_bus = can.Bus(interface="virtual", channel=channel)
     device = SimulatedDbcDevice(device_bus, proto, rate_hz=200)
     try:
-        host.send(proto.encode_setpoint("index_j3", 0.2))
+        host.send(proto.encode_setpoint("index_j3", 20000))
         time.sleep(0.05)
         device.freeze("index_j3")
         frozen_at = device.position("index_j3")
-        host.send(proto.encode_setpoint("index_j3", 0.4))
+        host.send(proto.encode_setpoint("index_j3", 40000))
         time.sleep(0.05)
         assert device.position("index_j3") == frozen_at  # jammed
         device.set_fault("index_j3")

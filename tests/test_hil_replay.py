@@ -245,3 +245,78 @@ def test_on_end_rest_moves_to_the_rest_posture_then_disables(paper_rig, tmp_path
         assert fb.matrix("q_ref", [d.name])[-1, 0] == pytest.approx(goal, abs=1e-9)
         assert fb.matrix("q", [d.name])[-1, 0] == pytest.approx(goal, abs=2e-3)  # the drive got there
     assert fb.time[-1] > t[-1]  # the move came after the trajectory
+
+
+def _dbc_hw(tmp_path):
+    from handpipe.hil.protocols.dbc import SHIPPED_DBC
+
+    lines = [
+        f"hand: {ROOT / 'configs' / 'hands' / 'paper_hand.yaml'}",
+        f"dbc_file: {SHIPPED_DBC}",
+        "bus: {interface: virtual, channel: dbc_sim}",
+        "actuators:",
+        "  - {name: f2_j1, kind: joint, node_id: 1, protocol: dbc, units_per_count: 1.0e-5, min: 0.0, max: 1.5,"
+        " max_velocity: 3.0, max_acceleration: 60.0, setpoint_message: SETPOINT_1, setpoint_signal: position,"
+        " feedback_message: FEEDBACK_1, feedback_signal: position}",
+        "  - {name: f2_j2, kind: joint, node_id: 2, protocol: dbc, units_per_count: 1.0e-5, min: 0.0, max: 1.5,"
+        " max_velocity: 3.0, max_acceleration: 60.0, setpoint_message: SETPOINT_2, setpoint_signal: position,"
+        " feedback_message: FEEDBACK_2, feedback_signal: position}",
+        "loop: {rate_hz: 100, feedback_timeout_s: 0.05, heartbeat_ms: 100, following_error_max: 0.2, on_end: disable}",
+    ]
+    (tmp_path / "dbc_hw.yaml").write_text("\n".join(lines) + "\n")
+    return load_hardware(tmp_path / "dbc_hw.yaml")
+
+
+def test_dbc_replay_decodes_back_to_the_commanded_values(tmp_path):
+    import cantools
+
+    from handpipe.hil.replay import _dbc_protocol
+    from handpipe.hil.simdbc import SimulatedDbcDevice
+
+    hw = _dbc_hw(tmp_path)
+    t = np.linspace(0, 0.8, 81)
+    s = np.minimum(1, t / 0.6)
+    targets = {"f2_j1": 0.8 * s**3 * (10 - 15 * s + 6 * s**2), "f2_j2": 0.5 * s**3 * (10 - 15 * s + 6 * s**2)}
+    channel = f"dbc-{uuid.uuid4().hex}"
+    device_bus = can.Bus(interface="virtual", channel=channel)
+    device = SimulatedDbcDevice(device_bus, _dbc_protocol(hw), time_constant_s=TAU, rate_hz=200)
+    bus = can.Bus(interface="virtual", channel=channel)
+    try:
+        res = replay(hw, t, targets, tmp_path / "out", bus=bus)
+    finally:
+        bus.shutdown()
+        device.close()
+        device_bus.shutdown()
+    assert res.reason == "completed" and res.summary["all_disabled"], res.summary
+    db = cantools.database.load_file(str(hw.dbc_path))
+    sent = {"f2_j1": [], "f2_j2": []}
+    for m in can.BLFReader(str(tmp_path / "out" / "bus.blf")):
+        if m.arbitration_id in (512, 513):
+            v = db.decode_message(m.arbitration_id, m.data)
+            if v["enable"]:
+                sent["f2_j1" if m.arbitration_id == 512 else "f2_j2"].append(v["position"])
+    # Every setpoint on the bus decodes back (cantools) to the commanded counts.
+    from handpipe.hil.safety import limits_from_config, preflight
+
+    pre = preflight(t, targets, limits_from_config(hw.config), hw.config.loop.rate_hz)
+    for d in hw.config.actuators:
+        expected = [d.to_counts(v) for v in pre.setpoints[d.name]][: len(sent[d.name])]
+        assert sent[d.name] == expected and len(sent[d.name]) >= 0.9 * len(pre.setpoints[d.name])
+    assert res.summary["tracking"]["f2_j1"]["max"] < 0.8 * (TAU + 0.03) * 2.5  # lag of a first-order drive
+
+
+def test_dry_run_frames_equal_the_real_run_setpoints(paper_rig, tmp_path):
+    hw, bus, host = paper_rig
+    t, targets = _ramp(hw)
+    replay(hw, t, targets, tmp_path / "dry", mode="clamp", dry_run=True)
+    replay(hw, t, targets, tmp_path / "real", bus=bus, mode="clamp")
+    node = hw.config.actuators[0].node_id
+
+    def targets_in(path):
+        return [int.from_bytes(m.data[2:6], "little", signed=True) for m in can.BLFReader(str(path))
+                if m.arbitration_id == 0x200 + node and len(m.data) == 6 and m.data[0] == 0x0F]
+
+    dry, real = targets_in(tmp_path / "dry" / "bus.blf"), targets_in(tmp_path / "real" / "bus.blf")
+    # The real run's cyclic setpoints (controlword ENABLE OPERATION) are the dry run's, in order.
+    cyclic = real[-len(dry):] if len(real) >= len(dry) else real
+    assert len(real) >= len(dry) and cyclic == dry

@@ -93,14 +93,27 @@ def replay(
     n = len(pre.times)
     log_path = out_dir / log_name
     if dry_run:
+        proto = _dbc_protocol(hw) if all(d.protocol == "dbc" for d in drives) else None
         with can.Logger(str(log_path)) as log:
             for k in range(n):
                 for d in drives:
-                    log(_rpdo_frame(d.node_id, p402.controlword(p402.Command.ENABLE_OPERATION), int(counts[d.name][k]), k * period))
-                log(can.Message(arbitration_id=0x80, data=b"", is_extended_id=False, timestamp=k * period))
-        summary = {"reason": "dry_run", "cycles": n, "frames": n * (len(drives) + 1), "log": log_name}
+                    if proto is not None:
+                        frame = proto.encode_setpoint(d.name, int(counts[d.name][k]), enable=True, counter=k)
+                        frame.timestamp = k * period
+                        log(frame)
+                    else:
+                        log(_rpdo_frame(d.node_id, p402.controlword(p402.Command.ENABLE_OPERATION), int(counts[d.name][k]), k * period))
+                if proto is None:
+                    log(can.Message(arbitration_id=0x80, data=b"", is_extended_id=False, timestamp=k * period))
+        per_cycle = len(drives) + (0 if all(d.protocol == "dbc" for d in drives) else 1)
+        summary = {"reason": "dry_run", "cycles": n, "frames": n * per_cycle, "log": log_name}
         atomic.write_text(out_dir / HIL_JSON, json.dumps(summary, indent=2) + "\n")
         return ReplayResult("dry_run", 0.0, n, summary)
+    protocols = {d.protocol for d in drives}
+    if protocols == {"dbc"}:
+        return _run_dbc(hw, pre, counts, out_dir, bus, log_path, stop or threading.Event())
+    if protocols != {"cia402"}:
+        raise HardwareError("one run drives either CiA 402 or DBC drives; this config mixes them")
     return _run(hw, pre, counts, out_dir, bus, log_path, stop or threading.Event(), enable_timeout_s)
 
 
@@ -124,6 +137,123 @@ def _with_move_to_rest(hw: "Hardware", times: np.ndarray, targets: dict[str, np.
     tail = times[-1] + duration * s
     extra = tail[-1] + np.arange(1, 6) / cfg.loop.rate_hz
     return np.concatenate([times, tail, extra]), out
+
+
+def _dbc_protocol(hw: "Hardware"):  # type: ignore[no-untyped-def]
+    from handpipe.hil.protocols.dbc import DbcChannel, DbcProtocol, load_dbc
+
+    if hw.dbc_path is None:
+        raise HardwareError("DBC drives need 'dbc_file' in the hardware config")
+    channels = [
+        DbcChannel(d.name, d.setpoint_message, d.setpoint_signal, d.feedback_message, d.feedback_signal)
+        for d in hw.config.actuators
+    ]
+    return DbcProtocol(load_dbc(hw.dbc_path), channels)
+
+
+def _run_dbc(hw, pre, counts, out_dir: Path, bus, log_path: Path, stop: threading.Event) -> ReplayResult:  # type: ignore[no-untyped-def]
+    """The replay loop for DBC drives: setpoint frames each cycle, feedback frames back."""
+    import can
+
+    cfg = hw.config
+    drives = list(cfg.actuators)
+    period = 1.0 / cfg.loop.rate_hz
+    timeout = cfg.loop.feedback_timeout_s
+    proto = _dbc_protocol(hw)
+    own_bus = bus is None
+    if own_bus:
+        from handpipe.hil.bus import open_bus
+
+        opened = open_bus(cfg.bus)
+        bus = getattr(opened, "bus", opened)
+    logger = _ChannelFreeLog(can.Logger(str(log_path)))
+    latest: dict[str, tuple[float, object]] = {}
+    lock = threading.Lock()
+
+    def on_frame(msg) -> None:  # type: ignore[no-untyped-def]
+        fb = proto.decode_feedback(msg)
+        if fb is not None:
+            with lock:
+                latest[fb.actuator] = (time.perf_counter(), fb)
+
+    notifier = can.Notifier(bus, [logger, on_frame], timeout=0.01)
+
+    def send(frame) -> None:  # type: ignore[no-untyped-def]
+        bus.send(frame)
+        logger(frame)
+
+    commanded = {d.name: [] for d in drives}
+    measured = {d.name: [] for d in drives}
+    starts: list[float] = []
+    reason, detail = "completed", ""
+    t_start = time.perf_counter()
+    k = 0
+    try:
+        t0 = time.perf_counter()
+        n = len(pre.times)
+        while k < n:
+            due = t0 + k * period
+            now = time.perf_counter()
+            if now < due:
+                time.sleep(due - now)
+            now = time.perf_counter()
+            if now - due > period:
+                k += 1
+                continue
+            if stop.is_set():
+                reason, detail = "interrupted", "stop requested (Ctrl-C)"
+                break
+            with lock:
+                snapshot = dict(latest)
+            for d in drives:
+                got = snapshot.get(d.name)
+                if got is None:
+                    if now - t0 > timeout + period:
+                        reason, detail = "feedback_timeout", f"no feedback from {d.name!r} for {timeout:.3f} s"
+                elif now - got[0] > timeout + period:
+                    reason, detail = "feedback_timeout", f"no feedback from {d.name!r} for {timeout:.3f} s"
+                elif got[1].fault:  # type: ignore[attr-defined]
+                    reason, detail = "fault", f"{d.name!r} reports a fault"
+                elif commanded[d.name] and abs(d.from_counts(got[1].position) - commanded[d.name][-1]) > cfg.loop.following_error_max:  # type: ignore[attr-defined]
+                    reason, detail = "following_error", f"{d.name!r} is too far from its setpoint"
+                if reason != "completed":
+                    break
+            if reason != "completed":
+                break
+            starts.append(now)
+            for d in drives:
+                send(proto.encode_setpoint(d.name, int(counts[d.name][k]), enable=True, counter=k))
+                commanded[d.name].append(pre.setpoints[d.name][k])
+                got = snapshot.get(d.name)
+                measured[d.name].append(d.from_counts(got[1].position) if got else pre.setpoints[d.name][0])  # type: ignore[attr-defined]
+            k += 1
+    finally:
+        ended = time.perf_counter() - t_start
+        # The controlled stop: every drive told to disable, twice, a cycle apart.
+        for _ in range(2):
+            for d in drives:
+                last = int(counts[d.name][min(k, len(counts[d.name]) - 1)])
+                try:
+                    send(proto.encode_setpoint(d.name, last, enable=False, counter=k))
+                except Exception:  # a dead bus: nothing more can be sent
+                    pass
+            time.sleep(2 * period)
+        with lock:
+            final = {d.name: ("disabled" if d.name in latest and not latest[d.name][1].enabled else "enabled")  # type: ignore[attr-defined]
+                     for d in drives}
+        notifier.stop()  # stops (and closes) the bus log too
+        if own_bus:
+            bus.shutdown()
+    track = tracking({k_: np.array(v) for k_, v in commanded.items()}, {k_: np.array(v) for k_, v in measured.items()})
+    summary = {
+        "reason": reason, "detail": detail, "ended_after_s": ended, "cycles_sent": len(starts), "cycles_planned": k,
+        "cycle": cycle_stats(starts, period).as_dict(), "tracking": track, "final_states": final,
+        "all_disabled": all(v == "disabled" for v in final.values()),
+        "drives": {d.name: {"node_id": d.node_id, "kind": d.kind, "protocol": "dbc"} for d in drives},
+    }
+    _write_feedback(out_dir, hw, starts, commanded, measured)
+    atomic.write_text(out_dir / HIL_JSON, json.dumps(summary, indent=2, default=float) + "\n")
+    return ReplayResult(reason, ended, k, summary)
 
 
 def _rpdo_frame(node_id: int, controlword: int, target: int, timestamp: float) -> "can.Message":

@@ -1,8 +1,9 @@
 """Actuators described by a user's DBC file (cantools): setpoint and feedback frames.
 
 Pure encode/decode: which message and signal carry each actuator's setpoint
-and feedback comes from the hardware config; values are SI (m or rad) as the
-DBC's scaling defines them. cantools refuses a value outside the signal's
+and feedback comes from the hardware config; values are the signals' physical
+values, which for handpipe's drives are encoder counts (SI / units_per_count,
+as for CiA 402). cantools refuses a value outside the signal's
 range (EncodeError), which this module turns into a HardwareError naming it.
 """
 
@@ -80,7 +81,7 @@ class DbcProtocol:
             self._by_feedback_id[db.get_message_by_name(c.feedback_message).frame_id] = c
 
     def encode_setpoint(self, actuator: str, position: float, enable: bool = True, counter: int = 0) -> "can.Message":
-        """The setpoint frame of ``actuator`` for ``position`` [SI]."""
+        """The setpoint frame of ``actuator`` for ``position`` [the signal's unit: counts]."""
         import can
         import cantools
 
