@@ -104,7 +104,13 @@ def test_faults_end_in_a_controlled_stop(paper_rig, tmp_path, fault):
         else:
             stop.set()
 
-    timer = threading.Timer(0.5, inject)
+    injected = {}
+
+    def timed_inject():
+        injected["t"] = __import__("time").perf_counter()
+        inject()
+
+    timer = threading.Timer(0.5, timed_inject)
     timer.start()
     try:
         res = replay(hw, t, targets, tmp_path, bus=bus, mode="clamp", stop=stop)
@@ -113,8 +119,13 @@ def test_faults_end_in_a_controlled_stop(paper_rig, tmp_path, fault):
     expected = {"emcy": {"emcy", "fault"}, "freeze": {"following_error", "fault", "emcy"},
                 "heartbeat": {"heartbeat"}, "interrupt": {"interrupted"}}[fault]
     assert res.reason in expected, res.summary
-    # Ended soon after the fault: within the timeout plus a few cycles, not at the trajectory's end.
-    assert res.summary["ended_after_s"] < 1.5
+    # Ended soon after the fault, not at the trajectory's end: within two cycles of its detection
+    # window (the heartbeat timeout for a lost heartbeat, none for an EMCY or a stop request).
+    period = 1.0 / hw.config.loop.rate_hz
+    window = {"heartbeat": max(hw.config.loop.feedback_timeout_s, 2.5 * hw.config.loop.heartbeat_ms / 1000),
+              "emcy": 0.0, "interrupt": 0.0, "freeze": 0.8}[fault]
+    reaction = res.summary["stopped_at_perf_counter_s"] - injected["t"]
+    assert 0 <= reaction <= window + 2 * period + 0.05, (fault, reaction)  # + scheduling slack of a busy host
     assert all(host[d.node_id].state.value != "OPERATION ENABLED" for d in hw.config.actuators)
     assert json.loads((tmp_path / "hil.json").read_text())["reason"] == res.reason
     # No setpoint outside the limits ever went on the bus.
@@ -320,3 +331,27 @@ def test_dry_run_frames_equal_the_real_run_setpoints(paper_rig, tmp_path):
     # The real run's cyclic setpoints (controlword ENABLE OPERATION) are the dry run's, in order.
     cyclic = real[-len(dry):] if len(real) >= len(dry) else real
     assert len(real) >= len(dry) and cyclic == dry
+
+
+def test_sigint_mid_run_is_a_controlled_stop(tmp_path):
+    """A real SIGINT to a running `handpipe hil` process: quick stop, disable, exit 1, hil.json says so."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from handpipe.trajectory import build_trajectory, write_csv
+
+    t = np.linspace(0, 4.0, 401)
+    s = np.minimum(1, t / 3.0)
+    write_csv(build_trajectory(t, {"u": {"close": 0.02 * s**3 * (10 - 15 * s + 6 * s**2)}}, {}), tmp_path / "pull.csv")
+    proc = subprocess.Popen([sys.executable, "-m", "handpipe", "hil", str(HW / "sim_gripper.yaml"), str(tmp_path / "pull.csv"),
+                             "-o", str(tmp_path / "out")], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(3.0)  # start-up, enabling, then part of the replay
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=30)
+    assert proc.returncode == 1, out + err
+    assert "Traceback" not in err and "interrupted" in err
+    summary = json.loads((tmp_path / "out" / "hil.json").read_text())
+    assert summary["reason"] == "interrupted" and summary["all_disabled"]
+    assert summary["cycles_sent"] < 400  # it did stop early

@@ -362,13 +362,15 @@ def _run(hw, pre, counts, out_dir: Path, bus, log_path: Path, stop: threading.Ev
         if reason == "completed" and cfg.loop.on_end == "hold":
             _hold(net, nodes, drives, counts, period, 0.5)
     finally:
-        ended = time.perf_counter() - t_start
+        stopped_at = time.perf_counter()
+        ended = stopped_at - t_start
         disabled = _controlled_stop(net, nodes, period, quick=reason not in ("completed",))
         net.sync.stop()
         net.disconnect()  # its notifier stops (and closes) the bus log it was given
         if own_bus:
             bus.shutdown()
     summary = _summary(reason or "completed", detail, ended, k, starts, period, commanded, measured, disabled, hw)
+    summary["stopped_at_perf_counter_s"] = stopped_at  # when the loop stopped sending setpoints
     _write_feedback(out_dir, hw, starts, commanded, measured)
     atomic.write_text(out_dir / HIL_JSON, json.dumps(summary, indent=2, default=float) + "\n")
     return ReplayResult(summary["reason"], ended, k, summary)
