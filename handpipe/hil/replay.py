@@ -139,6 +139,16 @@ def _with_move_to_rest(hw: "Hardware", times: np.ndarray, targets: dict[str, np.
     return np.concatenate([times, tail, extra]), out
 
 
+def _wait_for_cycle(t0: float, k: int, period: float) -> Optional[float]:
+    """Sleep until cycle k is due (t0 + k period [s]); its start time, or None if it is already a period late."""
+    due = t0 + k * period
+    now = time.perf_counter()
+    if now < due:
+        time.sleep(due - now)
+        now = time.perf_counter()
+    return None if now - due > period else now
+
+
 def _dbc_protocol(hw: "Hardware"):  # type: ignore[no-untyped-def]
     from handpipe.hil.protocols.dbc import DbcChannel, DbcProtocol, load_dbc
 
@@ -192,12 +202,8 @@ def _run_dbc(hw, pre, counts, out_dir: Path, bus, log_path: Path, stop: threadin
         t0 = time.perf_counter()
         n = len(pre.times)
         while k < n:
-            due = t0 + k * period
-            now = time.perf_counter()
-            if now < due:
-                time.sleep(due - now)
-            now = time.perf_counter()
-            if now - due > period:
+            now = _wait_for_cycle(t0, k, period)
+            if now is None:  # late: drop this cycle rather than send it late
                 k += 1
                 continue
             if stop.is_set():
@@ -332,12 +338,8 @@ def _run(hw, pre, counts, out_dir: Path, bus, log_path: Path, stop: threading.Ev
                 watch.heartbeat.setdefault(d.node_id, t0)
         n = len(pre.times)
         while k < n:
-            due = t0 + k * period
-            now = time.perf_counter()
-            if now < due:
-                time.sleep(due - now)
-            now = time.perf_counter()
-            if now - due > period:  # late: drop this cycle rather than send it late
+            now = _wait_for_cycle(t0, k, period)
+            if now is None:  # late: drop this cycle rather than send it late
                 k += 1
                 continue
             reason, detail = _check(watch, cfg, drives, nodes, commanded, measured, stop, now, timeout, hb_timeout, bus)
