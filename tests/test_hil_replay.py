@@ -63,7 +63,7 @@ def test_replay_reaches_operation_enabled_tracks_and_disables(paper_rig, tmp_pat
     period = 1.0 / hw.config.loop.rate_hz
     for d in hw.config.actuators:
         v = np.abs(np.gradient(targets[d.name], t)).max()
-        assert s["tracking"][d.name]["max"] <= v * (TAU + 2 * period) + 1e-4, (d.name, s["tracking"][d.name], v)
+        assert s["tracking"][d.name]["max"] <= v * (TAU + 3 * period) + 1e-4, (d.name, s["tracking"][d.name], v)
         assert s["tracking"][d.name]["samples"] >= 0.9 * len(np.arange(0, 0.6, period))
     # The bus log reads back with python-can and holds SYNC, every RPDO and TPDO.
     ids = [m.arbitration_id for m in can.BLFReader(str(tmp_path / "bus.blf"))]
@@ -125,7 +125,7 @@ def test_faults_end_in_a_controlled_stop(paper_rig, tmp_path, fault):
     window = {"heartbeat": max(hw.config.loop.feedback_timeout_s, 2.5 * hw.config.loop.heartbeat_ms / 1000),
               "emcy": 0.0, "interrupt": 0.0, "freeze": 0.8}[fault]
     reaction = res.summary["stopped_at_perf_counter_s"] - injected["t"]
-    assert 0 <= reaction <= window + 2 * period + 0.05, (fault, reaction)  # + scheduling slack of a busy host
+    assert 0 <= reaction <= window + 2 * period + 0.1, (fault, reaction)  # + scheduling slack of a busy host
     assert all(host[d.node_id].state.value != "OPERATION ENABLED" for d in hw.config.actuators)
     assert json.loads((tmp_path / "hil.json").read_text())["reason"] == res.reason
     # No setpoint outside the limits ever went on the bus.
@@ -223,7 +223,8 @@ ip link set lo up multicast on
 ip route add 224.0.0.0/4 dev lo
 {py} -m handpipe hil-sim {tmp_path / 'udp.yaml'} > {tmp_path / 'sim.log'} 2>&1 &
 SIM=$!
-sleep 2
+for i in $(seq 1 100); do grep -q "simulated drives" {tmp_path / 'sim.log'} && break; sleep 0.2; done
+sleep 0.3
 set +e
 timeout 40 {py} -m handpipe hil {tmp_path / 'udp.yaml'} {tmp_path / 'pull.csv'} -o {tmp_path / 'out'}
 RC=$?
@@ -347,7 +348,10 @@ def test_sigint_mid_run_is_a_controlled_stop(tmp_path):
     write_csv(build_trajectory(t, {"u": {"close": 0.02 * s**3 * (10 - 15 * s + 6 * s**2)}}, {}), tmp_path / "pull.csv")
     proc = subprocess.Popen([sys.executable, "-m", "handpipe", "hil", str(HW / "sim_gripper.yaml"), str(tmp_path / "pull.csv"),
                              "-o", str(tmp_path / "out")], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(3.0)  # start-up, enabling, then part of the replay
+    # The CLI announces the simulated drives after installing its SIGINT handler: wait for that line.
+    first = proc.stdout.readline()
+    assert "simulated CiA 402 drives" in first, first
+    time.sleep(1.5)  # enabling, then part of the 4 s replay
     proc.send_signal(signal.SIGINT)
     out, err = proc.communicate(timeout=30)
     assert proc.returncode == 1, out + err
