@@ -38,13 +38,13 @@ def paper_rig():
         drive_bus.shutdown()
 
 
-def _ramp(hw, seconds=0.6):
+def _ramp(hw, seconds=0.6, amp=0.1):
     t = np.linspace(0, seconds, int(seconds * 200) + 1)
     targets = {}
     for k, d in enumerate(hw.config.actuators):
         lo, hi = d.min, d.max
         mid = 0.5 * (lo + hi)
-        targets[d.name] = mid + 0.25 * (hi - lo) * np.sin(2 * np.pi * t / seconds + k) * np.minimum(1, t / 0.2)
+        targets[d.name] = mid + amp * (hi - lo) * np.sin(2 * np.pi * t / seconds + k) * np.minimum(1, t / 0.2)
     # Start where the drives are (0 counts) and ease in, so no acceleration limit is needed.
     for d in hw.config.actuators:
         targets[d.name] = np.clip(targets[d.name] * np.minimum(1, t / 0.3) ** 2, d.min, d.max)
@@ -90,7 +90,9 @@ def test_out_of_limit_trajectory_is_refused_before_any_frame(paper_rig, tmp_path
 @pytest.mark.parametrize("fault", ["emcy", "freeze", "heartbeat", "interrupt"])
 def test_faults_end_in_a_controlled_stop(paper_rig, tmp_path, fault):
     hw, bus, host = paper_rig
-    t, targets = _ramp(hw, seconds=1.5)
+    # Slow enough that a first-order drive's lag (speed x (tau + a feedback cycle)) stays well under the
+    # config's 0.05 rad following-error limit: only the injected fault may stop the run.
+    t, targets = _ramp(hw, seconds=1.5, amp=0.05)
     stop = threading.Event()
     node = hw.config.actuators[1].node_id
 
