@@ -108,9 +108,17 @@ def load_experiment(path: Path | str) -> ExperimentSpec:
 
 
 def resolve_experiment(
-    cfg: ExperimentConfig, *, marks: Optional[Marks] = None, base_dir: Optional[Path] = None, source: Optional[Path] = None
+    cfg: ExperimentConfig,
+    *,
+    marks: Optional[Marks] = None,
+    base_dir: Optional[Path] = None,
+    source: Optional[Path] = None,
+    hand: Optional[HandSpec] = None,
 ) -> ExperimentSpec:
-    """Resolve a validated experiment config into SI, checking names against its hand."""
+    """Resolve a validated experiment config into SI, checking names against its hand.
+
+    ``hand``, when given, is used instead of loading ``cfg.hand`` (a hand with overrides applied).
+    """
     marks = marks or Marks(source)
     base_dir = base_dir or Path.cwd()
     issues: list[Issue] = []
@@ -119,9 +127,10 @@ def resolve_experiment(
         issues.append(marks.issue(loc, msg))
 
     hand_path = (base_dir / cfg.hand).resolve()
-    if not hand_path.is_file():
-        raise ConfigError([marks.issue(("hand",), f"hand config not found: {hand_path}")])
-    hand = load_hand(hand_path)  # its own errors name the hand file
+    if hand is None:
+        if not hand_path.is_file():
+            raise ConfigError([marks.issue(("hand",), f"hand config not found: {hand_path}")])
+        hand = load_hand(hand_path)  # its own errors name the hand file
     ls, ang = LENGTH_SCALE[cfg.units], ANGLE_SCALE[cfg.angles]
     ph = cfg.physics
 
