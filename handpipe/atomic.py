@@ -21,6 +21,7 @@ def write_bytes(path: Path, data: bytes) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
+        os.fchmod(fd, 0o666 & ~_umask())  # mkstemp makes 0600; an artifact should look like any file
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
             fh.flush()
@@ -29,6 +30,12 @@ def write_bytes(path: Path, data: bytes) -> None:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def _umask() -> int:
+    umask = os.umask(0)
+    os.umask(umask)
+    return umask
 
 
 def write_text(path: Path, text: str) -> None:
@@ -49,9 +56,7 @@ def staged_dir(final: Path, marker: str) -> Iterator[Path]:
         raise FileExistsError(f"{final} exists and is not an earlier handpipe output (no {marker}); refusing to overwrite it")
     final.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.", suffix=".tmp", dir=final.parent))
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o777 & ~umask)  # mkdtemp makes 0700; the output should look like any folder
+    os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes 0700; the output should look like any folder
     try:
         yield tmp
         old = None
@@ -64,3 +69,19 @@ def staged_dir(final: Path, marker: str) -> Iterator[Path]:
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+
+
+def link_tree(src: Path, dst: Path) -> None:
+    """Copy the folder ``src`` to ``dst`` as hard links (plain copies across file systems).
+
+    Safe because handpipe never writes into a finished artifact: files are only
+    ever replaced by rename, which leaves the other link untouched.
+    """
+
+    def link(a: str, b: str) -> None:
+        try:
+            os.link(a, b)
+        except OSError:
+            shutil.copy2(a, b)
+
+    shutil.copytree(src, dst, copy_function=link)

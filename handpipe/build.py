@@ -15,7 +15,7 @@ import json
 import platform
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Optional
 
 import numpy as np
 import yaml
@@ -36,6 +36,9 @@ MJCF_NAME = "hand.mjcf.xml"
 MESH_DIR = "meshes"
 RESOLVED_NAME = "resolved.yaml"
 BUILD_JSON = "build.json"
+LINKS_JSON = "links.json"
+#: Sections of the resolved hand config that do not shape a link's mesh or inertia.
+NON_GEOMETRIC = ("postures", "joint_defaults", "joints", "couplings", "actuators", "tendons")
 
 
 @dataclass(frozen=True)
@@ -48,6 +51,7 @@ class BuildArtifacts:
     build_json: Path
     meshes: tuple[Path, ...]
     summary: dict
+    meshes_reused: bool = False
 
     @property
     def mesh_dir(self) -> Path:
@@ -75,6 +79,62 @@ def input_hash(hand: HandSpec) -> str:
             h.update(f"{name}/{key}".encode())
             h.update(path.read_bytes())
     return h.hexdigest()
+
+
+def geometry_hash(hand: HandSpec) -> str:
+    """SHA-256 over what the meshes and inertias are made from (tendons, springs and postures left out)."""
+    doc = config_to_plain(resolved_config(hand))
+    for key in NON_GEOMETRIC:
+        doc.pop(key, None)
+    h = hashlib.sha256(json.dumps(doc, sort_keys=True).encode())
+    for name in sorted(hand.styles):
+        for key, path in sorted(hand.styles[name].files.items()):
+            h.update(f"{name}/{key}".encode())
+            h.update(path.read_bytes())
+    return h.hexdigest()
+
+
+def links_json(geometry: dict[str, LinkGeometry], key: str) -> str:
+    """``links.json``: each link's mesh files and inertia [kg, m, kg m^2], under its geometry hash."""
+    links = {
+        name: {"visual": g.visual, "collision": g.collision, "mass": g.inertial.mass,
+               "com": [float(x) for x in g.inertial.com], "inertia": np.asarray(g.inertial.inertia, float).tolist()}
+        for name, g in geometry.items()
+    }
+    return json.dumps({"geometry_sha256": key, "links": links}, indent=2) + "\n"
+
+
+def reuse_links(previous: Path, key: str) -> "Optional[tuple[dict[str, LinkGeometry], dict[str, bytes], dict[str, float]]]":
+    """The meshes and inertias of an earlier build with the same geometry hash, or None.
+
+    None as well when that build is incomplete or a mesh file no longer matches
+    the hash build.json recorded for it: a reused mesh is never one that changed.
+    """
+    from handpipe.geometry import Inertial
+
+    try:
+        doc = json.loads((previous / LINKS_JSON).read_text())
+        recorded = json.loads((previous / BUILD_JSON).read_text())["files_sha256"]
+    except (OSError, ValueError, KeyError):
+        return None
+    if doc.get("geometry_sha256") != key:
+        return None
+    geometry: dict[str, LinkGeometry] = {}
+    files: dict[str, bytes] = {}
+    masses: dict[str, float] = {}
+    for name, e in doc["links"].items():
+        for rel in (e["visual"], e["collision"]):
+            try:
+                data = (previous / rel).read_bytes()
+            except OSError:
+                return None
+            if hashlib.sha256(data).hexdigest() != recorded.get(rel):
+                return None
+            files[rel] = data
+        props = Inertial(mass=float(e["mass"]), com=np.asarray(e["com"], float), inertia=np.asarray(e["inertia"], float))
+        geometry[name] = LinkGeometry(visual=e["visual"], collision=e["collision"], inertial=props)
+        masses[name] = props.mass
+    return geometry, files, masses
 
 
 def compile_links(hand: HandSpec) -> tuple[dict[str, LinkGeometry], dict[str, bytes], dict[str, float]]:
@@ -109,15 +169,22 @@ def kinematic_model(hand: HandSpec) -> "PinocchioHand":
     return PinocchioHand.from_urdf_text(urdf_text(hand, geometry), hand.joint_names, hand.link_names)
 
 
-def build(hand: HandSpec, out_dir: Path) -> BuildArtifacts:
+def build(hand: HandSpec, out_dir: Path, reuse_meshes_from: Optional[Path] = None) -> BuildArtifacts:
     """Compile ``hand`` into ``out_dir`` (replaced atomically as a whole).
+
+    ``reuse_meshes_from``: an earlier build folder; when its geometry hash equals
+    this hand's, its meshes and inertias are taken instead of made again
+    (``BuildArtifacts.meshes_reused``); the folder is the same bytes either way.
 
     Raises:
         BuildError: a mesh, inertia or the URDF could not be made, or ``out_dir``
             holds something that is not an earlier build.
     """
     out_dir = Path(out_dir)
-    geometry, files, masses = compile_links(hand)
+    key = geometry_hash(hand)
+    reused = reuse_links(Path(reuse_meshes_from), key) if reuse_meshes_from is not None else None
+    geometry, files, masses = reused if reused is not None else compile_links(hand)
+    files[LINKS_JSON] = links_json(geometry, key).encode()
     urdf = urdf_text(hand, geometry)
     files[URDF_NAME] = urdf.encode()
     structure = _tendon_tables(hand, urdf, files)
@@ -149,6 +216,7 @@ def build(hand: HandSpec, out_dir: Path) -> BuildArtifacts:
         build_json=out_dir / BUILD_JSON,
         meshes=tuple(sorted(out_dir / rel for rel in files if rel.startswith(MESH_DIR))),
         summary=summary,
+        meshes_reused=reused is not None,
     )
 
 

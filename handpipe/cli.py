@@ -190,6 +190,39 @@ def hil(
         raise HardwareError(f"the run ended early: {res.reason} ({s['detail']})")
 
 
+@app.command("run")
+def run_cmd(
+    experiments: List[Path] = typer.Argument(..., help="Experiment configs (YAML)."),
+    run_id: str = typer.Option("default", "--run-id", help="Run folder name: <out>/<experiment>/<run-id>."),
+    out: Path = typer.Option(Path("outputs"), "-o", "--out", help="Parent of the experiments' folders."),
+    stages: str = typer.Option("build,simulate,render", "--stages", help="Stages to bring up to date: build, simulate, render, hil."),
+    hardware: Optional[Path] = typer.Option(None, "--hardware", help="Hardware config: adds the hil stage."),
+    force: bool = typer.Option(False, "--force", help="Rerun every stage, cached or not."),
+    jobs: int = typer.Option(1, "-j", "--jobs", min=1, help="Processes for rendering frames."),
+) -> None:
+    """The pipeline: build -> simulate -> render (-> hil) into outputs/<experiment>/<run-id>/, redoing only what changed.
+
+    Exit code 3 when a simulation missed a success criterion (after every stage ran).
+    """
+    from handpipe.pipeline import run_pipeline
+    from handpipe.simulate.experiment import load_experiment
+
+    wanted = [s.strip() for s in stages.split(",") if s.strip()]
+    if hardware is not None and "hil" not in wanted:
+        wanted.append("hil")
+    failed = False
+    for experiment in experiments:
+        run_dir = out / load_experiment(experiment).name / run_id
+        _echo(f"run {experiment} -> {run_dir}")
+        res = run_pipeline(experiment, run_dir, stages=wanted, force=force, hardware=hardware, jobs=jobs,
+                           on_stage=lambda st, action, sec: _echo(f"  {st:<7} {action:<6} {sec:6.2f} s"))
+        verdict = "PASS" if res.outcome == "passed" else "FAIL (a success criterion missed)"
+        _echo(f"  {verdict}; manifest {run_dir / 'manifest.json'} ({res.seconds:.2f} s)")
+        failed |= res.outcome != "passed"
+    if failed:
+        raise typer.Exit(EXIT_CRITERIA)
+
+
 @app.command("hil-sim")
 def hil_sim(hardware: Path = typer.Argument(..., help="Hardware config whose drives to simulate.")) -> None:
     """Run simulated CiA 402 drives for a hardware config on its bus until Ctrl-C (to test a setup)."""

@@ -15,7 +15,7 @@ import os
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Optional, Sequence
+from typing import TYPE_CHECKING, Callable, Optional, Sequence
 
 import numpy as np
 
@@ -23,6 +23,9 @@ from handpipe import atomic
 from handpipe.render.images import Camera, Painter, contact_sheet, png_bytes
 from handpipe.render.scene import draw_model, pose_frame
 from handpipe.resolve import HandSpec
+
+if TYPE_CHECKING:
+    from handpipe.config.experiment import RenderConfig
 
 MARKER = "render.json"
 
@@ -78,9 +81,15 @@ def render_postures(
 
 
 def render_run(
-    run_dir: Path, out_dir: Path, jobs: int = 1, progress: Optional[Callable[[int], None]] = None
+    run_dir: Path, out_dir: Path, jobs: int = 1, progress: Optional[Callable[[int], None]] = None,
+    render: "Optional[RenderConfig]" = None,
 ) -> RenderArtifacts:
-    """Frames, video, keyframe contact sheet, rerun log, plots and report of a simulated run."""
+    """Frames, video, keyframe contact sheet, rerun log, plots and report of a simulated run.
+
+    ``render`` replaces the run's own render section (the pipeline renders a cached
+    simulation with the experiment's current cameras). The folder appears whole:
+    everything, rerun log and report included, is written before it is swapped in.
+    """
     import time
 
     from handpipe.simulate.experiment import load_experiment
@@ -91,7 +100,7 @@ def render_run(
     exp = load_experiment(run_dir / "experiment.yaml")
     traj = read_parquet(run_dir / "trajectory.parquet")
     metrics = json.loads((run_dir / "metrics.json").read_text())
-    rc = exp.config.render
+    rc = render if render is not None else exp.config.render
     ls = exp.length_scale
     cameras = [
         Camera(c.name, tuple(np.asarray(c.position) * ls) if c.position else None,
@@ -140,9 +149,7 @@ def render_run(
         {"experiment": exp.name, "frames": n_frames, "fps": rc.fps, "cameras": [c.name for c in cameras], "seconds": seconds},
         indent=2,
     ).encode()
-    art = _write(out_dir, files, n_frames, seconds)
-    _extras(exp, run_dir, traj, metrics, Path(out_dir))
-    return art
+    return _write(out_dir, files, n_frames, seconds, lambda tmp: _extras(exp, run_dir, traj, metrics, tmp))
 
 
 def _extras(exp, run_dir: Path, traj, metrics: dict, out_dir: Path) -> None:  # type: ignore[no-untyped-def]
@@ -236,11 +243,14 @@ def _pose7(T: np.ndarray) -> np.ndarray:
     return np.r_[T[:3, 3], Rotation.from_matrix(T[:3, :3]).as_quat()]
 
 
-def _write(out_dir: Path, files: dict[str, bytes], frames: int, seconds: float) -> RenderArtifacts:
+def _write(out_dir: Path, files: dict[str, bytes], frames: int, seconds: float,
+           extras: Optional[Callable[[Path], None]] = None) -> RenderArtifacts:
     with atomic.staged_dir(Path(out_dir), MARKER) as tmp:
         for rel, data in files.items():
             (tmp / rel).parent.mkdir(parents=True, exist_ok=True)
             (tmp / rel).write_bytes(data)
+        if extras is not None:
+            extras(tmp)
     return RenderArtifacts(Path(out_dir), tuple(sorted(Path(out_dir) / r for r in files)), frames, seconds)
 
 

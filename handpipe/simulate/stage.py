@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Callable, Optional
 
 from handpipe import atomic
-from handpipe.build import build
+from handpipe.build import URDF_NAME, build
 from handpipe.simulate.engine import SimResult, simulate
 from handpipe.simulate.experiment import ExperimentSpec
 from handpipe.simulate.metrics import compute_metrics
@@ -60,14 +60,23 @@ class SimulationArtifacts:
 
 
 def run_simulation(
-    exp: ExperimentSpec, out_dir: Path, progress: Optional[Callable[[int, int], None]] = None
+    exp: ExperimentSpec, out_dir: Path, progress: Optional[Callable[[int, int], None]] = None,
+    build_dir: Optional[Path] = None,
 ) -> SimulationArtifacts:
-    """Build the hand, simulate ``exp`` and write the run folder ``out_dir`` atomically."""
+    """Build the hand, simulate ``exp`` and write the run folder ``out_dir`` atomically.
+
+    ``build_dir``: a finished build of ``exp.hand`` to use instead of building
+    (hard-linked into ``out_dir/build``, so the run folder stays self-contained).
+    """
     out_dir = Path(out_dir)
     with atomic.staged_dir(out_dir, METRICS) as tmp:
-        art = build(exp.hand, tmp / BUILD_DIR)
+        if build_dir is not None:
+            atomic.link_tree(Path(build_dir), tmp / BUILD_DIR)
+            urdf = tmp / BUILD_DIR / URDF_NAME
+        else:
+            urdf = build(exp.hand, tmp / BUILD_DIR).urdf
         atomic.write_text(tmp / EXPERIMENT, run_experiment_yaml(exp))
-        result = simulate(exp, art.urdf, progress=progress)
+        result = simulate(exp, urdf, progress=progress)
         write_parquet(result.trajectory, tmp / TRAJECTORY)
         metrics = compute_metrics(exp, result)
         atomic.write_text(tmp / METRICS, json.dumps(metrics, indent=2, allow_nan=False) + "\n")

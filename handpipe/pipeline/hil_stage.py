@@ -1,0 +1,48 @@
+"""The pipeline's hil stage: replay a run's trajectory on the drives a hardware config names.
+
+On a ``virtual`` bus the drives are simulated in this process (as
+``handpipe hil`` does), so the stage needs no hardware.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from pathlib import Path
+from typing import Any, Optional
+
+from handpipe import atomic
+from handpipe.hil.replay import HIL_JSON
+
+
+def replay_run(hardware: Path, sim_dir: Path, out_dir: Path, stop: Optional[threading.Event] = None) -> dict[str, Any]:
+    """Replay ``sim_dir/trajectory.parquet``; write bus.blf, feedback.parquet, hil.json into ``out_dir`` (whole)."""
+    from handpipe.config.hardware import load_hardware
+    from handpipe.hil.replay import targets_from_trajectory
+    from handpipe.trajectory import read_parquet
+
+    logging.getLogger("canopen").setLevel(logging.ERROR)  # CSP is set once by SDO on purpose
+    hw = load_hardware(hardware)
+    times, targets = targets_from_trajectory(read_parquet(Path(sim_dir) / "trajectory.parquet"), hw)
+    with atomic.staged_dir(Path(out_dir), HIL_JSON) as tmp:
+        res = replay_with_simulated_drives(hw, times, targets, tmp, stop=stop)
+    return {"complete": res.reason == "completed", "reason": res.reason, "detail": res.summary.get("detail", "")}
+
+
+def replay_with_simulated_drives(hw, times, targets, out_dir: Path, **kwargs):  # type: ignore[no-untyped-def]
+    """:func:`handpipe.hil.replay.replay`, with simulated CiA 402 drives hosted here when the bus is virtual."""
+    from handpipe.hil.replay import replay
+
+    if hw.config.bus.interface != "virtual" or kwargs.get("dry_run"):
+        return replay(hw, times, targets, out_dir, **kwargs)
+    import can
+
+    from handpipe.hil.simdrive import run_drives
+
+    drive_bus = can.Bus(interface="virtual", channel=hw.config.bus.channel)
+    host = run_drives(drive_bus, [d.node_id for d in hw.config.actuators], heartbeat_ms=hw.config.loop.heartbeat_ms)
+    try:
+        return replay(hw, times, targets, out_dir, **kwargs)
+    finally:
+        host.close()
+        drive_bus.shutdown()

@@ -1,0 +1,211 @@
+"""``handpipe run``: build -> simulate -> render (-> hil) into one cached, crash-safe run folder.
+
+Layout: ``<run_dir>/build/``, ``sim/``, ``render/``, ``hil/`` and
+``manifest.json``. Each stage is skipped when its key (see
+:mod:`handpipe.pipeline.stages`) equals the manifest's and its files still
+match the recorded hashes. Only one process works on a run folder at a time
+(an flock, released by the kernel even on SIGKILL); leftovers of a killed
+run (dot-named temporaries) are removed when the next one starts.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import os
+import shutil
+import time
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Iterator, Mapping, Optional, Sequence
+
+from handpipe.errors import HandpipeError, HardwareError
+from handpipe.pipeline import manifest as mf
+from handpipe.pipeline.hashing import code_version, digest, library_versions, sha256_file, tree_hashes
+from handpipe.pipeline.stages import ALIASES, ORDER, Context, key, run_stage
+
+LOCK = ".lock"
+DEFAULT_STAGES = ("build", "simulate", "render")
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """How a pipeline run went.
+
+    Attributes:
+        outcome: "passed" or "criteria_failed" (the simulation missed a success criterion).
+        metrics: the sim stage's metrics.json ({} when simulate was not asked for).
+        stages: stage -> "ran" or "cached", in order.
+        seconds: wall time of this invocation [s].
+    """
+
+    run_dir: Path
+    outcome: str
+    metrics: dict
+    stages: dict[str, str]
+    seconds: float
+
+
+def run_pipeline(
+    experiment: Path,
+    run_dir: Path,
+    *,
+    overrides: Optional[Mapping[str, Any]] = None,
+    stages: Sequence[str] = DEFAULT_STAGES,
+    force: bool = False,
+    hardware: Optional[Path] = None,
+    jobs: int = 1,
+    on_stage: Optional[Callable[[str, str, float], None]] = None,
+) -> RunResult:
+    """Run ``experiment`` (with dotted-path ``overrides``) into ``run_dir``, redoing only what changed.
+
+    ``stages``: which stages to bring up to date (upstream ones are included);
+    "hil" needs ``hardware``. ``force`` reruns them all. ``on_stage(stage,
+    action, seconds)`` is told of each stage as it finishes.
+
+    Raises:
+        ConfigError: bad experiment, hand, overrides or stage names (nothing run).
+        BuildError, SimulationError, RenderError, HardwareError: a stage failed;
+            the manifest records the error and the stages done before it.
+    """
+    t0 = time.perf_counter()
+    wanted = _wanted(stages, hardware)
+    exp = _load(Path(experiment), overrides)
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    with _locked(run_dir):
+        _remove_leftovers(run_dir)
+        doc = mf.load(run_dir)
+        doc.update(_header(Path(experiment), exp, overrides, hardware))
+        doc["outcome"], doc["error"] = "running", None
+        invocation: dict[str, Any] = {"started": mf.now_iso(), "events": [], "outcome": "running"}
+        doc["history"].append(invocation)
+        mf.save(run_dir, doc)
+        ctx = Context(run_dir, exp, hardware=hardware, jobs=jobs)
+        done: dict[str, str] = {}
+        try:
+            for stage in wanted:
+                action, seconds = _bring_up_to_date(stage, ctx, doc, force)
+                done[stage] = action
+                invocation["events"].append({"stage": stage, "action": action, "seconds": seconds})
+                mf.save(run_dir, doc)
+                if on_stage is not None:
+                    on_stage(stage, action, seconds)
+        except BaseException as e:
+            invocation["outcome"] = doc["outcome"] = "failed" if not isinstance(e, KeyboardInterrupt) else "interrupted"
+            doc["error"] = f"{type(e).__name__}: {e}"
+            mf.save(run_dir, doc)
+            raise
+        metrics = _metrics(run_dir) if "sim" in wanted else {}
+        outcome = "passed" if not metrics or metrics["success"]["passed"] else "criteria_failed"
+        invocation["outcome"] = doc["outcome"] = outcome
+        invocation["seconds"] = time.perf_counter() - t0
+        mf.save(run_dir, doc)
+    return RunResult(run_dir, outcome, metrics, done, time.perf_counter() - t0)
+
+
+def _wanted(stages: Sequence[str], hardware: Optional[Path]) -> list[str]:
+    """Stage folder names to bring up to date, upstream ones included, in order."""
+    from handpipe.errors import ConfigError, Issue
+
+    names = []
+    for s in stages:
+        if s not in ALIASES:
+            valid = ", ".join(sorted(set(ALIASES) - {"sim"}))
+            raise ConfigError([Issue(("--stages",), f"unknown stage {s!r}; valid: {valid}")])
+        names.append(ALIASES[s])
+    if "hil" in names and hardware is None:
+        raise ConfigError([Issue(("--stages",), "the hil stage needs a hardware config (--hardware HW.yaml)")])
+    last = max(ORDER.index(n) for n in names)
+    # render and hil both need only sim: asking for hil alone does not render.
+    return [s for s in ORDER[: last + 1] if s in ("build", "sim") or s in names]
+
+
+def _load(experiment: Path, overrides: Optional[Mapping[str, Any]]):  # type: ignore[no-untyped-def]
+    if overrides:
+        from handpipe.overrides import load_experiment_with
+
+        return load_experiment_with(experiment, overrides)
+    from handpipe.simulate.experiment import load_experiment
+
+    return load_experiment(experiment)
+
+
+def _header(experiment: Path, exp, overrides, hardware) -> dict[str, Any]:  # type: ignore[no-untyped-def]
+    """The manifest's description of the run: configs as resolved, input hashes, versions."""
+    from handpipe.resolve import config_to_plain, resolved_config
+
+    hand = config_to_plain(resolved_config(exp.hand))
+    experiment_doc = config_to_plain(exp.config)
+    return {
+        "experiment": exp.name,
+        "inputs": {
+            "experiment_file": str(experiment.resolve()),
+            "experiment_file_sha256": sha256_file(experiment),
+            "hand_file": str(exp.hand.source) if exp.hand.source else None,
+            "hardware_file": str(Path(hardware).resolve()) if hardware else None,
+            "overrides": dict(overrides or {}),
+            "experiment_sha256": digest(experiment_doc),
+            "hand_sha256": digest(hand),
+        },
+        "configs": {"experiment": experiment_doc, "hand": hand},
+        "versions": {**code_version(), **library_versions()},
+    }
+
+
+def _bring_up_to_date(stage: str, ctx: Context, doc: dict[str, Any], force: bool) -> tuple[str, float]:
+    """Skip ``stage`` if its entry is current, else run it; ("cached" | "ran", seconds)."""
+    k = key(stage, ctx)
+    k_digest = digest(k)
+    folder = ctx.stage_dir(stage)
+    entry = mf.stage_entry(doc, stage)
+    if not force and entry is not None and entry.get("key_sha256") == k_digest and folder.is_dir():
+        files = tree_hashes(folder)
+        if files == entry.get("outputs"):
+            ctx.upstream[stage] = digest(files)
+            return "cached", 0.0
+    # Drop this stage's entry and every later one before touching the folder: their
+    # inputs are about to change, and a crash from here on must not leave an entry
+    # that describes files which are gone or half-replaced.
+    for later in ORDER[ORDER.index(stage):]:
+        doc["stages"].pop(later, None)
+    mf.save(ctx.run_dir, doc)
+    t = time.perf_counter()
+    info = run_stage(stage, ctx, folder if folder.is_dir() else None)
+    seconds = time.perf_counter() - t
+    if info.get("complete") is False:  # a hil run that ended early: kept for diagnosis, not as a result
+        raise HardwareError(f"the {stage} stage ended early: {info.get('reason')} ({info.get('detail')})")
+    files = tree_hashes(folder)
+    doc["stages"][stage] = {
+        "key": k, "key_sha256": k_digest, "outputs": files, "outputs_sha256": digest(files),
+        "seconds": seconds, "finished": mf.now_iso(), "info": info,
+    }
+    ctx.upstream[stage] = digest(files)
+    return "ran", seconds
+
+
+def _metrics(run_dir: Path) -> dict:
+    import json
+
+    return json.loads((run_dir / "sim" / "metrics.json").read_text())
+
+
+@contextmanager
+def _locked(run_dir: Path) -> Iterator[None]:
+    """Hold the run folder's lock; HandpipeError if another process holds it."""
+    fd = os.open(run_dir / LOCK, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise HandpipeError(f"{run_dir} is in use by another handpipe run; wait for it or pick another --run-id") from None
+        yield
+    finally:
+        os.close(fd)  # closing releases the lock
+
+
+def _remove_leftovers(run_dir: Path) -> None:
+    """Delete the temporaries a killed run left: ``.<name>.<random>.tmp`` / ``.old`` files and folders."""
+    for p in run_dir.iterdir():
+        if p.name.startswith(".") and (p.name.endswith(".tmp") or p.name.endswith(".old")):
+            shutil.rmtree(p, ignore_errors=True) if p.is_dir() else p.unlink(missing_ok=True)
