@@ -232,6 +232,54 @@ class Metrics(Model):
     """[start, end] time [s] over which the object must not move; default: the last 20% of the run."""
 
 
+class Tolerance(Model):
+    """How far a value may move from its baseline and still pass: |run - baseline| <= abs + rel |baseline|.
+
+    SI, in the unit of the value compared (the suffix of a metric's name: _m, _n,
+    _rad, _s; a trajectory column's unit), not in this file's ``units``: the values
+    compared come from metrics.json and the trajectory, which are SI.
+    """
+
+    abs: NonNeg = 0.0
+    """Absolute tolerance [SI unit of the value]."""
+    rel: NonNeg = 0.0
+    """Relative tolerance, a fraction of |baseline| (0.01 = 1 %)."""
+
+
+#: Trajectory groups that ``handpipe check`` samples at the keyframes.
+TrajectoryGroup = Literal["q", "u", "tension", "object"]
+
+
+class Regression(Model):
+    """Tolerances of ``handpipe check`` (a run against a baseline); SI, like metrics.json.
+
+    Metric names are dotted paths into metrics.json (``objects.can.lift_m``,
+    ``tendons.peak_n.left_flexor``, list items as ``final_xyz_m[2]``); patterns
+    are shell-style (``*`` matches any text, dots included; ``?`` one character).
+    A baseline file's own ``tolerances`` (same fields) take precedence over these.
+    """
+
+    default: Tolerance = Tolerance(abs=1e-9, rel=1e-6)
+    """Tolerance of a metric that no pattern in 'metrics' matches; the default leaves room
+    for rounding only (a rerun on one machine repeats the run bit for bit)."""
+    metrics: dict[str, Tolerance] = {}
+    """Tolerance by metric name or pattern, e.g. ``"objects.*.lift_m": {abs: 0.002}``; an exact
+    name wins over patterns, then the first pattern that matches in the order written."""
+    ignore: tuple[str, ...] = ()
+    """Metrics not compared at all (names or patterns), e.g. ``contacts.max_total_normal_force_n``."""
+    trajectory: dict[TrajectoryGroup, Tolerance] = {}
+    """Tolerance of the trajectory samples at the keyframes, by column group (q [rad],
+    u [m], tension [N], object [m and 1]); a group not named takes 'default'."""
+
+    @field_validator("metrics", "ignore")
+    @classmethod
+    def _patterns(cls, v: "dict[str, Tolerance] | tuple[str, ...]") -> "dict[str, Tolerance] | tuple[str, ...]":
+        for p in v:
+            if not p.strip() or p != p.strip():
+                raise ValueError(f"metric name or pattern {p!r} is empty or has surrounding spaces")
+        return v
+
+
 class ExperimentConfig(Model):
     """An experiment: a hand, a scene, a drive, outputs, metrics and success criteria."""
 
@@ -251,3 +299,5 @@ class ExperimentConfig(Model):
     metrics: Metrics = Metrics()
     success: Success = Success()
     render: RenderConfig = RenderConfig()
+    regression: Regression = Regression()
+    """Tolerances of ``handpipe check`` against a baseline."""
