@@ -223,6 +223,52 @@ def run_cmd(
         raise typer.Exit(EXIT_CRITERIA)
 
 
+def _baseline_for(run_dir: Path, against: Path) -> Path:
+    """The baseline file for a run: ``against`` itself, or ``against/<experiment>.json`` for a folder."""
+    import json
+
+    from handpipe.regression import find_sim_dir
+
+    if against.suffix == ".json" and not against.is_dir():
+        return against
+    name = json.loads((find_sim_dir(run_dir) / "metrics.json").read_text())["experiment"]
+    return against / f"{name}.json"
+
+
+@app.command()
+def check(
+    runs: List[Path] = typer.Argument(..., help="Run folders (handpipe run or simulate outputs)."),
+    against: Path = typer.Option(..., "--against", help="Baseline file, or a folder of <experiment>.json baselines."),
+    all_rows: bool = typer.Option(False, "--all", help="Show every compared value, not only what moved."),
+) -> None:
+    """Compare runs' metrics (and keyframe samples) with baselines; exit 3 on a regression."""
+    from handpipe.regression import check_run, format_table
+
+    failed = False
+    for run_dir in runs:
+        report = check_run(run_dir, _baseline_for(run_dir, against))
+        _echo(format_table(report, only_moved=not all_rows))
+        failed |= not report.passed
+    if failed:
+        raise typer.Exit(EXIT_CRITERIA)
+
+
+@app.command()
+def baseline(
+    runs: List[Path] = typer.Argument(..., help="Run folders to record."),
+    out: Path = typer.Option(..., "-o", "--out", help="Baseline file (one run), or a folder: <experiment>.json each."),
+    trajectory: bool = typer.Option(True, "--trajectory/--no-trajectory", help="Also record samples at the keyframes."),
+) -> None:
+    """Write baselines of runs (hand-written tolerances in an existing baseline are kept)."""
+    from handpipe.regression import write_baseline
+
+    if len(runs) > 1 and out.suffix == ".json":
+        raise ConfigError([Issue(("--out",), "several runs need a folder, not a .json file")])
+    for run_dir in runs:
+        path = write_baseline(run_dir, _baseline_for(run_dir, out), trajectory=trajectory)
+        _echo(f"baseline {run_dir} -> {path}")
+
+
 @app.command("hil-sim")
 def hil_sim(hardware: Path = typer.Argument(..., help="Hardware config whose drives to simulate.")) -> None:
     """Run simulated CiA 402 drives for a hardware config on its bus until Ctrl-C (to test a setup)."""
