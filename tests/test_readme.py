@@ -29,3 +29,15 @@ def test_readme_opens_with_the_two_commands():
     assert block[0].startswith("bash .ci/setup && .venv/bin/handpipe ")
     assert block[1] == "bash .ci/setup && .venv/bin/python -m pytest -q"
     assert "bash .ci/setup\n.venv/bin/python -m pytest -q" in (ROOT / ".ci" / "run").read_text()
+
+
+def test_readme_ci_regression_example_is_what_ci_runs():
+    text = (ROOT / "README.md").read_text()
+    block = next(b for b in re.findall(r"```bash\n(.*?)```", text, flags=re.S) if "handpipe check" in b)
+    script = (ROOT / ".ci" / "regression").read_text()
+    for line in block.strip().splitlines():
+        assert line in script.splitlines(), line
+    assert "bash .ci/regression" in (ROOT / ".ci" / "run").read_text()
+    # Every shipped experiment has its committed baseline.
+    experiments = {p.stem for p in (ROOT / "configs" / "experiments").glob("*.yaml")}
+    assert experiments == {p.stem for p in (ROOT / "configs" / "baselines").glob("*.json")}
