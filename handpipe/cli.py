@@ -195,7 +195,8 @@ def run_cmd(
     experiments: List[Path] = typer.Argument(..., help="Experiment configs (YAML)."),
     run_id: str = typer.Option("default", "--run-id", help="Run folder name: <out>/<experiment>/<run-id>."),
     out: Path = typer.Option(Path("outputs"), "-o", "--out", help="Parent of the experiments' folders."),
-    stages: str = typer.Option("build,simulate,render", "--stages", help="Stages to bring up to date: build, simulate, render, hil."),
+    stages: Optional[str] = typer.Option(None, "--stages", help="Stages to bring up to date: build, simulate, render, hil. "
+                                         "Default: build, simulate, render, and hil with a hardware config."),
     hardware: Optional[Path] = typer.Option(None, "--hardware", help="Hardware config: adds the hil stage."),
     force: bool = typer.Option(False, "--force", help="Rerun every stage, cached or not."),
     jobs: int = typer.Option(1, "-j", "--jobs", min=1, help="Processes for rendering frames."),
@@ -207,9 +208,7 @@ def run_cmd(
     from handpipe.pipeline import run_pipeline
     from handpipe.simulate.experiment import load_experiment
 
-    wanted = [s.strip() for s in stages.split(",") if s.strip()]
-    if hardware is not None and "hil" not in wanted:
-        wanted.append("hil")
+    wanted = [s.strip() for s in stages.split(",") if s.strip()] if stages is not None else None
     failed = False
     for experiment in experiments:
         run_dir = out / load_experiment(experiment).name / run_id

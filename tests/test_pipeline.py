@@ -257,3 +257,26 @@ def test_sigkill_at_any_point_then_rerun_completes_the_same_run(workspace, tmp_p
     assert doc["outcome"] == "passed" and set(doc["stages"]) == {"build", "sim", "render"}
     outcomes = [h["outcome"] for h in doc["history"]]
     assert outcomes[-1] == "passed" and outcomes.count("running") >= 3  # the killed ones never finished
+
+
+def test_hil_stage_replays_the_simulated_trajectory_on_simulated_drives(workspace):
+    """An experiment that asks for hil: the run's trajectory replayed over a virtual bus, cached like any stage."""
+    import numpy as np
+
+    from handpipe.trajectory import read_parquet
+
+    hardware = ROOT / "configs" / "hardware" / "sim_gripper.yaml"
+    _edit(workspace / "exp.yaml", "render:\n", f"hil: {{hardware: {hardware}}}\nrender:\n")
+    run_dir = workspace / "out"
+    res = run_pipeline(workspace / "exp.yaml", run_dir, stages=None)
+    assert res.stages == {"build": "ran", "sim": "ran", "render": "ran", "hil": "ran"}
+    hil = json.loads((run_dir / "hil" / "hil.json").read_text())
+    assert hil["reason"] == "completed" and hil["all_disabled"]
+    # What was commanded is the simulated actuator pull-in, cycle by cycle at the loop's 100 Hz.
+    fb = read_parquet(run_dir / "hil" / "feedback.parquet")
+    sim = read_parquet(run_dir / "sim" / "trajectory.parquet")
+    n = min(len(fb.time), len(sim.time))
+    np.testing.assert_allclose(fb.columns["u_ref/close"][:n], sim.columns["u/close"][:n], atol=1e-6)
+    assert run_pipeline(workspace / "exp.yaml", run_dir).stages["hil"] == "cached"
+    # Without the hil stage asked for, the stages stop where they are told to.
+    assert "hil" not in run_pipeline(workspace / "exp.yaml", run_dir, stages=("simulate",)).stages

@@ -280,6 +280,15 @@ class Regression(Model):
         return v
 
 
+class HilRequest(Model):
+    """Replay the simulated trajectory on hardware as the pipeline's last stage (``handpipe run``)."""
+
+    hardware: str
+    """Hardware config file, relative to this file (``configs/hardware/*.yaml``)."""
+    clamp: bool = False
+    """Clamp out-of-limit setpoints (with a report) instead of refusing the trajectory."""
+
+
 class ExperimentConfig(Model):
     """An experiment: a hand, a scene, a drive, outputs, metrics and success criteria."""
 
@@ -301,3 +310,5 @@ class ExperimentConfig(Model):
     render: RenderConfig = RenderConfig()
     regression: Regression = Regression()
     """Tolerances of ``handpipe check`` against a baseline."""
+    hil: Optional[HilRequest] = None
+    """Ask ``handpipe run`` for the hil stage on this hardware (``--hardware`` overrides it)."""

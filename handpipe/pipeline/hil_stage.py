@@ -15,7 +15,9 @@ from handpipe import atomic
 from handpipe.hil.replay import HIL_JSON
 
 
-def replay_run(hardware: Path, sim_dir: Path, out_dir: Path, stop: Optional[threading.Event] = None) -> dict[str, Any]:
+def replay_run(
+    hardware: Path, sim_dir: Path, out_dir: Path, *, mode: str = "refuse", stop: Optional[threading.Event] = None
+) -> dict[str, Any]:
     """Replay ``sim_dir/trajectory.parquet``; write bus.blf, feedback.parquet, hil.json into ``out_dir`` (whole)."""
     from handpipe.config.hardware import load_hardware
     from handpipe.hil.replay import targets_from_trajectory
@@ -25,7 +27,7 @@ def replay_run(hardware: Path, sim_dir: Path, out_dir: Path, stop: Optional[thre
     hw = load_hardware(hardware)
     times, targets = targets_from_trajectory(read_parquet(Path(sim_dir) / "trajectory.parquet"), hw)
     with atomic.staged_dir(Path(out_dir), HIL_JSON) as tmp:
-        res = replay_with_simulated_drives(hw, times, targets, tmp, stop=stop)
+        res = replay_with_simulated_drives(hw, times, targets, tmp, mode=mode, stop=stop)
     return {"complete": res.reason == "completed", "reason": res.reason, "detail": res.summary.get("detail", "")}
 
 

@@ -51,7 +51,7 @@ def run_pipeline(
     run_dir: Path,
     *,
     overrides: Optional[Mapping[str, Any]] = None,
-    stages: Sequence[str] = DEFAULT_STAGES,
+    stages: Optional[Sequence[str]] = None,
     force: bool = False,
     hardware: Optional[Path] = None,
     jobs: int = 1,
@@ -60,7 +60,8 @@ def run_pipeline(
     """Run ``experiment`` (with dotted-path ``overrides``) into ``run_dir``, redoing only what changed.
 
     ``stages``: which stages to bring up to date (upstream ones are included);
-    "hil" needs ``hardware``. ``force`` reruns them all. ``on_stage(stage,
+    None: build, simulate, render, and hil when ``hardware`` is given or the
+    experiment's ``hil:`` section names one. "hil" needs a hardware config. ``force`` reruns them all. ``on_stage(stage,
     action, seconds)`` is told of each stage as it finishes.
 
     Raises:
@@ -69,8 +70,15 @@ def run_pipeline(
             the manifest records the error and the stages done before it.
     """
     t0 = time.perf_counter()
-    wanted = _wanted(stages, hardware)
     exp = _load(Path(experiment), overrides)
+    clamp = False
+    if exp.config.hil is not None:  # the experiment asks for the hil stage
+        clamp = exp.config.hil.clamp
+        if hardware is None:
+            hardware = (Path(experiment).parent / exp.config.hil.hardware).resolve()
+    if stages is None:
+        stages = DEFAULT_STAGES + (("hil",) if hardware is not None else ())
+    wanted = _wanted(stages, hardware)
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     with _locked(run_dir):
@@ -81,7 +89,7 @@ def run_pipeline(
         invocation: dict[str, Any] = {"started": mf.now_iso(), "events": [], "outcome": "running"}
         doc["history"].append(invocation)
         mf.save(run_dir, doc)
-        ctx = Context(run_dir, exp, hardware=hardware, jobs=jobs)
+        ctx = Context(run_dir, exp, hardware=hardware, clamp=clamp, jobs=jobs)
         done: dict[str, str] = {}
         try:
             for stage in wanted:

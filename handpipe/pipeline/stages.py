@@ -21,7 +21,7 @@ ORDER = ("build", "sim", "render", "hil")
 #: What users call the stages on the command line.
 ALIASES = {"build": "build", "simulate": "sim", "sim": "sim", "render": "render", "hil": "hil"}
 #: Experiment sections that do not change a simulation (render has its own stage).
-NOT_SIMULATED = ("render", "regression", "sweep", "description", "hand")
+NOT_SIMULATED = ("render", "regression", "sweep", "description", "hand", "hil")
 
 
 @dataclass
@@ -31,6 +31,7 @@ class Context:
     run_dir: Path
     exp: Any  # ExperimentSpec
     hardware: Optional[Path] = None
+    clamp: bool = False
     jobs: int = 1
     progress: Optional[Callable[[int, int], None]] = None
     upstream: dict[str, str] = field(default_factory=dict)  # stage -> digest of its outputs
@@ -63,7 +64,7 @@ def key(stage: str, ctx: Context) -> dict[str, Any]:
         files = {str(ctx.hardware): sha256_file(Path(ctx.hardware))}
         if hw.dbc_path is not None:
             files[str(hw.dbc_path)] = sha256_file(hw.dbc_path)
-        return {"code": code, "hardware": files, "trajectory": sha256_file(ctx.stage_dir("sim") / "trajectory.parquet")}
+        return {"code": code, "hardware": files, "clamp": ctx.clamp, "trajectory": sha256_file(ctx.stage_dir("sim") / "trajectory.parquet")}
     raise ValueError(f"unknown stage {stage!r}")
 
 
@@ -104,5 +105,5 @@ def run_stage(stage: str, ctx: Context, previous: Optional[Path]) -> dict[str, A
     if stage == "hil":
         from handpipe.pipeline.hil_stage import replay_run
 
-        return replay_run(Path(ctx.hardware), ctx.stage_dir("sim"), out)
+        return replay_run(Path(ctx.hardware), ctx.stage_dir("sim"), out, mode="clamp" if ctx.clamp else "refuse")
     raise ValueError(f"unknown stage {stage!r}")

@@ -36,6 +36,8 @@ def run_experiment_yaml(exp: ExperimentSpec) -> str:
     for o in doc.get("scene", {}).get("objects", []):
         if o.get("stl"):
             o["stl"] = str((base / o["stl"]).resolve())
+    if doc.get("hil"):
+        doc["hil"]["hardware"] = str((base / doc["hil"]["hardware"]).resolve())
     if doc.get("drive", {}).get("file"):
         doc["drive"]["file"] = str((base / doc["drive"]["file"]).resolve())
     return "# The experiment as run (written by handpipe simulate); its hand is build/resolved.yaml.\n" + yaml.safe_dump(
