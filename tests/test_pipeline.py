@@ -280,3 +280,22 @@ def test_hil_stage_replays_the_simulated_trajectory_on_simulated_drives(workspac
     assert run_pipeline(workspace / "exp.yaml", run_dir).stages["hil"] == "cached"
     # Without the hil stage asked for, the stages stop where they are told to.
     assert "hil" not in run_pipeline(workspace / "exp.yaml", run_dir, stages=("simulate",)).stages
+
+
+def test_a_failing_stage_is_recorded_and_the_stages_before_it_stay_done(workspace):
+    """A trajectory the drives' limits refuse: hil fails before any frame, build and sim stay done, the manifest says why."""
+    from handpipe.errors import HandpipeError
+
+    run_dir = workspace / "out"
+    run_pipeline(workspace / "exp.yaml", run_dir, stages=("build",))
+    hardware = workspace / "hw.yaml"
+    text = (ROOT / "configs" / "hardware" / "sim_gripper.yaml").read_text().replace("../hands/gripper3.yaml", str(workspace / "hand.yaml"))
+    hardware.write_text(text.replace("max: 0.030 ", "max: 0.005 "))  # the run pulls 12 mm: refused before any frame
+    with pytest.raises(HandpipeError, match="limits"):
+        run_pipeline(workspace / "exp.yaml", run_dir, stages=("simulate", "hil"), hardware=hardware)
+    doc = json.loads((run_dir / "manifest.json").read_text())
+    assert doc["outcome"] == "failed" and "limits" in doc["error"]
+    assert doc["history"][-1]["events"][-1]["stage"] == "hil" and doc["history"][-1]["events"][-1]["action"] == "failed"
+    assert set(doc["stages"]) == {"build", "sim"} and not (run_dir / "hil").exists()
+    res = run_pipeline(workspace / "exp.yaml", run_dir, stages=("simulate",))
+    assert res.stages == {"build": "cached", "sim": "cached"}

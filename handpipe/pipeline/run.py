@@ -91,6 +91,7 @@ def run_pipeline(
         mf.save(run_dir, doc)
         ctx = Context(run_dir, exp, hardware=hardware, clamp=clamp, jobs=jobs)
         done: dict[str, str] = {}
+        stage = ""
         try:
             for stage in wanted:
                 action, seconds = _bring_up_to_date(stage, ctx, doc, force)
@@ -102,6 +103,7 @@ def run_pipeline(
         except BaseException as e:
             invocation["outcome"] = doc["outcome"] = "failed" if not isinstance(e, KeyboardInterrupt) else "interrupted"
             doc["error"] = f"{type(e).__name__}: {e}"
+            invocation["events"].append({"stage": stage, "action": "failed", "error": doc["error"]})
             mf.save(run_dir, doc)
             raise
         metrics = _metrics(run_dir) if "sim" in wanted else {}
