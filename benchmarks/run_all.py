@@ -1,7 +1,7 @@
-"""Run bench_build.py and bench_fk.py (each in its own interpreter) and print one table.
+"""Run bench_build.py, bench_fk.py and bench_sweep.py (each in its own interpreter) and print one table.
 
-    .venv/bin/python benchmarks/run_all.py            # full run, about a minute
-    .venv/bin/python benchmarks/run_all.py --quick    # smoke run, a few seconds
+    .venv/bin/python benchmarks/run_all.py            # full run, about 3 minutes (the sweep takes 2)
+    .venv/bin/python benchmarks/run_all.py --quick    # smoke run, about 20 s
 
 Options after the known ones are not accepted; run the scripts directly for
 their own options (``--repeats``, ``--postures``, ...).
@@ -20,12 +20,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import _common as C  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
-SCRIPTS = ("bench_build.py", "bench_fk.py")
+SCRIPTS = ("bench_build.py", "bench_fk.py", "bench_sweep.py")
 
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--quick", action="store_true", help="pass --quick to both benchmarks")
+    p.add_argument("--quick", action="store_true", help="pass --quick to every benchmark")
     p.add_argument("--json", metavar="PATH", help="also write everything as one JSON file")
     a = p.parse_args(argv)
     payloads = []

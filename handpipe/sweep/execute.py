@@ -112,13 +112,18 @@ def _pool_round(tasks: Sequence[dict[str, Any]], jobs: int, runner: Optional[Run
     broken = []
     with ProcessPoolExecutor(max_workers=min(jobs, len(tasks)), mp_context=ctx) as pool:
         futures = {pool.submit(_run_marked, t, runner, str(marks)): t for t in tasks}
-        for fut in as_completed(futures):
-            try:
-                finish(fut.result())
-            except BrokenProcessPool:
-                broken.append(futures[fut])
-            except Exception as e:  # noqa: BLE001 - e.g. a result that cannot be unpickled
-                finish(lost(futures[fut], e, "the worker process failed"))
+        try:
+            for fut in as_completed(futures):
+                try:
+                    finish(fut.result())
+                except BrokenProcessPool:
+                    broken.append(futures[fut])
+                except Exception as e:  # noqa: BLE001 - e.g. a result that cannot be unpickled
+                    finish(lost(futures[fut], e, "the worker process failed"))
+        except BaseException:
+            # Ctrl-C: drop the points not started yet instead of waiting for all of them.
+            pool.shutdown(wait=True, cancel_futures=True)
+            raise
     return sorted(broken, key=lambda t: t["point"])
 
 

@@ -118,8 +118,11 @@ def summary_figure(rows: Sequence[Mapping[str, Any]], params: Sequence[str], met
             pts = sorted((xs[i], _number(rows[i]["metrics"].get(m)), rows[i]["outcome"]) for i in idx)
             ok = [(x, y, o) for x, y, o in pts if y is not None]
             ax.plot([p[0] for p in ok], [p[1] for p in ok], "-", color=colour, lw=1.2, label=label if n == 0 else None)
-            for x, y, o in ok:
-                ax.plot([x], [y], "o", color=colour, mfc=colour if o == "passed" else "none", ms=5)
+            for filled in (True, False):
+                sel = [(x, y) for x, y, o in ok if (o == "passed") == filled]
+                if sel:
+                    ax.plot([q[0] for q in sel], [q[1] for q in sel], "o", ls="none", color=colour,
+                            mfc=colour if filled else "none", ms=5)
         failed = [xs[i] for i, r in enumerate(rows) if r["outcome"] == "failed"]
         if failed:
             ax.plot(failed, [0.03] * len(failed), "x", color="red", ms=7, mew=2, transform=ax.get_xaxis_transform(),
@@ -136,9 +139,12 @@ def summary_figure(rows: Sequence[Mapping[str, Any]], params: Sequence[str], met
         handles, labels = axes.flat[0].get_legend_handles_labels()
         fig.legend(handles[: shown + 1], labels[: shown + 1], loc="lower center", ncol=2, fontsize=7, frameon=False,
                    bbox_to_anchor=(0.5, 0.025))
-        bottom = (0.25 * legend_rows + 0.35) / fig.get_figheight()
+        bottom = (0.2 * legend_rows + 0.2) / fig.get_figheight()
     fig.text(0.01, 0.005, note, fontsize=7)
-    fig.tight_layout(rect=(0, bottom, 1, 0.97))
+    # Fixed margins in inches rather than tight_layout, which measures every label (most of the plot's time).
+    h, w = fig.get_figheight(), fig.get_figwidth()
+    fig.subplots_adjust(left=0.75 / w, right=1 - 0.2 / w, top=1 - 0.55 / h, bottom=bottom + 0.45 / h,
+                        wspace=0.22, hspace=0.45)
     return fig
 
 
