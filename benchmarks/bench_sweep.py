@@ -82,7 +82,7 @@ def main(argv: list[str] | None = None) -> int:
 
     load_before = os.getloadavg()
     fresh: dict[str, list[float]] = {"a": [], "b": [], "c": []}
-    tables, fresh_ok = set(), True
+    tables, fresh_ok, point_s = set(), True, []
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
         for k in range(fresh_repeats):  # interleaved, so that load from elsewhere hits every case alike
             for case, kw in (("a", {"jobs": 1}), ("b", {"jobs": 2}), ("c", {"scheduler": cluster.scheduler_address})):
@@ -90,9 +90,9 @@ def main(argv: list[str] | None = None) -> int:
                 fresh[case].append(t)
                 tables.add(res.table.read_bytes())
                 fresh_ok &= all(set(r["stages"].values()) == {"ran"} for r in res.rows)
-            if k == 0:
-                n = len(res.rows)
-                point_s = C.median([r["seconds"] for r in res.rows])
+                if case == "a":
+                    point_s.append(C.median([r["seconds"] for r in res.rows]))
+    n = len(res.rows)
     same = len(tables) == 1
     cached_d, cached_e, ok_cached = [], [], True
     for _ in range(repeats):
@@ -113,7 +113,7 @@ def main(argv: list[str] | None = None) -> int:
 
     rows = [
         {"bench": "sweep", "case": f"(a) {n} points, jobs=1 (in-process, baseline)", "value": t_a, "unit": "s",
-         "ratio": 1.0, "note": f"range {C.spread(fresh['a'])} s; median point {point_s:.2f} s"},
+         "ratio": 1.0, "note": f"range {C.spread(fresh['a'])} s; a point {C.median(point_s):.2f} s (median)"},
         {"bench": "sweep", "case": f"(b) {n} points, jobs=2 (process pool)", "value": t_b, "unit": "s",
          "ratio": t_a / t_b, "note": f"speedup vs (a); parallel efficiency {t_a / (2 * t_b):.2f} (per repeat {C.spread(eff_b)})"},
         {"bench": "sweep", "case": f"(c) {n} points, Dask LocalCluster 2 workers", "value": t_c, "unit": "s",

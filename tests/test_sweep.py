@@ -114,6 +114,18 @@ def test_mistakes_point_at_the_sweep_file(tmp_path, body, line, expected):
     assert expected in issue.message, str(e.value)
 
 
+def test_a_problem_every_point_has_is_told_once(tmp_path):
+    f = tmp_path / "long.yaml"  # 0.3 s leaves the file's hold window [3.8, 5.0] behind
+    f.write_text(f"experiment: {POWER}\ngrid:\n  experiment.physics.duration: [0.3]\n"
+                 "  experiment.scene.objects.can.friction: [0.3, 0.6, 1.0]\n")
+    with pytest.raises(ConfigError) as e:
+        load_sweep(f)
+    (issue,) = e.value.issues
+    assert issue.file == POWER and issue.dotted_path == "metrics.hold_window"
+    assert "experiment.physics.duration = 0.3 from long.yaml:3" in issue.message
+    assert issue.message.endswith("[and 2 more point(s)]")
+
+
 def test_a_sweep_needs_something_to_sweep(tmp_path):
     f = tmp_path / "empty.yaml"
     f.write_text(f"experiment: {POWER}\n")

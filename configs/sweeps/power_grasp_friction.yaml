@@ -2,9 +2,14 @@
 # gripper's box phalanges (and the table) on a grid, at two motor pull-ins.
 # The pull is one value in three keyframes (the close, the wait, the lift), so
 # each pull is a point that sets all three; every point is combined with every
-# friction: 4 x 2 = 8 runs of the 5 s experiment (about 10 s each on one core).
+# friction: 4 x 2 = 8 runs of the 5 s experiment, 2.5-4.5 s each here; the
+# sweep takes about 15 s with 2 workers.
 #
 #   handpipe sweep configs/sweeps/power_grasp_friction.yaml --jobs 2
+#
+# Seen here: at 14 mm the grasp holds down to friction 0.4; at 18 mm (the
+# experiment's own pull) it passes only at 1.0: below, the fingers end on the
+# can with two links instead of three (min_contacts), and at 0.2 the can is lost.
 #
 # Values are in the experiment file's units (mm, deg); see its success criteria.
 name: power_grasp_friction

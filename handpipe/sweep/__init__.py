@@ -13,9 +13,12 @@ A point id is a hash of its parameters alone, so a point keeps its folder and
 cache when the grid is reordered or extended; folders of points that left the
 sweep are kept (not listed in the table). Points run in this process
 (``jobs=1``), in a local process pool (``jobs>1``) or on a Dask cluster
-(``scheduler="tcp://host:8786"``; the workers need handpipe installed and the
-same paths: a shared file system). A point that raises is recorded with its
-error and the others go on.
+(``scheduler="tcp://host:8786"``; the workers need handpipe installed, the
+same paths (a shared file system); give them one thread each, ``dask worker
+--nthreads 1``, the set-up the tests use: two points in threads of one process
+would share PyBullet and MuJoCo, which are not known to be thread-safe). A point that raises is recorded with its error and
+the others go on; in the pool, a point that kills its worker process too.
+With ``jobs=1`` a point that crashes the interpreter ends the sweep.
 """
 
 from __future__ import annotations

@@ -120,7 +120,9 @@ def load_sweep(path: Path, *, render: Optional[bool] = None, check_values: bool 
     for p in points:
         for k, s in p.sites.items():
             key_sites.setdefault(k, s)
-    check_paths(experiment, params_order, source=path, sites=key_sites)
+    # With the hand itself swept, hand paths are checked per point, against each point's hand.
+    upfront = [k for k in params_order if "experiment.hand" not in params_order or not k.startswith("hand.")]
+    check_paths(experiment, upfront, source=path, sites=key_sites)
     metrics = cfg.metrics
     if check_values:
         specs = _check_points(experiment, points, path)
@@ -146,15 +148,23 @@ def default_metrics(exp: Any) -> tuple[str, ...]:
 
 def _check_points(experiment: Path, points: list[Point], source: Path) -> list[Any]:
     """Load and resolve every point's experiment; every point's problems at once (repeats merged)."""
-    specs, issues = [], {}
+    specs: list[Any] = []
+    issues: dict[tuple, tuple[Issue, int]] = {}
     for p in points:
         try:
             specs.append(load_experiment_with(experiment, p.params, source=source, sites=p.sites))
         except ConfigError as e:
             for i in e.issues:
-                issues.setdefault(str(i), i)
+                # The same problem in many points (a cross-field check every point trips) is told once.
+                where = (str(i.file), i.line, i.column, i.path)
+                first, n = issues.get(where, (i, 0))
+                issues[where] = (first, n + 1)
     if issues:
-        raise ConfigError(sorted(issues.values(), key=lambda i: (str(i.file), i.line or 0, i.column or 0)))
+        out = []
+        for i, n in issues.values():
+            more = f" [and {n - 1} more point(s)]" if n > 1 else ""
+            out.append(Issue(i.path, i.message + more, i.file, i.line, i.column))
+        raise ConfigError(sorted(out, key=lambda i: (str(i.file), i.line or 0, i.column or 0)))
     return specs
 
 

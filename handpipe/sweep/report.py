@@ -143,7 +143,7 @@ def summary_figure(rows: Sequence[Mapping[str, Any]], params: Sequence[str], met
     fig.text(0.01, 0.005, note, fontsize=7)
     # Fixed margins in inches rather than tight_layout, which measures every label (most of the plot's time).
     h, w = fig.get_figheight(), fig.get_figwidth()
-    fig.subplots_adjust(left=0.75 / w, right=1 - 0.2 / w, top=1 - 0.55 / h, bottom=bottom + 0.45 / h,
+    fig.subplots_adjust(left=0.75 / w, right=1 - 0.2 / w, top=1 - 0.75 / h, bottom=bottom + 0.45 / h,
                         wspace=0.22, hspace=0.45)
     return fig
 
