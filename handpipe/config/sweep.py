@@ -48,8 +48,9 @@ class SweepConfig(Model):
     """Points as a list of {parameter: value}; with a grid, each is combined with every grid point."""
     metrics: Optional[Annotated[tuple[MetricPath, ...], Field(min_length=1)]] = None
     """Dotted paths into each run's metrics.json, one column each in sweep.parquet.
-    Default: success.passed, the success criteria's values, contact and tendon summaries,
-    and per object its lift, slip and grasp quality."""
+    Default: success.passed, contact and tendon summaries, the tracking error, and per object
+    its lift, slip and grasp quality. Wall-clock metrics (wall_s, steps_per_s, real_time_factor)
+    would make the table differ from run to run; sweep.json has each point's time instead."""
     render: bool = False
     """Also render every point (frames, video); off by default: a sweep is about numbers."""
 
