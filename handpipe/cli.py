@@ -222,6 +222,30 @@ def run_cmd(
         raise typer.Exit(EXIT_CRITERIA)
 
 
+@app.command()
+def sweep(
+    sweep_file: Path = typer.Argument(..., help="Sweep config (YAML): an experiment, a grid and/or points over dotted paths."),
+    out: Path = typer.Option(Path("outputs"), "-o", "--out", help="Parent of the sweep's folder (<out>/<sweep name>/)."),
+    jobs: int = typer.Option(1, "-j", "--jobs", min=1, help="Local worker processes."),
+    scheduler: Optional[str] = typer.Option(None, "--scheduler", help="Dask scheduler address (tcp://host:8786) instead of local processes."),
+    force: bool = typer.Option(False, "--force", help="Rerun every stage of every point."),
+    render: Optional[bool] = typer.Option(None, "--render/--no-render", help="Render every point (default: as the sweep file says)."),
+    progress: bool = typer.Option(True, "--progress/--no-progress", help="Progress bar (terminals only)."),
+) -> None:
+    """Run every point of a sweep as its own cached run; write sweep.parquet, sweep.json and sweep.png.
+
+    Exit code 1 when a point failed (the others still run and are in the table).
+    """
+    from handpipe.sweep import run_sweep
+
+    res = run_sweep(sweep_file, out, jobs=jobs, scheduler=scheduler, force=force, render=render,
+                    progress=None if progress else False)
+    for line in res.summary_lines():
+        _echo(line)
+    if res.exit_code:
+        raise typer.Exit(res.exit_code)
+
+
 def _baseline_for(run_dir: Path, against: Path) -> Path:
     """The baseline file for a run: ``against`` itself, or ``against/<experiment>.json`` for a folder."""
     import json

@@ -262,3 +262,22 @@ def test_a_point_that_kills_its_worker_fails_alone(tmp_path):
     by_seed = {r["params"]["experiment.physics.seed"]: r for r in res.rows}
     assert by_seed[2]["outcome"] == "failed" and by_seed[2]["error"].startswith("WorkerDied: a worker process died")
     assert by_seed[1]["outcome"] == by_seed[3]["outcome"] == "criteria_failed"
+
+
+def test_cli_sweep_writes_the_table_and_says_what_ran(tmp_path):
+    """``handpipe sweep`` in a subprocess: exit 0, the table read back with pyarrow; a bad path is exit 2, no traceback."""
+    import pyarrow.parquet as pq
+
+    handpipe = str(Path(sys.executable).parent / "handpipe")
+    sweep = _sweep(tmp_path, "  experiment.scene.objects.can.mass: [0.1, 0.3]\n")
+    cmd = [handpipe, "sweep", str(sweep), "-o", str(tmp_path / "out"), "--no-progress"]
+    done = subprocess.run(cmd, capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    assert "2 points" in done.stdout and "2 ran" in done.stdout
+    table = pq.read_table(tmp_path / "out" / "s" / "sweep.parquet").to_pydict()
+    assert sorted(table["experiment.scene.objects.can.mass"]) == [0.1, 0.3]
+    again = subprocess.run(cmd, capture_output=True, text=True)
+    assert "2 fully cached" in again.stdout, again.stdout
+    bad = _sweep(tmp_path, "  experiment.scene.objects.can.mas: [0.1]\n", "bad.yaml")
+    wrong = subprocess.run([handpipe, "sweep", str(bad), "-o", str(tmp_path / "out")], capture_output=True, text=True)
+    assert wrong.returncode == 2 and "bad.yaml:5" in wrong.stderr and "Traceback" not in wrong.stderr, wrong.stderr

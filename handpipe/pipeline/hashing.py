@@ -60,6 +60,7 @@ def code_version() -> dict[str, str]:
     return {"handpipe": handpipe.__version__, "code_sha256": h.hexdigest()}
 
 
+@lru_cache(maxsize=1)
 def library_versions() -> dict[str, str]:
     """Versions of Python and of the libraries whose results a run depends on."""
     import platform
