@@ -237,6 +237,25 @@ def test_bad_experiment_config(tmp_path, capsys, fragment, path, words):
     assert not out.exists()
 
 
+@pytest.mark.parametrize("content, words", [
+    (b"\x00\x01garbage that is no STL at all" * 3, "is not a usable STL mesh"),
+    (b"solid empty\nendsolid empty\n", "is not a usable STL mesh"),
+])
+def test_an_object_mesh_that_is_no_stl_is_refused_before_pybullet_sees_it(tmp_path, capsys, content, words):
+    """PyBullet may crash the process on such a file; the config check must catch it first (exit 2)."""
+    (tmp_path / "thing.stl").write_bytes(content)
+    doc = {
+        "name": "bad", "hand": str(ROOT / "configs" / "hands" / "paper_hand.yaml"), "units": "mm", "angles": "deg",
+        "scene": {"objects": [{"name": "b", "shape": "mesh", "stl": "thing.stl"}]},
+        "drive": {"mode": "joint", "keyframes": [{"t": 0, "posture": "open"}]},
+    }
+    (tmp_path / "exp.yaml").write_text(yaml.safe_dump(doc, sort_keys=False))
+    assert main(["simulate", str(tmp_path / "exp.yaml"), "-o", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert "scene.objects[0].stl" in err and words in err and "thing.stl" in err
+    assert not (tmp_path / "out").exists()
+
+
 @pytest.mark.parametrize("pull_mm", [14, 24])
 def test_power_grasp_does_not_hinge_on_the_exact_pull(tmp_path, pull_mm):
     text = (EXPERIMENTS / "power_grasp.yaml").read_text().replace("close: 18", f"close: {pull_mm}")

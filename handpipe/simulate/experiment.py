@@ -150,6 +150,10 @@ def resolve_experiment(
             stl = (base_dir / o.stl).resolve()
             if not stl.is_file():
                 add(("scene", "objects", i, "stl"), f"STL file not found: {stl}")
+            else:
+                problem = _mesh_problem(stl)
+                if problem:
+                    add(("scene", "objects", i, "stl"), f"{stl} is not a usable STL mesh: {problem}")
         objects.append(
             ObjectSpec(
                 name=o.name, shape=o.shape, size=np.asarray(o.size) * ls if o.size else None,
@@ -241,6 +245,25 @@ def resolve_experiment(
     _check_success(spec, marks)
     _check_stability(spec, marks)
     return spec
+
+
+def _mesh_problem(path: Path) -> str:
+    """Why an object's STL cannot be simulated ("" if it can).
+
+    Checked here because PyBullet, handed a file it cannot parse, may crash the
+    process instead of raising.
+    """
+    import trimesh
+
+    try:
+        mesh = trimesh.load(path, file_type="stl", force="mesh")
+    except Exception as e:  # trimesh raises parser-specific errors
+        return f"it does not parse ({e})"
+    if len(mesh.faces) == 0:
+        return "it has no triangles"
+    if not np.all(np.isfinite(mesh.vertices)):
+        return "it has non-finite vertices"
+    return ""
 
 
 def _couple(hand: HandSpec, q: np.ndarray) -> np.ndarray:
