@@ -382,8 +382,8 @@ def fk(
 
 
 @app.command()
-def validate(files: List[Path] = typer.Argument(..., help="Hand or experiment configs to check.")) -> None:
-    """Check hand and experiment configs; print every problem with file:line and field path."""
+def validate(files: List[Path] = typer.Argument(..., help="Hand, experiment, hardware or sweep configs to check.")) -> None:
+    """Check hand, experiment, hardware and sweep configs; print every problem with file:line and field path."""
     issues = []
     for path in files:
         try:
@@ -395,10 +395,21 @@ def validate(files: List[Path] = typer.Argument(..., help="Hand or experiment co
 
 
 def _validate_one(path: Path) -> str:
-    """Validate one file as a hand or, when it has a 'drive', as an experiment; describe it."""
+    """Validate one file as the kind its top-level keys say (experiment: 'drive', hardware: 'bus',
+    sweep: 'grid' or 'points'; else a hand); describe it."""
     from handpipe.config.load import read_yaml
 
     data, _ = read_yaml(path)
+    if isinstance(data, dict) and ("grid" in data or "points" in data):
+        from handpipe.sweep import load_sweep
+
+        plan = load_sweep(path)
+        return f"sweep {plan.name!r}: {len(plan.points)} points over {', '.join(plan.params)}"
+    if isinstance(data, dict) and "bus" in data:
+        from handpipe.config.hardware import load_hardware
+
+        hw = load_hardware(path)
+        return f"hardware: {len(hw.config.actuators)} drives on {hw.config.bus.interface}:{hw.config.bus.channel}"
     if isinstance(data, dict) and "drive" in data:
         from handpipe.simulate.experiment import load_experiment
 
@@ -411,14 +422,16 @@ def _validate_one(path: Path) -> str:
 
 
 @app.command()
-def schema(kind: str = typer.Argument("hand", help="Which config: hand or experiment.")) -> None:
+def schema(kind: str = typer.Argument("hand", help="Which config: hand, experiment, hardware or sweep.")) -> None:
     """Print the JSON Schema of a config file, for editor completion."""
     import json
 
     from handpipe.config.experiment import ExperimentConfig
     from handpipe.config.hand import HandConfig
+    from handpipe.config.hardware import HardwareConfig
+    from handpipe.config.sweep import SweepConfig
 
-    schemas = {"hand": HandConfig, "experiment": ExperimentConfig}
+    schemas = {"hand": HandConfig, "experiment": ExperimentConfig, "hardware": HardwareConfig, "sweep": SweepConfig}
     if kind not in schemas:
         raise typer.BadParameter(f"unknown config kind {kind!r}; valid: {', '.join(schemas)}")
     _echo(json.dumps(schemas[kind].model_json_schema(), indent=2))

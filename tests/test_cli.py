@@ -8,7 +8,7 @@ import sys
 
 import pytest
 
-from conftest import HANDS_DIR, SHIPPED_HANDS
+from conftest import HANDS_DIR, ROOT, SHIPPED_HANDS
 from handpipe.cli import main
 
 HEAVY = ("pinocchio", "pybullet", "mujoco", "trimesh")
@@ -57,6 +57,23 @@ def test_schema_validates_the_shipped_hands_and_rejects_typos(capsys):
     bad["fingers"][0]["lenghts"] = bad["fingers"][0].pop("lengths")
     with pytest.raises(jsonschema.ValidationError):
         jsonschema.validate(bad, schema)
+
+
+@pytest.mark.parametrize("kind, folder", [("experiment", "experiments"), ("hardware", "hardware"), ("sweep", "sweeps")])
+def test_every_kind_of_shipped_config_validates_against_its_schema_and_handpipe_validate(kind, folder, capsys):
+    """The JSON Schema (what an editor checks) and handpipe validate (what runs) accept every shipped file."""
+    import jsonschema
+    import yaml
+
+    assert main(["schema", kind]) == 0
+    schema = json.loads(capsys.readouterr().out)
+    files = sorted((ROOT / "configs" / folder).glob("*.yaml"))
+    assert files
+    for f in files:
+        jsonschema.validate(yaml.safe_load(f.read_text()), schema)
+    assert main(["validate", *map(str, files)]) == 0
+    out = capsys.readouterr().out
+    assert out.count("ok: ") == len(files) and all(f"({kind} " in line or f"({kind}:" in line for line in out.splitlines())
 
 
 def test_list_registries(capsys):
