@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import threading
+import time
 import uuid
 from pathlib import Path
 
 import can
+from can.interfaces.virtual import VirtualBus
 import numpy as np
 import pytest
 
@@ -21,33 +24,55 @@ HW = ROOT / "configs" / "hardware"
 TAU = 0.02
 
 
-@pytest.fixture()
-def paper_rig():
-    hw = load_hardware(HW / "sim_paper_hand.yaml")
+@contextlib.contextmanager
+def _rig(hw, node_ids, master=None):
+    """Simulated CiA 402 drives with ``node_ids`` on a fresh virtual channel, and the replay's bus on it
+    (``master(channel)``: a python-can bus class, the plain virtual bus by default)."""
     channel = f"hil-{uuid.uuid4().hex}"
     drive_bus = can.Bus(interface="virtual", channel=channel)
-    host = run_drives(drive_bus, [d.node_id for d in hw.config.actuators], time_constant_s=TAU,
-                      heartbeat_ms=hw.config.loop.heartbeat_ms, following_error_window=100_000,
-                      max_speed_counts_s=100_000_000)
-    bus = can.Bus(interface="virtual", channel=channel)
+    host = run_drives(drive_bus, node_ids, time_constant_s=TAU, heartbeat_ms=hw.config.loop.heartbeat_ms,
+                      following_error_window=100_000, max_speed_counts_s=100_000_000)
+    bus = master(channel) if master is not None else can.Bus(interface="virtual", channel=channel)
     try:
-        yield hw, bus, host
+        yield bus, host
     finally:
         bus.shutdown()
         host.close()
         drive_bus.shutdown()
 
 
-def _ramp(hw, seconds=0.6, amp=0.1):
+def _paper_hw(folder: Path):
+    """The shipped paper-hand rig with slower drives (1 rad/s, so the on_end rest move is slow too) and
+    a 0.1 s feedback timeout: no check but the one a test injects trouble for trips on a busy host."""
+    text = (HW / "sim_paper_hand.yaml").read_text()
+    for old, new in [("hand: ../hands/paper_hand.yaml", f"hand: {ROOT / 'configs' / 'hands' / 'paper_hand.yaml'}"),
+                     ("max_velocity: 3.0", "max_velocity: 1.0"), ("feedback_timeout_s: 0.05", "feedback_timeout_s: 0.1")]:
+        assert old in text, old
+        text = text.replace(old, new)
+    (folder / "paper_rig.yaml").write_text(text)
+    return load_hardware(folder / "paper_rig.yaml")
+
+
+@pytest.fixture()
+def paper_rig(tmp_path_factory):
+    hw = _paper_hw(tmp_path_factory.mktemp("rig"))
+    with _rig(hw, [d.node_id for d in hw.config.actuators]) as (bus, host):
+        yield hw, bus, host
+
+
+def _ramp(hw, seconds=1.0, amp=0.02):
+    """Each drive from where it starts (0 counts) to 10 % into its range, a minimum-jerk move over
+    ``seconds`` [s] with a sine of ``amp`` x its range on top: at most 0.6 rad / ``seconds`` per s, so
+    a first-order drive's lag (speed x (tau + a cycle per cycle of feedback delay)) stays far under
+    the config's 0.05 rad following-error limit even when a busy host delays the feedback by several
+    cycles: only injected faults stop a run."""
     t = np.linspace(0, seconds, int(seconds * 200) + 1)
+    s = t / seconds
+    ease = s**3 * (10 - 15 * s + 6 * s**2)
     targets = {}
     for k, d in enumerate(hw.config.actuators):
-        lo, hi = d.min, d.max
-        mid = 0.5 * (lo + hi)
-        targets[d.name] = mid + amp * (hi - lo) * np.sin(2 * np.pi * t / seconds + k) * np.minimum(1, t / 0.2)
-    # Start where the drives are (0 counts) and ease in, so no acceleration limit is needed.
-    for d in hw.config.actuators:
-        targets[d.name] = np.clip(targets[d.name] * np.minimum(1, t / 0.3) ** 2, d.min, d.max)
+        span = d.max - d.min
+        targets[d.name] = np.clip(ease * (d.min + 0.1 * span + amp * span * np.sin(2 * np.pi * s + k)), d.min, d.max)
     return t, targets
 
 
@@ -59,12 +84,16 @@ def test_replay_reaches_operation_enabled_tracks_and_disables(paper_rig, tmp_pat
     assert res.reason == "completed", s
     assert s["all_disabled"] and set(s["final_states"].values()) == {"SWITCH ON DISABLED"}
     assert all(host[d.node_id].state.value == "SWITCH ON DISABLED" for d in hw.config.actuators)
-    # Tracking: a first-order drive lags a setpoint moving at v by about v * tau (plus one cycle of feedback delay).
+    # Tracking: a first-order drive lags a setpoint moving at v by about v * tau (plus one cycle of feedback
+    # delay); v of what was sent, the trajectory and the move to rest after it.
+    from handpipe.trajectory import read_parquet
+
+    fb = read_parquet(tmp_path / "feedback.parquet")
     period = 1.0 / hw.config.loop.rate_hz
     for d in hw.config.actuators:
-        v = np.abs(np.gradient(targets[d.name], t)).max()
+        v = np.abs(np.diff(fb.matrix("q_ref", [d.name])[:, 0])).max() / period
         assert s["tracking"][d.name]["max"] <= v * (TAU + 3 * period) + 1e-4, (d.name, s["tracking"][d.name], v)
-        assert s["tracking"][d.name]["samples"] >= 0.9 * len(np.arange(0, 0.6, period))
+        assert s["tracking"][d.name]["samples"] >= 0.9 * len(np.arange(0, t[-1], period))
     # The bus log reads back with python-can and holds SYNC, every RPDO and TPDO.
     ids = [m.arbitration_id for m in can.BLFReader(str(tmp_path / "bus.blf"))]
     assert ids.count(0x80) >= s["cycles_sent"]
@@ -90,9 +119,7 @@ def test_out_of_limit_trajectory_is_refused_before_any_frame(paper_rig, tmp_path
 @pytest.mark.parametrize("fault", ["emcy", "freeze", "heartbeat", "interrupt"])
 def test_faults_end_in_a_controlled_stop(paper_rig, tmp_path, fault):
     hw, bus, host = paper_rig
-    # Slow enough that a first-order drive's lag (speed x (tau + a feedback cycle)) stays well under the
-    # config's 0.05 rad following-error limit: only the injected fault may stop the run.
-    t, targets = _ramp(hw, seconds=1.5, amp=0.05)
+    t, targets = _ramp(hw, seconds=1.5)  # slow: only the injected fault may stop the run
     stop = threading.Event()
     node = hw.config.actuators[1].node_id
 
@@ -275,7 +302,7 @@ def _dbc_hw(tmp_path):
         "  - {name: f2_j2, kind: joint, node_id: 2, protocol: dbc, units_per_count: 1.0e-5, min: 0.0, max: 1.5,"
         " max_velocity: 3.0, max_acceleration: 60.0, setpoint_message: SETPOINT_2, setpoint_signal: position,"
         " feedback_message: FEEDBACK_2, feedback_signal: position}",
-        "loop: {rate_hz: 100, feedback_timeout_s: 0.05, heartbeat_ms: 100, following_error_max: 0.2, on_end: disable}",
+        "loop: {rate_hz: 100, feedback_timeout_s: 0.1, heartbeat_ms: 100, following_error_max: 0.2, on_end: disable}",
     ]
     (tmp_path / "dbc_hw.yaml").write_text("\n".join(lines) + "\n")
     return load_hardware(tmp_path / "dbc_hw.yaml")
@@ -308,14 +335,17 @@ def test_dbc_replay_decodes_back_to_the_commanded_values(tmp_path):
         if m.arbitration_id in (512, 513):
             v = db.decode_message(m.arbitration_id, m.data)
             if v["enable"]:
-                sent["f2_j1" if m.arbitration_id == 512 else "f2_j2"].append(v["position"])
-    # Every setpoint on the bus decodes back (cantools) to the commanded counts.
+                sent["f2_j1" if m.arbitration_id == 512 else "f2_j2"].append((v["counter"], v["position"]))
+    # Every setpoint on the bus decodes back (cantools) to the commanded counts of its cycle (the frame's
+    # counter: fewer than 256 cycles here); a cycle a busy host missed is left out, never sent late.
     from handpipe.hil.safety import limits_from_config, preflight
 
     pre = preflight(t, targets, limits_from_config(hw.config), hw.config.loop.rate_hz)
     for d in hw.config.actuators:
-        expected = [d.to_counts(v) for v in pre.setpoints[d.name]][: len(sent[d.name])]
-        assert sent[d.name] == expected and len(sent[d.name]) >= 0.9 * len(pre.setpoints[d.name])
+        expected = [d.to_counts(v) for v in pre.setpoints[d.name]]
+        cycles = [k for k, _ in sent[d.name]]
+        assert cycles == sorted(set(cycles)) and len(cycles) >= 0.9 * len(expected)
+        assert [p for _, p in sent[d.name]] == [expected[k] for k in cycles]
     assert res.summary["tracking"]["f2_j1"]["max"] < 0.8 * (TAU + 0.03) * 2.5  # lag of a first-order drive
 
 
@@ -323,7 +353,7 @@ def test_dry_run_frames_equal_the_real_run_setpoints(paper_rig, tmp_path):
     hw, bus, host = paper_rig
     t, targets = _ramp(hw)
     replay(hw, t, targets, tmp_path / "dry", mode="clamp", dry_run=True)
-    replay(hw, t, targets, tmp_path / "real", bus=bus, mode="clamp")
+    res = replay(hw, t, targets, tmp_path / "real", bus=bus, mode="clamp")
     node = hw.config.actuators[0].node_id
 
     def targets_in(path):
@@ -331,9 +361,12 @@ def test_dry_run_frames_equal_the_real_run_setpoints(paper_rig, tmp_path):
                 if m.arbitration_id == 0x200 + node and len(m.data) == 6 and m.data[0] == 0x0F]
 
     dry, real = targets_in(tmp_path / "dry" / "bus.blf"), targets_in(tmp_path / "real" / "bus.blf")
-    # The real run's cyclic setpoints (controlword ENABLE OPERATION) are the dry run's, in order.
-    cyclic = real[-len(dry):] if len(real) >= len(dry) else real
-    assert len(real) >= len(dry) and cyclic == dry
+    # The real run's cyclic setpoints (controlword ENABLE OPERATION, after those of enabling) are the dry
+    # run's, in order; a cycle a busy host missed is left out, never sent late or changed.
+    n = res.summary["cycles_sent"]
+    cyclic, remaining = real[-n:], iter(dry)
+    assert res.reason == "completed" and n >= 0.9 * len(dry) and all(c in remaining for c in cyclic)
+    assert cyclic == dry or n < len(dry)
 
 
 def test_sigint_mid_run_is_a_controlled_stop(tmp_path):
@@ -361,3 +394,338 @@ def test_sigint_mid_run_is_a_controlled_stop(tmp_path):
     summary = json.loads((tmp_path / "out" / "hil.json").read_text())
     assert summary["reason"] == "interrupted" and summary["all_disabled"]
     assert summary["cycles_sent"] < 400  # it did stop early
+
+
+# --- bus trouble: error frames, bus states, failed sends ----------------------------------------
+
+CW_ENABLE_OPERATION, CW_QUICK_STOP, CW_DISABLE_VOLTAGE = 0x0F, 0x02, 0x00
+
+
+def _error_frame(cls: int, data1: int = 0) -> can.Message:
+    """An error frame as python-can's SocketCAN interface delivers it (linux/can/error.h numbers)."""
+    return can.Message(arbitration_id=cls, is_extended_id=False, is_error_frame=True, dlc=8,
+                       data=bytes([0, data1, 0, 0, 0, 0, 0, 0]))
+
+
+class _Injector(threading.Thread):
+    """Runs ``action`` once the drives are ready (``ready()``) and ``frames`` more frames with
+    ``frame_id`` went by on ``watch`` (a bus endpoint of its own): mid-run on a busy host too."""
+
+    def __init__(self, watch: can.BusABC, ready, action, frame_id: int = 0x80, frames: int = 20, timeout: float = 20.0):
+        super().__init__(daemon=True)
+        self.watch, self.ready, self.action, self.frame_id, self.frames = watch, ready, action, frame_id, frames
+        self.deadline = time.perf_counter() + timeout
+        self.at = self.wall = None  # when the action ran: perf_counter, time.time() (a bus log's clock) [s]
+
+    def run(self) -> None:
+        while not self.ready():
+            if time.perf_counter() > self.deadline:
+                return
+            time.sleep(0.002)
+        while self.watch.recv(0) is not None:  # what went by before the drives were ready
+            pass
+        seen = 0
+        while seen < self.frames and time.perf_counter() < self.deadline:
+            m = self.watch.recv(0.05)
+            seen += m is not None and not m.is_error_frame and m.arbitration_id == self.frame_id
+        self.at, self.wall = time.perf_counter(), time.time()
+        self.action()
+
+
+def _all_enabled(hw, host):
+    return lambda: all(host[d.node_id].state.value == "OPERATION ENABLED" for d in hw.config.actuators)
+
+
+def _replay_with(hw, bus, out, action, ready, **kw):
+    """Replay a slow motion (only injected trouble may stop it) with ``action`` run mid-run from a
+    third endpoint on the bus's channel; (result, the injector)."""
+    t, targets = _ramp(hw, seconds=1.5)
+    watch = can.Bus(interface="virtual", channel=bus.channel_id)
+    inj = _Injector(watch, ready, lambda: action(watch), **kw)
+    inj.start()
+    try:
+        res = replay(hw, t, targets, out, bus=bus, mode="clamp")
+    finally:
+        inj.join(5)
+        watch.shutdown()
+    assert inj.at is not None, "the drives never got ready"
+    return res, inj
+
+
+def _rpdos(path, node_id):
+    """(timestamp [s], controlword, target [counts]) of every RPDO 1 to ``node_id`` in a bus log."""
+    return [(m.timestamp, m.data[0] | m.data[1] << 8, int.from_bytes(m.data[2:6], "little", signed=True))
+            for m in can.BLFReader(str(path)) if m.arbitration_id == 0x200 + node_id and not m.is_error_frame and len(m.data) == 6]
+
+
+def _assert_no_setpoint_beyond_limits(hw, path):
+    for d in hw.config.actuators:
+        for _, _, c in _rpdos(path, d.node_id):
+            assert d.min - 1e-9 <= d.from_counts(c) <= d.max + 1e-9, (d.name, c)
+
+
+def _assert_stopped_after(hw, path, t_frame, quick=True, cycles=2):
+    """After ``t_frame`` [s, the log's clock] at most ``cycles`` cyclic setpoints per drive, then the stop."""
+    for d in hw.config.actuators:
+        after = [(ts, cw) for ts, cw, _ in _rpdos(path, d.node_id) if ts > t_frame]
+        cyclic = [cw for _, cw in after if cw == CW_ENABLE_OPERATION]
+        assert len(cyclic) <= cycles, (d.name, after)
+        stop = [cw for _, cw in after if cw != CW_ENABLE_OPERATION]
+        assert stop == ([CW_QUICK_STOP] if quick else []) + [CW_DISABLE_VOLTAGE], (d.name, after)
+
+
+@pytest.mark.parametrize("kind,cls,data1,words", [
+    ("error_passive", 0x004, 0x10, "RX error passive"),   # CAN_ERR_CRTL, CAN_ERR_CRTL_RX_PASSIVE
+    ("error_passive", 0x004, 0x20, "TX error passive"),   # CAN_ERR_CRTL, CAN_ERR_CRTL_TX_PASSIVE
+    ("bus_off", 0x040, 0x00, "bus off"),                  # CAN_ERR_BUSOFF
+])
+def test_an_error_frame_of_a_bus_in_trouble_ends_in_a_controlled_stop(paper_rig, tmp_path, kind, cls, data1, words):
+    hw, bus, host = paper_rig
+    period = 1.0 / hw.config.loop.rate_hz
+    frame = _error_frame(cls, data1)
+    res, inj = _replay_with(hw, bus, tmp_path, lambda ctl: ctl.send(frame), _all_enabled(hw, host))
+    s = res.summary
+    assert res.reason == "bus_error" and words in s["detail"], s
+    assert s["bus"][kind] == 1 and s["bus"]["first"][0]["can_id"] == f"0x{cls:03X}"
+    # The watchdog looks at every cycle's start: stopped within two cycles of the frame (+ slack for a busy host).
+    reaction = s["stopped_at_perf_counter_s"] - inj.at
+    assert 0 <= reaction <= 2 * period + 0.1, reaction
+    assert s["cycles_sent"] < 100  # of about 210 (1.5 s and the move to rest): it did stop early
+    assert all(host[d.node_id].state.value == "SWITCH ON DISABLED" for d in hw.config.actuators)
+    assert s["all_disabled"] and set(s["final_states"].values()) == {"SWITCH ON DISABLED"}
+    assert json.loads((tmp_path / "hil.json").read_text())["reason"] == "bus_error"
+    # The bus log holds the error frame as it came (BLF keeps class and data), then the stop.
+    errors = [m for m in can.BLFReader(str(tmp_path / "bus.blf")) if m.is_error_frame]
+    assert len(errors) == 1 and errors[0].arbitration_id == cls and bytes(errors[0].data) == bytes(frame.data)
+    _assert_stopped_after(hw, tmp_path / "bus.blf", errors[0].timestamp)
+    _assert_no_setpoint_beyond_limits(hw, tmp_path / "bus.blf")
+
+
+def test_warning_frames_are_counted_and_do_not_stop(paper_rig, tmp_path):
+    hw, bus, host = paper_rig
+    frames = [_error_frame(0x004, 0x04), _error_frame(0x004, 0x08),  # RX, TX warning level
+              _error_frame(0x088)]  # CAN_ERR_PROT | CAN_ERR_BUSERROR: one bus error, counted as other
+
+    def send_all(ctl):
+        for f in frames:
+            ctl.send(f)
+
+    res, _ = _replay_with(hw, bus, tmp_path, send_all, _all_enabled(hw, host))
+    s = json.loads((tmp_path / "hil.json").read_text())
+    assert res.reason == "completed" and s["reason"] == "completed", s
+    assert (s["bus"]["warning"], s["bus"]["other"], s["bus"]["error_passive"], s["bus"]["bus_off"]) == (2, 1, 0, 0)
+    assert [e["kind"] for e in s["bus"]["first"]] == ["warning", "warning", "other"]
+    assert "TX warning level" in s["bus"]["first"][1]["description"]
+    assert s["all_disabled"] and sum(m.is_error_frame for m in can.BLFReader(str(tmp_path / "bus.blf"))) == 3
+
+
+class _FaultyController(VirtualBus):
+    """The replay's own controller on a virtual bus, with a real controller's failures: sends refused
+    (python-can's SocketCAN raises CanOperationError("Transmit buffer full") once a bus-off
+    controller's queue is full) and a bus state that changes (pcan and ixxat report one)."""
+
+    def __init__(self, channel):
+        super().__init__(channel=channel)
+        self.refuse_sends = 0
+        self._state = can.BusState.ACTIVE
+
+    def send(self, msg, timeout=None):
+        if self.refuse_sends > 0:
+            self.refuse_sends -= 1
+            raise can.CanOperationError("Transmit buffer full")
+        super().send(msg, timeout)
+
+    @property
+    def state(self):
+        return self._state
+
+    @state.setter
+    def state(self, value):
+        self._state = value
+
+
+@pytest.mark.parametrize("trouble", ["one_send_fails", "bus_state_passive", "every_send_fails"])
+def test_a_controller_in_trouble_ends_the_run_as_a_bus_error(tmp_path, trouble):
+    hw = _paper_hw(tmp_path)
+    period = 1.0 / hw.config.loop.rate_hz
+    with _rig(hw, [d.node_id for d in hw.config.actuators], master=_FaultyController) as (bus, host):
+        def act(_):
+            if trouble == "bus_state_passive":
+                bus.state = can.BusState.PASSIVE
+            else:
+                bus.refuse_sends = 1 if trouble == "one_send_fails" else 10**9
+
+        res, inj = _replay_with(hw, bus, tmp_path, act, _all_enabled(hw, host))
+        states = {d.name: host[d.node_id].state.value for d in hw.config.actuators}
+    s = json.loads((tmp_path / "hil.json").read_text())  # written, whatever happened to the bus
+    assert res.reason == "bus_error" and s["reason"] == "bus_error", s
+    assert 0 <= s["stopped_at_perf_counter_s"] - inj.at <= 2 * period + 0.1
+    if trouble == "bus_state_passive":
+        assert s["bus"]["error_passive"] == 1 and "bus state PASSIVE" in s["detail"]
+    else:
+        assert s["bus"]["send_failures"] >= 1 and "Transmit buffer full" in s["detail"]
+    if trouble == "every_send_fails":
+        # Nothing gets out, not even the stop: hil.json says so, and that the drives may still be enabled.
+        assert s["stop_send_failures"] == 2 * (len(hw.config.actuators) + 1) and not s["all_disabled"]
+    else:
+        assert s["stop_send_failures"] == 0 and s["all_disabled"]
+        assert set(states.values()) == {"SWITCH ON DISABLED"}
+        _assert_stopped_after(hw, tmp_path / "bus.blf", inj.wall)  # quick stop, then disable
+    _assert_no_setpoint_beyond_limits(hw, tmp_path / "bus.blf")
+
+
+def test_a_drive_that_stops_answering_syncs_is_a_feedback_timeout(paper_rig, tmp_path):
+    """Measured from the first SYNC left unanswered: a loop that stalls sends none and blames no drive."""
+    hw, bus, host = paper_rig
+    lost = hw.config.actuators[1]
+    res, inj = _replay_with(hw, bus, tmp_path, lambda _: host[lost.node_id].close(), _all_enabled(hw, host))
+    s = res.summary
+    assert res.reason == "feedback_timeout" and f"node {lost.node_id}" in s["detail"], s
+    period = 1.0 / hw.config.loop.rate_hz
+    assert 0 <= s["stopped_at_perf_counter_s"] - inj.at <= hw.config.loop.feedback_timeout_s + 2 * period + 0.1
+    others = [d for d in hw.config.actuators if d is not lost]
+    assert all(host[d.node_id].state.value == "SWITCH ON DISABLED" for d in others)
+    assert s["final_states"][lost.name] == "OPERATION ENABLED" and not s["all_disabled"]  # its last word
+
+
+# --- enabling that fails ------------------------------------------------------------------------
+
+def test_a_drive_that_never_answers_fails_enabling_with_every_drive_disabled(tmp_path):
+    hw = _paper_hw(tmp_path)
+    missing = hw.config.actuators[-1]
+    present = [d for d in hw.config.actuators if d is not missing]
+    t, targets = _ramp(hw)
+    with _rig(hw, [d.node_id for d in present]) as (bus, host):
+        t0 = time.perf_counter()
+        with pytest.raises(HardwareError, match=rf"drive '{missing.name}' \(node {missing.node_id}\) does not answer"):
+            replay(hw, t, targets, tmp_path, bus=bus, mode="clamp", enable_timeout_s=0.5)
+        took = time.perf_counter() - t0
+        states = {d.name: host[d.node_id].state.value for d in present}
+    s = json.loads((tmp_path / "hil.json").read_text())
+    assert s["reason"] == "enable_failed" and s["failed_drive"] == {"name": missing.name, "node_id": missing.node_id}
+    assert missing.name in s["detail"] and s["all_disabled"] and s["cycles_sent"] == 0
+    assert s["final_states"] == {**{d.name: "SWITCH ON DISABLED" for d in present}, missing.name: "no answer"}
+    assert set(states.values()) == {"SWITCH ON DISABLED"}
+    # Every drive is configured before any is enabled: no drive was ever told to enable.
+    for d in present:
+        assert all(cw != CW_ENABLE_OPERATION for _, cw, _ in _rpdos(tmp_path / "bus.blf", d.node_id))
+    assert took < 5.0
+
+
+def test_a_drive_that_cannot_enable_fails_enabling_and_the_enabled_ones_are_disabled(paper_rig, tmp_path):
+    hw, bus, host = paper_rig
+    stuck = hw.config.actuators[2]
+    before = hw.config.actuators[:2]  # enabled one after the other: these get to OPERATION ENABLED first
+    host[stuck.node_id].safe_torque_off()
+    t, targets = _ramp(hw)
+    with pytest.raises(HardwareError, match=rf"drive '{stuck.name}' \(node {stuck.node_id}\) did not reach OPERATION ENABLED"):
+        replay(hw, t, targets, tmp_path, bus=bus, mode="clamp", enable_timeout_s=0.3)
+    s = json.loads((tmp_path / "hil.json").read_text())
+    assert s["reason"] == "enable_failed" and s["failed_drive"]["node_id"] == stuck.node_id and s["all_disabled"]
+    assert all(host[d.node_id].state.value == "SWITCH ON DISABLED" for d in hw.config.actuators)
+    assert set(s["final_states"].values()) == {"SWITCH ON DISABLED"}
+    from handpipe.hil.protocols.cia402 import State, state_from_statusword
+
+    log = list(can.BLFReader(str(tmp_path / "bus.blf")))
+    for d in before:  # they were enabled (their TPDOs said so), then told to disable
+        tpdo_states = {state_from_statusword(m.data[0] | m.data[1] << 8) for m in log if m.arbitration_id == 0x180 + d.node_id}
+        assert State.OPERATION_ENABLED in tpdo_states
+        assert _rpdos(tmp_path / "bus.blf", d.node_id)[-1][1] == CW_DISABLE_VOLTAGE
+
+
+# --- the DBC loop -------------------------------------------------------------------------------
+
+@contextlib.contextmanager
+def _dbc_rig(hw, actuators=None):
+    """A simulated DBC device for ``actuators`` (all by default) on a fresh virtual channel, and the replay's bus."""
+    from handpipe.hil.protocols.dbc import DbcProtocol
+    from handpipe.hil.replay import _dbc_protocol
+    from handpipe.hil.simdbc import SimulatedDbcDevice
+
+    proto = _dbc_protocol(hw)
+    if actuators is not None:
+        proto = DbcProtocol(proto.db, [proto.channels[a] for a in actuators])
+    channel = f"dbc-{uuid.uuid4().hex}"
+    device_bus = can.Bus(interface="virtual", channel=channel)
+    device = SimulatedDbcDevice(device_bus, proto, time_constant_s=TAU, rate_hz=200)
+    bus = can.Bus(interface="virtual", channel=channel)
+    try:
+        yield bus, device
+    finally:
+        bus.shutdown()
+        device.close()
+        device_bus.shutdown()
+
+
+def _dbc_motion():
+    t = np.linspace(0, 1.5, 151)
+    s = np.minimum(1, t / 1.2)
+    shape = s**3 * (10 - 15 * s + 6 * s**2)
+    return t, {"f2_j1": 0.6 * shape, "f2_j2": 0.4 * shape}
+
+
+def _dbc_setpoints(hw, path):
+    """(timestamp [s], actuator, enable, position [counts]) of every DBC setpoint frame in a bus log."""
+    import cantools
+
+    db = cantools.database.load_file(str(hw.dbc_path))
+    ids = {512: "f2_j1", 513: "f2_j2"}
+    out = []
+    for m in can.BLFReader(str(path)):
+        if m.arbitration_id in ids and not m.is_error_frame:
+            v = db.decode_message(m.arbitration_id, m.data)
+            out.append((m.timestamp, ids[m.arbitration_id], bool(v["enable"]), v["position"]))
+    return out
+
+
+def test_dbc_error_passive_frame_ends_in_a_disable_and_warnings_are_counted(tmp_path):
+    hw = _dbc_hw(tmp_path)
+    period = 1.0 / hw.config.loop.rate_hz
+    t, targets = _dbc_motion()
+    with _dbc_rig(hw) as (bus, device):
+        watch = can.Bus(interface="virtual", channel=bus.channel_id)
+
+        passive_at = []
+
+        def trouble(ctl):
+            ctl.send(_error_frame(0x004, 0x08))  # TX warning: counted
+            time.sleep(0.1)
+            passive_at.append(time.perf_counter())
+            ctl.send(_error_frame(0x004, 0x20))  # TX error passive: stop
+
+        inj = _Injector(watch, lambda: all(a.enabled for a in device.axes.values()), lambda: trouble(watch), frame_id=512)
+        inj.start()
+        try:
+            res = replay(hw, t, targets, tmp_path / "out", bus=bus)
+        finally:
+            inj.join(5)
+            watch.shutdown()
+        enabled = {a: ax.enabled for a, ax in device.axes.items()}
+    s = json.loads((tmp_path / "out" / "hil.json").read_text())
+    assert res.reason == "bus_error" and s["reason"] == "bus_error" and "TX error passive" in s["detail"], s
+    assert (s["bus"]["warning"], s["bus"]["error_passive"]) == (1, 1)
+    assert 0 <= s["stopped_at_perf_counter_s"] - passive_at[0] <= 2 * period + 0.1
+    assert enabled == {"f2_j1": False, "f2_j2": False} and s["all_disabled"]
+    log = list(can.BLFReader(str(tmp_path / "out" / "bus.blf")))
+    passive = [m for m in log if m.is_error_frame and m.data[1] == 0x20]
+    assert len(passive) == 1
+    sent = _dbc_setpoints(hw, tmp_path / "out" / "bus.blf")
+    for a in ("f2_j1", "f2_j2"):
+        after = [e for ts, name, e, _ in sent if name == a and ts > passive[0].timestamp]
+        assert after.count(True) <= 2 and after[-2:] == [False, False], (a, after)
+        d = next(d for d in hw.config.actuators if d.name == a)
+        assert all(d.min - 1e-9 <= d.from_counts(p) <= d.max + 1e-9 for _, name, _, p in sent if name == a)
+
+
+def test_dbc_device_that_never_sends_feedback_fails_enabling(tmp_path):
+    hw = _dbc_hw(tmp_path)
+    t, targets = _dbc_motion()
+    with _dbc_rig(hw, actuators=["f2_j1"]) as (bus, device):  # nothing answers for f2_j2 (node 2)
+        with pytest.raises(HardwareError, match=r"drive 'f2_j2' \(node 2\) sends no feedback"):
+            replay(hw, t, targets, tmp_path / "out", bus=bus, enable_timeout_s=0.3)
+        assert not device.axes["f2_j1"].enabled
+    s = json.loads((tmp_path / "out" / "hil.json").read_text())
+    assert s["reason"] == "enable_failed" and s["failed_drive"] == {"name": "f2_j2", "node_id": 2}
+    assert s["final_states"] == {"f2_j1": "disabled", "f2_j2": "no answer"} and s["all_disabled"]
+    # No drive got an enabled setpoint while one of them was missing.
+    assert [e for _, _, e, _ in _dbc_setpoints(hw, tmp_path / "out" / "bus.blf")] == [False] * 4

@@ -66,6 +66,7 @@ class SimulatedCiA402Drive:
         self._demand = float(initial_position)     # first-order model output
         self._velocity = 0.0
         self._frozen = False
+        self._sto = False
         self._following_error = False
         self._last_cw = 0
         self._last_sync_ts: float | None = None
@@ -159,6 +160,8 @@ class SimulatedCiA402Drive:
         new = p.transition(old, command)
         if new is old:
             return
+        if self._sto and new in (State.SWITCHED_ON, State.OPERATION_ENABLED):
+            return  # no power stage to switch on while safe torque off is active
         if old is State.FAULT:
             self._following_error = False
             self._put(p.OD_ERROR_REGISTER, 0, 0)
@@ -274,6 +277,13 @@ class SimulatedCiA402Drive:
             raise ValueError(f"EMCY code 0x{code:X} outside [0x0100, 0xFFFF]")
         with self._lock:
             self._enter_fault(code)
+
+    def safe_torque_off(self, active: bool = True) -> None:
+        """The safe torque off (STO) input: while active the drive refuses SWITCH ON and ENABLE
+        OPERATION and stays where it is (READY TO SWITCH ON at best), as a drive whose STO
+        circuit is open does."""
+        with self._lock:
+            self._sto = bool(active)
 
     def freeze(self) -> None:
         """Actual position stops moving (stalled motor); the demand keeps evolving."""

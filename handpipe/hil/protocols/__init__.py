@@ -1,1 +1,1 @@
-"""CAN protocols: CANopen CiA 402 and user DBC files."""
+"""CAN protocols: CANopen CiA 402, user DBC files, and what CAN error frames mean."""
