@@ -148,7 +148,8 @@ def hil(
     # canopen warns that modes of operation are not in the PDOs: handpipe sets CSP once by SDO, on purpose.
     logging.getLogger("canopen").setLevel(logging.ERROR)
     from handpipe.config.hardware import load_hardware
-    from handpipe.hil.replay import replay, targets_from_trajectory
+    from handpipe.hil.replay import targets_from_trajectory
+    from handpipe.pipeline.hil_stage import replay_with_simulated_drives
     from handpipe.trajectory import read_csv, read_parquet
 
     hw = load_hardware(hardware)
@@ -158,24 +159,14 @@ def hil(
     out_dir = out if out is not None else Path("outputs") / "hil" / hardware.stem
     stop = threading.Event()
     previous = signal.signal(signal.SIGINT, lambda *_: stop.set())  # Ctrl-C: a controlled stop, not a traceback
-    sim = None
+    if hw.config.bus.interface == "virtual" and not dry_run:
+        kind = "a simulated DBC device for" if all(d.protocol == "dbc" for d in hw.config.actuators) else "simulated CiA 402 drives on nodes"
+        _echo(f"virtual bus {hw.config.bus.channel!r}: {kind} " + ", ".join(str(d.node_id) for d in hw.config.actuators))
     try:
-        if hw.config.bus.interface == "virtual" and not dry_run:
-            import can
-
-            from handpipe.hil.simdrive import run_drives
-
-            drive_bus = can.Bus(interface="virtual", channel=hw.config.bus.channel)
-            sim = (drive_bus, run_drives(drive_bus, [d.node_id for d in hw.config.actuators],
-                                         heartbeat_ms=hw.config.loop.heartbeat_ms))
-            _echo(f"virtual bus {hw.config.bus.channel!r}: simulated CiA 402 drives on nodes "
-                  + ", ".join(str(d.node_id) for d in hw.config.actuators))
-        res = replay(hw, times, targets, out_dir, mode="clamp" if clamp else "refuse", dry_run=dry_run, log_name=log, stop=stop)
+        res = replay_with_simulated_drives(hw, times, targets, out_dir, mode="clamp" if clamp else "refuse",
+                                           dry_run=dry_run, log_name=log, stop=stop)
     finally:
         signal.signal(signal.SIGINT, previous)
-        if sim is not None:
-            sim[1].close()
-            sim[0].shutdown()
     s = res.summary
     if res.reason == "dry_run":
         _echo(f"dry run: {s['frames']} frames over {s['cycles']} cycles written to {out_dir / log}")

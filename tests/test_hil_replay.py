@@ -729,3 +729,27 @@ def test_dbc_device_that_never_sends_feedback_fails_enabling(tmp_path):
     assert s["final_states"] == {"f2_j1": "disabled", "f2_j2": "no answer"} and s["all_disabled"]
     # No drive got an enabled setpoint while one of them was missing.
     assert [e for _, _, e, _ in _dbc_setpoints(hw, tmp_path / "out" / "bus.blf")] == [False] * 4
+
+
+def test_hil_command_hosts_a_simulated_dbc_device_on_a_virtual_bus(tmp_path, capsys):
+    """``handpipe hil`` on a DBC config over a virtual bus: the device answers, the run completes, every frame decodes."""
+    import cantools
+
+    from handpipe.cli import main
+    from handpipe.trajectory import build_trajectory, write_parquet
+
+    hw = _dbc_hw(tmp_path)
+    t = np.linspace(0, 0.6, 61)
+    s = np.minimum(1, t / 0.5)
+    shape = s**3 * (10 - 15 * s + 6 * s**2)
+    write_parquet(build_trajectory(t, {"q": {"f2_j1": 0.5 * shape, "f2_j2": 0.3 * shape}}, {}), tmp_path / "traj.parquet")
+    assert main(["hil", str(hw.source), str(tmp_path / "traj.parquet"), "-o", str(tmp_path / "out")]) == 0
+    assert "a simulated DBC device" in capsys.readouterr().out
+    summary = json.loads((tmp_path / "out" / "hil.json").read_text())
+    assert summary["reason"] == "completed" and summary["all_disabled"]
+    db = cantools.database.load_file(str(hw.dbc_path))
+    last = {}
+    for m in can.BLFReader(str(tmp_path / "out" / "bus.blf")):
+        if m.arbitration_id == db.get_message_by_name("SETPOINT_1").frame_id:
+            last = db.decode_message(m.arbitration_id, m.data)
+    assert last and last["position"] == round(0.5 / 1e-5)  # the final setpoint, in counts

@@ -296,6 +296,7 @@ def test_a_failing_stage_is_recorded_and_the_stages_before_it_stay_done(workspac
     doc = json.loads((run_dir / "manifest.json").read_text())
     assert doc["outcome"] == "failed" and "limits" in doc["error"]
     assert doc["history"][-1]["events"][-1]["stage"] == "hil" and doc["history"][-1]["events"][-1]["action"] == "failed"
-    assert set(doc["stages"]) == {"build", "sim"} and not (run_dir / "hil").exists()
+    assert set(doc["stages"]) == {"build", "sim"}  # the hil folder is kept for diagnosis, not as a result
+    assert json.loads((run_dir / "hil" / "hil.json").read_text())["reason"] == "refused"
     res = run_pipeline(workspace / "exp.yaml", run_dir, stages=("simulate",))
     assert res.stages == {"build": "cached", "sim": "cached"}

@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any, Optional
 
 from handpipe import atomic
+from handpipe.errors import HardwareError
 from handpipe.hil.replay import HIL_JSON
 
 
@@ -26,23 +27,40 @@ def replay_run(
     logging.getLogger("canopen").setLevel(logging.ERROR)  # CSP is set once by SDO on purpose
     hw = load_hardware(hardware)
     times, targets = targets_from_trajectory(read_parquet(Path(sim_dir) / "trajectory.parquet"), hw)
+    failure: Optional[HardwareError] = None
     with atomic.staged_dir(Path(out_dir), HIL_JSON) as tmp:
-        res = replay_with_simulated_drives(hw, times, targets, tmp, mode=mode, stop=stop)
+        try:
+            res = replay_with_simulated_drives(hw, times, targets, tmp, mode=mode, stop=stop)
+        except HardwareError as e:
+            if not (tmp / HIL_JSON).is_file():
+                raise
+            failure = e  # refused, or a drive never enabled: hil.json says why; keep it for diagnosis
+    if failure is not None:
+        raise failure
     return {"complete": res.reason == "completed", "reason": res.reason, "detail": res.summary.get("detail", "")}
 
 
 def replay_with_simulated_drives(hw, times, targets, out_dir: Path, **kwargs):  # type: ignore[no-untyped-def]
-    """:func:`handpipe.hil.replay.replay`, with simulated CiA 402 drives hosted here when the bus is virtual."""
+    """:func:`handpipe.hil.replay.replay`, with simulated drives hosted here when the bus is virtual.
+
+    The simulated drives speak the config's protocol: CiA 402 nodes, or a DBC device.
+    """
     from handpipe.hil.replay import replay
 
     if hw.config.bus.interface != "virtual" or kwargs.get("dry_run"):
         return replay(hw, times, targets, out_dir, **kwargs)
     import can
 
-    from handpipe.hil.simdrive import run_drives
-
     drive_bus = can.Bus(interface="virtual", channel=hw.config.bus.channel)
-    host = run_drives(drive_bus, [d.node_id for d in hw.config.actuators], heartbeat_ms=hw.config.loop.heartbeat_ms)
+    if all(d.protocol == "dbc" for d in hw.config.actuators):
+        from handpipe.hil.replay import _dbc_protocol
+        from handpipe.hil.simdbc import SimulatedDbcDevice
+
+        host = SimulatedDbcDevice(drive_bus, _dbc_protocol(hw))
+    else:
+        from handpipe.hil.simdrive import run_drives
+
+        host = run_drives(drive_bus, [d.node_id for d in hw.config.actuators], heartbeat_ms=hw.config.loop.heartbeat_ms)
     try:
         return replay(hw, times, targets, out_dir, **kwargs)
     finally:
