@@ -35,6 +35,7 @@ from pydantic_core import PydanticUndefined
 
 from handpipe.config.load import Loc, Marks, read_yaml, validate
 from handpipe.errors import ConfigError, Issue
+from handpipe.resolve import config_to_plain, plain_data
 
 if TYPE_CHECKING:
     from handpipe.simulate.experiment import ExperimentSpec
@@ -282,19 +283,11 @@ def _materialise(tp: Any, default: Any) -> Any:
     """A container to walk into for a field the file leaves out: its default as plain data, or empty."""
     if default is not PydanticUndefined and default is not None:
         if isinstance(default, BaseModel):
-            return _plain(default.model_dump(mode="python", exclude_none=True))
+            return config_to_plain(default)
         if isinstance(default, (dict, list, tuple)):
-            return _plain(default)
+            return plain_data(default)
     kind, _ = _shape(tp)
     return [] if kind in ("seq", "fixed") else {}
-
-
-def _plain(x: Any) -> Any:
-    if isinstance(x, dict):
-        return {k: _plain(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_plain(v) for v in x]
-    return x
 
 
 def _shape(tp: Any) -> tuple[str, Any]:

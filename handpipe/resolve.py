@@ -535,12 +535,13 @@ def _finger_type_si(t: FingerType, ls: float, ang: float) -> FingerType:
 
 def config_to_plain(cfg: Any) -> Any:
     """A config model as plain YAML-ready data (tuples as lists, no None fields)."""
-    return _plain(cfg.model_dump(mode="python", exclude_none=True))
+    return plain_data(cfg.model_dump(mode="python", exclude_none=True))
 
 
-def _plain(x: Any) -> Any:
+def plain_data(x: Any) -> Any:
+    """Nested dicts, lists and tuples as dicts and lists (what YAML and JSON write)."""
     if isinstance(x, dict):
-        return {k: _plain(v) for k, v in x.items()}
+        return {k: plain_data(v) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
-        return [_plain(v) for v in x]
+        return [plain_data(v) for v in x]
     return x
