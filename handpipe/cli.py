@@ -215,7 +215,8 @@ def run_cmd(
 
 @app.command()
 def sweep(
-    sweep_file: Path = typer.Argument(..., help="Sweep config (YAML): an experiment, a grid and/or points over dotted paths."),
+    sweep_file: Path = typer.Argument(..., help="Sweep config (YAML: an experiment, a grid and/or points over dotted paths), "
+                                      "or an experiment with a 'sweep:' section."),
     out: Path = typer.Option(Path("outputs"), "-o", "--out", help="Parent of the sweep's folder (<out>/<sweep name>/)."),
     jobs: int = typer.Option(1, "-j", "--jobs", min=1, help="Local worker processes."),
     scheduler: Optional[str] = typer.Option(None, "--scheduler", help="Dask scheduler address (tcp://host:8786) instead of local processes."),
@@ -405,7 +406,12 @@ def _validate_one(path: Path) -> str:
         from handpipe.simulate.experiment import load_experiment
 
         exp = load_experiment(path)
-        return f"experiment {exp.name!r}: {exp.mode} drive of hand {exp.hand.name!r}, {exp.duration:g} s"
+        text = f"experiment {exp.name!r}: {exp.mode} drive of hand {exp.hand.name!r}, {exp.duration:g} s"
+        if exp.config.sweep is not None:
+            from handpipe.sweep import load_sweep
+
+            text += f"; sweep of {len(load_sweep(path).points)} points"
+        return text
     from handpipe.resolve import load_hand
 
     spec = load_hand(path)

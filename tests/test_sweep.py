@@ -281,3 +281,37 @@ def test_cli_sweep_writes_the_table_and_says_what_ran(tmp_path):
     bad = _sweep(tmp_path, "  experiment.scene.objects.can.mas: [0.1]\n", "bad.yaml")
     wrong = subprocess.run([handpipe, "sweep", str(bad), "-o", str(tmp_path / "out")], capture_output=True, text=True)
     assert wrong.returncode == 2 and "bad.yaml:5" in wrong.stderr and "Traceback" not in wrong.stderr, wrong.stderr
+
+
+def test_an_experiment_may_declare_its_own_sweep(tmp_path):
+    """``sweep:`` in the experiment: the same points and table as a sweep file; its mistakes at the experiment's lines."""
+    import pyarrow.parquet as pq
+    import yaml
+
+    from handpipe.pipeline import run_pipeline
+
+    doc = yaml.safe_load(POWER.read_text())
+    doc["hand"] = str((POWER.parent / doc["hand"]).resolve())
+    doc["physics"]["duration"] = 0.3
+    doc["metrics"]["hold_window"] = [0.2, 0.3]
+    exp = tmp_path / "exp.yaml"
+    exp.write_text(yaml.safe_dump(doc, sort_keys=False))
+    base = run_pipeline(exp, tmp_path / "base", stages=("simulate",))
+    grid = {"experiment.scene.objects.can.mass": [0.1, 0.3]}
+    (tmp_path / "own.yaml").write_text(yaml.safe_dump({**doc, "sweep": {"grid": grid}}, sort_keys=False))
+    (tmp_path / "file.yaml").write_text(yaml.safe_dump({"experiment": "exp.yaml", "grid": grid}, sort_keys=False))
+    own = run_sweep(tmp_path / "own.yaml", tmp_path / "out", progress=False)
+    separate = run_sweep(tmp_path / "file.yaml", tmp_path / "out", progress=False)
+    assert own.name == "power_grasp_sweep" and len(own.rows) == 2
+    assert pq.read_table(own.table).to_pydict() == pq.read_table(separate.table).to_pydict()
+    # The sweep section does not change the simulation: the same run folder stays cached.
+    assert run_pipeline(tmp_path / "own.yaml", tmp_path / "base", stages=("simulate",)).stages == {"build": "cached", "sim": "cached"}
+    assert base.metrics["success"] == run_pipeline(tmp_path / "own.yaml", tmp_path / "base", stages=("simulate",)).metrics["success"]
+    (tmp_path / "typo.yaml").write_text(yaml.safe_dump({**doc, "sweep": {"grid": {"experiment.physics.dtt": [0.001]}}}, sort_keys=False))
+    with pytest.raises(ConfigError) as err:
+        load_sweep(tmp_path / "typo.yaml")
+    issue = err.value.issues[0]
+    assert issue.file == tmp_path / "typo.yaml" and issue.path[:2] == ("sweep", "grid") and "did you mean 'dt'" in issue.message
+    assert (tmp_path / "typo.yaml").read_text().splitlines()[issue.line - 1].strip().startswith("experiment.physics.dtt")
+    with pytest.raises(ConfigError, match="declares no sweep"):
+        load_sweep(exp)

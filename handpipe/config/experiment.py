@@ -12,6 +12,7 @@ from pydantic import Field, field_validator, model_validator
 
 from handpipe.config.base import Model, Name
 from handpipe.config.hand import AngleUnit, LengthUnit, Pose
+from handpipe.config.sweep import SweepSection
 
 Positive = Annotated[float, Field(gt=0)]
 NonNeg = Annotated[float, Field(ge=0)]
@@ -312,3 +313,5 @@ class ExperimentConfig(Model):
     """Tolerances of ``handpipe check`` against a baseline."""
     hil: Optional[HilRequest] = None
     """Ask ``handpipe run`` for the hil stage on this hardware (``--hardware`` overrides it)."""
+    sweep: Optional[SweepSection] = None
+    """A sweep of this experiment, run by ``handpipe sweep`` on this file (``handpipe run`` ignores it)."""

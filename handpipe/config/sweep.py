@@ -34,13 +34,15 @@ ParamPath = str
 MetricPath = str
 
 
-class SweepConfig(Model):
-    """A sweep: an experiment, the parameter points to run it at, and the metrics to tabulate."""
+class SweepSection(Model):
+    """The parameter points to run an experiment at, and the metrics to tabulate.
 
-    experiment: str
-    """Experiment file, relative to this file."""
+    Written as a sweep file's body (:class:`SweepConfig`) or as an experiment's
+    own ``sweep:`` section (then ``handpipe sweep EXPERIMENT.yaml``).
+    """
+
     name: Optional[Name] = None
-    """Sweep name; its output folder is <out>/<name>. Default: this file's name without .yaml."""
+    """Sweep name; its output folder is <out>/<name>. Default: the file's name without .yaml."""
     description: str = ""
     grid: dict[ParamPath, Annotated[tuple[Any, ...], Field(min_length=1)]] = {}
     """Parameter -> list of values; every combination is a point (cartesian product)."""
@@ -55,7 +57,14 @@ class SweepConfig(Model):
     """Also render every point (frames, video); off by default: a sweep is about numbers."""
 
     @model_validator(mode="after")
-    def _something_to_sweep(self) -> "SweepConfig":
+    def _something_to_sweep(self) -> "SweepSection":
         if not self.grid and not self.points:
             raise ValueError("a sweep needs 'grid' (parameter -> values) and/or 'points' (a list of {parameter: value})")
         return self
+
+
+class SweepConfig(SweepSection):
+    """A sweep file: an experiment, the parameter points to run it at, and the metrics to tabulate."""
+
+    experiment: str
+    """Experiment file, relative to this file."""

@@ -142,11 +142,13 @@ def run_sweep(
         })
     ok = [records[p.id] for p in plan.points if records[p.id]["outcome"] != FAILED]
     missing = tuple(m for m in plan.metrics if ok and all(m in r.get("absent", ()) for r in ok))
-    meta = {"sweep": plan.name, "experiment": plan.config.experiment, "params": list(plan.params),
+    # As written in the sweep file (the file itself for an experiment's own sweep): no absolute path in the table.
+    experiment_ref = getattr(plan.config, "experiment", plan.source.name)
+    meta = {"sweep": plan.name, "experiment": experiment_ref, "params": list(plan.params),
             "metrics": list(plan.metrics)}
     report.write_table(out_dir / report.TABLE, rows, plan.params, plan.metrics, meta)
     report.write_plot(out_dir / report.PLOT, rows, plan.params, plan.metrics,
-                      f"sweep {plan.name}: {Path(plan.config.experiment).name}, {len(rows)} points")
+                      f"sweep {plan.name}: {Path(experiment_ref).name}, {len(rows)} points")
     seconds = time.perf_counter() - t0
     result = SweepResult(plan.name, out_dir, out_dir / report.TABLE, out_dir / report.RECORD, out_dir / report.PLOT,
                          tuple({k: v for k, v in r.items() if k != "traceback"} for r in rows), missing, seconds)

@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any, Mapping, Optional
 
 from handpipe.config.load import Marks, read_yaml, validate
-from handpipe.config.sweep import SweepConfig
+from handpipe.config.sweep import SweepConfig, SweepSection
 from handpipe.errors import ConfigError, Issue
 from handpipe.overrides import Site, check_paths, load_experiment_with
 
@@ -50,7 +50,7 @@ class SweepPlan:
     name: str
     source: Path
     experiment: Path
-    config: SweepConfig
+    config: SweepSection
     params: tuple[str, ...]
     points: tuple[Point, ...]
     metrics: tuple[str, ...]
@@ -76,11 +76,16 @@ def load_sweep(path: Path, *, render: Optional[bool] = None, check_values: bool 
     """
     path = Path(path)
     data, marks = read_yaml(path)
-    cfg = validate(SweepConfig, data, marks)
-    experiment = (path.parent / cfg.experiment).resolve()
-    if not experiment.is_file():
-        raise ConfigError([marks.issue(("experiment",), f"experiment file not found: {experiment}")])
-    name = cfg.name or path.stem
+    if isinstance(data, dict) and "drive" in data:  # an experiment that declares its own sweep
+        cfg, experiment, default_name = _own_sweep(path, data, marks)
+        marks = _Within(marks, ("sweep",))  # the section's problems at the experiment file's lines
+    else:
+        cfg = validate(SweepConfig, data, marks)
+        experiment = (path.parent / cfg.experiment).resolve()
+        if not experiment.is_file():
+            raise ConfigError([marks.issue(("experiment",), f"experiment file not found: {experiment}")])
+        default_name = path.stem
+    name = cfg.name or default_name
     if cfg.name is None and not _is_name(name):
         raise ConfigError([Issue(("name",), f"the file name {path.stem!r} is not a valid sweep name ([a-z][a-z0-9_]*); set 'name'", file=path, line=1)])
 
@@ -135,6 +140,28 @@ def load_sweep(path: Path, *, render: Optional[bool] = None, check_values: bool 
     return SweepPlan(name, path, experiment, cfg, tuple(params_order), tuple(points), tuple(metrics), stages)
 
 
+def _own_sweep(path: Path, data: Any, marks: Marks) -> tuple[SweepSection, Path, str]:
+    """The ``sweep:`` section of an experiment file, the file itself, and the default sweep name."""
+    from handpipe.config.experiment import ExperimentConfig
+
+    exp = validate(ExperimentConfig, data, marks)
+    if exp.sweep is None:
+        raise ConfigError([Issue((), "this experiment declares no sweep: add a 'sweep:' section "
+                                     "(grid and/or points) or give a sweep file", file=path, line=1)])
+    return exp.sweep, path.resolve(), f"{exp.name}_sweep"
+
+
+class _Within(Marks):
+    """The marks of a document, seen from one of its sections: locations are relative to it."""
+
+    def __init__(self, marks: Marks, prefix: tuple):
+        self.__dict__.update(marks.__dict__)
+        self._marks, self._prefix = marks, tuple(prefix)
+
+    def issue(self, loc, message: str, *, at_key: bool = False) -> Issue:  # type: ignore[no-untyped-def]
+        return self._marks.issue(self._prefix + tuple(loc), message, at_key=at_key)
+
+
 def default_metrics(exp: Any) -> tuple[str, ...]:
     """The columns of a sweep that names none: the verdict, contacts, tendons, tracking and each object's lift, slip and grasp quality."""
     out = ["success.passed", "contacts.final_count", "contacts.final_normal_force_n"]
@@ -168,7 +195,7 @@ def _check_points(experiment: Path, points: list[Point], source: Path) -> list[A
     return specs
 
 
-def _check_points_keys(cfg: SweepConfig, marks: Marks) -> None:
+def _check_points_keys(cfg: SweepSection, marks: Marks) -> None:
     """Each point sets something, and nothing the grid sweeps."""
     issues = []
     for k, p in enumerate(cfg.points):
