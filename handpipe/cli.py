@@ -108,6 +108,24 @@ def simulate(
         raise typer.Exit(EXIT_CRITERIA)
 
 
+class _LazyBar:
+    """A progress callback (step, steps) that opens a :func:`_progress_bar` on its first call."""
+
+    def __init__(self, desc: str):
+        self.desc, self.bar, self.opened = desc, None, False
+
+    def update(self, k: int, n: int) -> None:
+        if not self.opened:
+            self.opened, self.bar = True, _progress_bar(n, self.desc)
+        if self.bar is not None:
+            self.bar.update(k - self.bar.n)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+            self.bar = None
+
+
 def _progress_bar(total: int, desc: str):  # type: ignore[no-untyped-def]
     """A tqdm bar on stderr when it is a terminal (none in CI logs)."""
     if not sys.stderr.isatty() or total < 5000:
@@ -204,8 +222,13 @@ def run_cmd(
     for experiment in experiments:
         run_dir = out / load_experiment(experiment).name / run_id
         _echo(f"run {experiment} -> {run_dir}")
-        res = run_pipeline(experiment, run_dir, stages=wanted, force=force, hardware=hardware, jobs=jobs,
-                           on_stage=lambda st, action, sec: _echo(f"  {st:<7} {action:<6} {sec:6.2f} s"))
+        bar = _LazyBar(f"simulate {run_dir.parent.name}")
+        try:
+            res = run_pipeline(experiment, run_dir, stages=wanted, force=force, hardware=hardware, jobs=jobs,
+                               on_stage=lambda st, action, sec: (bar.close(), _echo(f"  {st:<7} {action:<6} {sec:6.2f} s")),
+                               progress=bar.update)
+        finally:
+            bar.close()
         verdict = "PASS" if res.outcome == "passed" else "FAIL (a success criterion missed)"
         _echo(f"  {verdict}; manifest {run_dir / 'manifest.json'} ({res.seconds:.2f} s)")
         failed |= res.outcome != "passed"

@@ -56,13 +56,15 @@ def run_pipeline(
     hardware: Optional[Path] = None,
     jobs: int = 1,
     on_stage: Optional[Callable[[str, str, float], None]] = None,
+    progress: Optional[Callable[[int, int], None]] = None,
 ) -> RunResult:
     """Run ``experiment`` (with dotted-path ``overrides``) into ``run_dir``, redoing only what changed.
 
     ``stages``: which stages to bring up to date (upstream ones are included);
     None: build, simulate, render, and hil when ``hardware`` is given or the
     experiment's ``hil:`` section names one. "hil" needs a hardware config. ``force`` reruns them all. ``on_stage(stage,
-    action, seconds)`` is told of each stage as it finishes.
+    action, seconds)`` is told of each stage as it finishes; ``progress(step,
+    steps)`` of the simulation's progress.
 
     Raises:
         ConfigError: bad experiment, hand, overrides or stage names (nothing run).
@@ -89,7 +91,7 @@ def run_pipeline(
         invocation: dict[str, Any] = {"started": mf.now_iso(), "events": [], "outcome": "running"}
         doc["history"].append(invocation)
         mf.save(run_dir, doc)
-        ctx = Context(run_dir, exp, hardware=hardware, clamp=clamp, jobs=jobs)
+        ctx = Context(run_dir, exp, hardware=hardware, clamp=clamp, jobs=jobs, progress=progress)
         done: dict[str, str] = {}
         stage = ""
         try:

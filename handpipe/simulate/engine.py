@@ -367,6 +367,8 @@ def _run(exp: ExperimentSpec, world: _World, progress) -> SimResult:  # type: ig
         p.stepSimulation(physicsClientId=c)
         if progress is not None and k % 1000 == 0:
             progress(k, steps)
+    if progress is not None:
+        progress(steps, steps)
     wall = _time.perf_counter() - t0
     final = _final_contacts(world)
     traj = _trajectory(exp, rec, rec_obj, rec_contact, rec_tip, rec_base)
