@@ -1,0 +1,297 @@
+"""The replay loop for CiA 402 drives: RPDO setpoints and a SYNC each cycle, TPDO feedback back.
+
+Order of a run: open the bus -> NMT and the 402 state machine to OPERATION
+ENABLED (every drive configured before any is enabled; a drive that does not
+get there ends the run as "enable_failed", the others are disabled) -> one
+cycle per period: watchdog checks (EMCY, heartbeat, feedback timeout, drive
+state, following error), then the RPDO setpoints and a SYNC -> the end (a
+hold for on_end "hold"; a move to rest is already in the setpoints), then
+disable; after a fault, a quick stop first. Every frame sent and received
+goes to the bus log.
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from handpipe.hil.bus import SOCKETCAN_LAYOUT, BusMonitor
+from handpipe.hil.loop_common import NO_ANSWER, ReplayResult, _ChannelFreeLog, _classify, _EnableFailed, _finish, _open_own_bus, _summary, _urgent, _wait_for_cycle
+from handpipe.hil.protocols import cia402 as p402
+from handpipe.hil.simdrive import EDS_PATH
+
+
+@dataclass
+class _Watch:
+    """What the callbacks saw, shared with the loop."""
+
+    heartbeat: dict[int, float] = field(default_factory=dict)
+    feedback: dict[int, tuple[float, int, int]] = field(default_factory=dict)  # node -> (time, statusword, position)
+    emcy: list[tuple[int, int, float]] = field(default_factory=list)  # (node, code, time)
+    lock: threading.Lock = field(default_factory=threading.Lock)
+
+
+def _run(hw, pre, counts, out_dir: Path, bus, log_path: Path, stop: threading.Event, enable_timeout_s: float) -> ReplayResult:  # type: ignore[no-untyped-def]
+    """The replay loop for CiA 402 drives: enable, then RPDO setpoints and a SYNC each cycle, TPDO feedback back."""
+    import can
+    import canopen
+
+    cfg = hw.config
+    drives = list(cfg.actuators)
+    period = 1.0 / cfg.loop.rate_hz
+    timeout = cfg.loop.feedback_timeout_s
+    hb_timeout = max(timeout, 2.5 * cfg.loop.heartbeat_ms / 1000.0)
+    own_bus = bus is None
+    if own_bus:
+        bus = _open_own_bus(cfg)
+    logger = _ChannelFreeLog(can.Logger(str(log_path)))
+    # canopen's own listener drops error frames: the monitor hears them beside it.
+    monitor = BusMonitor(socketcan_layout=cfg.bus.interface in SOCKETCAN_LAYOUT)
+    watch = _Watch()
+    net = canopen.Network(bus)
+    net.NOTIFIER_CYCLE = 0.05
+    net.listeners.extend([logger, monitor])
+    send = net.send_message
+
+    def logged_send(can_id: int, data: bytes, remote: bool = False) -> None:
+        send(can_id, data, remote)
+        logger(can.Message(arbitration_id=can_id, data=bytes(data), is_extended_id=can_id > 0x7FF, timestamp=time.time()))
+
+    net.send_message = logged_send  # type: ignore[method-assign]
+    net.connect()
+    nodes: dict = {}
+    answered: set[str] = set()
+    t_start = time.perf_counter()
+    reason, detail, failure = "completed", "", None
+    commanded = {d.name: [] for d in drives}
+    measured = {d.name: [] for d in drives}
+    starts: list[float] = []
+    syncs: list[float] = []
+    k = 0
+    try:
+        _add_402_nodes(net, drives, nodes, watch, enable_timeout_s)
+        _enable_402(net, drives, nodes, watch, period, enable_timeout_s, answered)
+        t0 = time.perf_counter()
+        with watch.lock:  # a drive that has not beaten yet gets the timeout from now
+            for d in drives:
+                watch.heartbeat.setdefault(d.node_id, t0)
+        n = len(pre.times)
+        while k < n:
+            now = _wait_for_cycle(t0, k, period)
+            monitor.poll(bus)
+            reason, detail = _urgent(stop, monitor)
+            if not reason and now is not None:
+                reason, detail = _check(watch, cfg, drives, commanded, syncs, now, timeout, hb_timeout)
+            if reason:
+                break
+            if now is None:  # late: drop this cycle rather than send it late (the checks above still ran)
+                k += 1
+                continue
+            with watch.lock:  # the feedback to the previous SYNC, before this cycle's SYNC brings new
+                fbs = {d.name: watch.feedback.get(d.node_id) for d in drives}
+            for d in drives:
+                node = nodes[d.name]
+                node.rpdo[1]["Controlword"].raw = p402.controlword(p402.Command.ENABLE_OPERATION)
+                node.rpdo[1]["Target position"].raw = int(counts[d.name][k])
+                node.rpdo[1].transmit()
+            syncs.append(time.perf_counter())  # before the SYNC: its answer can only come later
+            net.sync.transmit()
+            # Recorded once the SYNC went out: synchronous RPDOs take effect at the SYNC, so a cycle
+            # whose sends failed part way was never applied.
+            starts.append(now)
+            for d in drives:
+                commanded[d.name].append(pre.setpoints[d.name][k])
+                measured[d.name].append(d.from_counts(fbs[d.name][2]) if fbs[d.name] else math.nan)
+            k += 1
+        else:
+            reason, detail = "completed", ""
+        if reason == "completed" and cfg.loop.on_end == "hold":
+            reason, detail = _hold(net, nodes, drives, counts, period, 0.5, stop, monitor, bus)
+    except BaseException as e:  # noqa: BLE001 - classified, the stop below runs, then re-raised unless a bus error
+        reason, detail, failure = _classify(e, monitor)
+    finally:
+        stopped_at = time.perf_counter()
+        ended = stopped_at - t_start
+        # Quick stop first unless the run ended as planned or nothing moved yet (enabling failed).
+        stop_failures = _controlled_stop(net, nodes, period, quick=reason not in ("completed", "enable_failed"))
+        final = _states_by_sdo(nodes, answered | _beating(watch, drives)) if reason == "enable_failed" else _states_by_tpdo(nodes)
+        net.sync.stop()
+        net.disconnect()  # its notifier stops (and closes) the bus log it was given
+        if own_bus:
+            bus.shutdown()
+    summary = _summary(reason, detail, ended, k, starts, period, commanded, measured, final, hw, monitor, t_start)
+    summary.update(stopped_at_perf_counter_s=stopped_at, stop_send_failures=stop_failures)  # when setpoints stopped
+    return _finish(out_dir, hw, summary, starts, commanded, measured, failure)
+
+
+def _add_402_nodes(net, drives, nodes: dict, watch: _Watch, timeout_s: float) -> None:  # type: ignore[no-untyped-def]
+    """A canopen BaseNode402 per drive, with heartbeat and EMCY callbacks into ``watch``."""
+    import canopen
+
+    for d in drives:
+        node = canopen.BaseNode402(d.node_id, str(EDS_PATH))
+        # canopen's defaults (0.4 s per transition) are tight for a loaded bus or a busy host.
+        node.TIMEOUT_SWITCH_STATE_SINGLE = timeout_s
+        node.TIMEOUT_SWITCH_STATE_FINAL = 2 * timeout_s
+        net.add_node(node)
+        nodes[d.name] = node
+        node.nmt.add_heartbeat_callback(lambda state, nid=d.node_id: _beat(watch, nid))
+        node.emcy.add_callback(lambda err, nid=d.node_id: _emcy(watch, nid, err))
+
+
+def _enable_402(net, drives, nodes: dict, watch: _Watch, period: float, timeout_s: float, answered: set) -> None:  # type: ignore[no-untyped-def]
+    """Every drive to OPERATION ENABLED in CSP [period, timeout_s: s]; _EnableFailed names the first that does not.
+
+    Every drive is configured (SDO) before any is enabled, so a drive that does
+    not answer leaves all of them disabled. ``answered`` collects the drives
+    that answered their configuration.
+    """
+    import canopen
+
+    for d in drives:
+        node = nodes[d.name]
+        node.nmt.state = "PRE-OPERATIONAL"  # canopen needs it before setup_402_state_machine
+        try:
+            node.setup_402_state_machine()
+        except canopen.SdoCommunicationError as e:
+            raise _EnableFailed(d.name, d.node_id, f"does not answer ({e})") from e
+        except canopen.SdoAbortedError as e:
+            answered.add(d.name)
+            raise _EnableFailed(d.name, d.node_id, f"refuses its configuration ({e})") from e
+        answered.add(d.name)
+        node.sdo[p402.OD_MODES_OF_OPERATION].raw = p402.MODE_CSP
+        node.sdo[p402.OD_COMM_CYCLE_PERIOD].raw = int(period * 1e6)
+        node.tpdo[1].add_callback(lambda m, nid=node.id: _feedback(watch, nid, m))
+    net.nmt.state = "OPERATIONAL"
+    net.sync.start(period)
+    for d in drives:
+        node = nodes[d.name]
+        if not node.tpdo[1].wait_for_reception(timeout_s):
+            raise _EnableFailed(d.name, d.node_id, "sends no feedback")
+        node.rpdo[1]["Target position"].raw = node.tpdo[1]["Position actual value"].raw  # bumpless
+        try:
+            node.state = "OPERATION ENABLED"
+        except (RuntimeError, ValueError) as e:  # canopen's state-change timeout, an illegal transition
+            raise _EnableFailed(d.name, d.node_id, f"did not reach OPERATION ENABLED ({e}; it is in {node.state})") from e
+    net.sync.stop()
+
+
+def _beat(watch: _Watch, nid: int) -> None:
+    with watch.lock:
+        watch.heartbeat[nid] = time.perf_counter()
+
+
+def _emcy(watch: _Watch, nid: int, err) -> None:  # type: ignore[no-untyped-def]
+    if getattr(err, "code", 0) == 0:  # an EMCY reset (no error) is not a fault
+        return
+    with watch.lock:
+        watch.emcy.append((nid, int(err.code), time.perf_counter()))
+
+
+def _feedback(watch: _Watch, nid: int, pdo) -> None:  # type: ignore[no-untyped-def]
+    with watch.lock:
+        watch.feedback[nid] = (time.perf_counter(), int(pdo["Statusword"].raw), int(pdo["Position actual value"].raw))
+
+
+def _unanswered_for(syncs: list[float], answered_at: float, now: float) -> float:
+    """How long [s] the oldest SYNC sent after ``answered_at`` has gone unanswered (0 if none was sent).
+
+    A drive sends its feedback on SYNC: a loop that stalled (a busy host) and
+    sent no SYNC has no feedback to expect, and must not blame the drives for it.
+    """
+    i = bisect.bisect_right(syncs, answered_at)
+    return now - syncs[i] if i < len(syncs) else 0.0
+
+
+def _check(watch, cfg, drives, commanded, syncs: list[float], now: float, timeout: float, hb_timeout: float) -> tuple[str, str]:  # type: ignore[no-untyped-def]
+    """The CiA 402 watchdog: the first reason to stop, or ("", "").
+
+    ``syncs``: when each SYNC went out, ``now``: perf_counter [s]; timeouts [s].
+    """
+    with watch.lock:
+        if watch.emcy:
+            nid, code, _ = watch.emcy[0]
+            return "emcy", f"EMCY 0x{code:04X} from node {nid}"
+        for d in drives:
+            hb = watch.heartbeat.get(d.node_id)
+            if hb is None or now - hb > hb_timeout:
+                return "heartbeat", f"no heartbeat from {d.name!r} (node {d.node_id}) for {hb_timeout:.3f} s"
+            fb = watch.feedback.get(d.node_id)
+            if fb is None or _unanswered_for(syncs, fb[0], now) > timeout:
+                return "feedback_timeout", f"no feedback from {d.name!r} (node {d.node_id}) for {timeout:.3f} s"
+            state = p402.state_from_statusword(fb[1])
+            if state is not p402.State.OPERATION_ENABLED:
+                return "fault", f"{d.name!r} (node {d.node_id}) is in {state.value}"
+            if commanded[d.name]:
+                err = abs(d.from_counts(fb[2]) - commanded[d.name][-1])
+                if err > cfg.loop.following_error_max:
+                    return "following_error", f"{d.name!r} is {err:.4g} from its setpoint (limit {cfg.loop.following_error_max})"
+    return "", ""
+
+
+def _hold(net, nodes, drives, counts, period: float, seconds: float, stop, monitor: BusMonitor, bus) -> tuple[str, str]:  # type: ignore[no-untyped-def]
+    """Keep sending the last setpoints for ``seconds`` [s]; ("completed", "") or why the hold ended early."""
+    for _ in range(int(seconds / period)):
+        monitor.poll(bus)
+        reason, detail = _urgent(stop, monitor)
+        if reason:
+            return reason, detail
+        for d in drives:
+            nodes[d.name].rpdo[1]["Target position"].raw = int(counts[d.name][-1])
+            nodes[d.name].rpdo[1].transmit()
+        net.sync.transmit()
+        time.sleep(period)
+    return "completed", ""
+
+
+def _controlled_stop(net, nodes, period: float, quick: bool) -> int:  # type: ignore[no-untyped-def]
+    """Quick stop (after a fault), then disable every drive [period: s]; the number of sends that failed."""
+    failures = 0
+    for cmd in ((p402.Command.QUICK_STOP,) if quick else ()) + (p402.Command.DISABLE_VOLTAGE,):
+        for node in nodes.values():
+            try:
+                node.rpdo[1]["Controlword"].raw = p402.controlword(cmd)
+                node.rpdo[1].transmit()
+            except Exception:  # a dead bus: nothing more can be sent; the others are still tried
+                failures += 1
+        try:
+            net.sync.transmit()
+        except Exception:
+            failures += 1
+        time.sleep(2 * period)
+    return failures
+
+
+def _states_by_tpdo(nodes) -> dict[str, str]:  # type: ignore[no-untyped-def]
+    """Each drive's state from its last TPDO (sent on the stop's SYNCs)."""
+    out = {}
+    for name, node in nodes.items():
+        try:
+            out[name] = p402.state_from_statusword(int(node.tpdo[1]["Statusword"].raw)).value
+        except Exception as e:
+            out[name] = f"unknown ({e})"
+    return out
+
+
+def _states_by_sdo(nodes, answered: set) -> dict[str, str]:  # type: ignore[no-untyped-def]
+    """Each drive's state read by SDO (no TPDOs flow before NMT OPERATIONAL); NO_ANSWER for the silent ones."""
+    out = {}
+    for name, node in nodes.items():
+        if name not in answered:
+            out[name] = NO_ANSWER
+            continue
+        try:
+            out[name] = p402.state_from_statusword(int(node.sdo[p402.OD_STATUSWORD].raw)).value
+        except Exception as e:
+            out[name] = f"unknown ({e})"
+    return out
+
+
+def _beating(watch: _Watch, drives) -> set[str]:  # type: ignore[no-untyped-def]
+    """The drives heard from by heartbeat."""
+    with watch.lock:
+        return {d.name for d in drives if d.node_id in watch.heartbeat}

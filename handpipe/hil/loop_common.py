@@ -1,0 +1,188 @@
+"""What both replay loops (CiA 402 and DBC) share: cycle timing, the bus watch, and how a run ends.
+
+A cycle that starts more than a period late is skipped (counted as missed):
+setpoints are never sent late. Every cycle, on time or late, checks for a stop
+request and for the bus (handpipe.hil.bus.BusMonitor): an error frame or a bus
+state saying error passive or bus off, or a send that raises, ends the run as
+"bus_error"; warnings are only counted. A drive that does not get ready ends
+it as "enable_failed": hil.json is written, then HardwareError is raised.
+hil.json (and feedback.parquet) is written however a run that opened the bus
+ends.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+
+from handpipe import atomic
+from handpipe.errors import HardwareError
+from handpipe.hil.bus import BusMonitor
+from handpipe.hil.protocols import cia402 as p402
+from handpipe.hil.records import cycle_stats, tracking
+
+
+HIL_JSON = "hil.json"
+
+
+@dataclass(frozen=True)
+class ReplayResult:
+    """How a replay went (also written as hil.json)."""
+
+    reason: str
+    ended_at_s: float
+    cycles: int
+    summary: dict
+
+
+class _EnableFailed(Exception):
+    """A drive that did not get ready: no answer, no feedback, or not OPERATION ENABLED in time."""
+
+    def __init__(self, name: str, node_id: int, what: str):
+        super().__init__(f"drive {name!r} (node {node_id}) {what}")
+        self.name, self.node_id = name, node_id
+
+
+#: The final state of a drive that never answered (so was never enabled).
+NO_ANSWER = "no answer"
+
+
+def _wait_for_cycle(t0: float, k: int, period: float) -> Optional[float]:
+    """Sleep until cycle k is due (t0 + k period [s]); its start time, or None if it is already a period late."""
+    due = t0 + k * period
+    now = time.perf_counter()
+    if now < due:
+        # A plain sleep: waking early on a bus alarm (threading.Event, select) cut the reaction to an
+        # error frame from ~1 period to ~1 ms but tripled the cycle jitter of 16 drives in bench_hil.
+        time.sleep(due - now)
+        now = time.perf_counter()
+    return None if now - due > period else now
+
+
+def _urgent(stop: threading.Event, monitor: BusMonitor) -> tuple[str, str]:
+    """The checks that run every cycle, on time or late: a stop request, a bus in trouble."""
+    if stop.is_set():
+        return "interrupted", "stop requested (Ctrl-C)"
+    report = monitor.stop_report()
+    if report is not None:
+        return "bus_error", f"{report['source']}: {report['description']}"
+    return "", ""
+
+
+def _open_own_bus(cfg):  # type: ignore[no-untyped-def]
+    from handpipe.hil.bus import open_bus
+
+    opened = open_bus(cfg.bus)
+    return getattr(opened, "bus", opened)  # the python-can bus itself (NoEcho wraps one)
+
+
+class _ChannelFreeLog:
+    """Forwards frames to a python-can log writer without their channel.
+
+    A virtual bus names its channel with a string; BLF stores a 16-bit channel
+    number and python-can parses trailing digits of the name into it, which can
+    overflow. The log has one bus anyway.
+    """
+
+    def __init__(self, writer):  # type: ignore[no-untyped-def]
+        self.writer = writer
+
+    def __call__(self, msg) -> None:  # type: ignore[no-untyped-def]
+        import copy
+
+        m = copy.copy(msg)
+        m.channel = None
+        self.writer(m)
+
+    on_message_received = __call__
+
+    def stop(self) -> None:
+        self.writer.stop()
+
+    def on_error(self, exc: Exception) -> None:  # python-can's Listener interface
+        raise exc
+
+
+def _classify(exc: BaseException, monitor: BusMonitor) -> tuple[str, str, Optional[BaseException]]:
+    """(reason, detail, exception to raise after the stop) for an exception out of a replay loop.
+
+    A send that raised is the bus failing (python-can raises CanError, some
+    drivers OSError): the run ends as a bus error, nothing to raise. A drive
+    that did not get ready ends it as enable_failed, raised as HardwareError
+    once hil.json is written. Anything else is re-raised as it is.
+    """
+    import can
+
+    if isinstance(exc, _EnableFailed):
+        report = monitor.stop_report()  # a drive that does not answer on a bus in trouble: say both
+        return "enable_failed", str(exc) + (f"; the bus reported {report['description']}" if report else ""), exc
+    if isinstance(exc, (can.CanError, OSError)):
+        monitor.send_failed(exc)
+        return "bus_error", f"send failed: {exc}", None
+    if isinstance(exc, Exception):
+        return "error", f"{type(exc).__name__}: {exc}", exc
+    return "interrupted", f"{type(exc).__name__}", exc  # KeyboardInterrupt, SystemExit
+
+
+def _finish(out_dir: Path, hw, summary: dict, starts, commanded, measured, failure: Optional[BaseException]) -> ReplayResult:  # type: ignore[no-untyped-def]
+    """Write feedback.parquet and hil.json (atomically), then return the result or raise what ended the run."""
+    if isinstance(failure, _EnableFailed):
+        summary["failed_drive"] = {"name": failure.name, "node_id": failure.node_id}
+    _write_feedback(out_dir, hw, starts, commanded, measured)
+    atomic.write_text(out_dir / HIL_JSON, json.dumps(summary, indent=2, default=float) + "\n")
+    if isinstance(failure, _EnableFailed):
+        raise HardwareError(f"{failure}; every drive that answered was disabled" if summary["all_disabled"]
+                            else f"{failure}; NOT every drive could be disabled: {summary['final_states']}") from failure
+    if failure is not None:
+        raise failure
+    return ReplayResult(summary["reason"], summary["ended_after_s"], summary["cycles_planned"], summary)
+
+
+def _summary(reason, detail, ended, cycles, starts, period, commanded, measured, final, hw, monitor: BusMonitor, t_start: float) -> dict:  # type: ignore[no-untyped-def]
+    """hil.json's content [s]; bus reports get their time since the run started."""
+    track = tracking({k: np.array(v) for k, v in commanded.items()}, {k: np.array(v) for k, v in measured.items()})
+    bus = monitor.as_dict()
+    for event in bus["first"]:
+        event["at_s"] = event["perf_counter_s"] - t_start
+    return {
+        "reason": reason,
+        "detail": detail,
+        "ended_after_s": ended,
+        "cycles_sent": len(starts),
+        "cycles_planned": cycles,
+        "cycle": cycle_stats(starts, period).as_dict(),
+        "tracking": track,
+        "final_states": final,
+        "all_disabled": _all_disabled(final),
+        "bus": bus,
+        "drives": {d.name: {"node_id": d.node_id, "kind": d.kind} for d in hw.config.actuators},
+    }
+
+
+def _all_disabled(states: dict[str, str]) -> bool:
+    """True if every drive that answered reports a known state other than enabled."""
+    known_off = ({s.value for s in p402.State} - {p402.State.OPERATION_ENABLED.value}) | {"disabled"}
+    return all(s in known_off for s in states.values() if s != NO_ANSWER)
+
+
+def _write_feedback(out_dir: Path, hw, starts, commanded, measured) -> None:  # type: ignore[no-untyped-def]
+    from handpipe.trajectory import build_trajectory, write_parquet
+
+    if len(starts) < 1:
+        return
+    t = np.asarray(starts) - starts[0]
+    if len(t) > 1 and np.any(np.diff(t) <= 0):
+        return
+    groups: dict[str, dict[str, np.ndarray]] = {"q_ref": {}, "q": {}, "u_ref": {}, "u": {}}
+    for d in hw.config.actuators:
+        ref, meas = ("q_ref", "q") if d.kind == "joint" else ("u_ref", "u")
+        groups[ref][d.name] = np.asarray(commanded[d.name], dtype=float)
+        groups[meas][d.name] = np.asarray(measured[d.name], dtype=float)
+    groups = {g: v for g, v in groups.items() if v}
+    write_parquet(build_trajectory(t, groups, {"hardware": str(hw.source)}), out_dir / "feedback.parquet")

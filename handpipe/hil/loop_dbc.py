@@ -1,0 +1,166 @@
+"""The replay loop for DBC drives: setpoint frames each cycle, feedback frames back.
+
+Order of a run: open the bus -> wait until every drive has sent feedback (one
+that does not ends the run as "enable_failed"; no drive is sent an enabled
+setpoint before all of them answer) -> one cycle per period: watchdog checks
+(feedback timeout, a fault, following error), then each drive's setpoint
+frame -> the end or a fault -> every drive told to disable, twice, a cycle
+apart (a DBC has no quick stop). Every frame sent and received goes to the
+bus log.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from handpipe.errors import HardwareError
+from handpipe.hil.bus import SOCKETCAN_LAYOUT, BusMonitor
+from handpipe.hil.loop_common import NO_ANSWER, ReplayResult, _ChannelFreeLog, _classify, _EnableFailed, _finish, _open_own_bus, _summary, _urgent, _wait_for_cycle
+
+if TYPE_CHECKING:
+    from handpipe.config.hardware import Hardware
+
+
+def _dbc_protocol(hw: "Hardware"):  # type: ignore[no-untyped-def]
+    from handpipe.hil.protocols.dbc import DbcChannel, DbcProtocol, load_dbc
+
+    if hw.dbc_path is None:
+        raise HardwareError("DBC drives need 'dbc_file' in the hardware config")
+    channels = [
+        DbcChannel(d.name, d.setpoint_message, d.setpoint_signal, d.feedback_message, d.feedback_signal)
+        for d in hw.config.actuators
+    ]
+    return DbcProtocol(load_dbc(hw.dbc_path), channels)
+
+
+def _run_dbc(hw, pre, counts, out_dir: Path, bus, log_path: Path, stop: threading.Event, enable_timeout_s: float) -> ReplayResult:  # type: ignore[no-untyped-def]
+    """The replay loop for DBC drives: setpoint frames each cycle, feedback frames back."""
+    import can
+
+    cfg = hw.config
+    drives = list(cfg.actuators)
+    period = 1.0 / cfg.loop.rate_hz
+    proto = _dbc_protocol(hw)
+    own_bus = bus is None
+    if own_bus:
+        bus = _open_own_bus(cfg)
+    logger = _ChannelFreeLog(can.Logger(str(log_path)))
+    monitor = BusMonitor(socketcan_layout=cfg.bus.interface in SOCKETCAN_LAYOUT)
+    latest: dict[str, tuple[float, object]] = {}
+    lock = threading.Lock()
+
+    def on_frame(msg) -> None:  # type: ignore[no-untyped-def]
+        if msg.is_error_frame or msg.is_remote_frame:  # an error frame's id is its class, not a message's
+            return
+        fb = proto.decode_feedback(msg)
+        if fb is not None:
+            with lock:
+                latest[fb.actuator] = (time.perf_counter(), fb)
+
+    notifier = can.Notifier(bus, [logger, on_frame, monitor], timeout=0.01)
+
+    def send(frame) -> None:  # type: ignore[no-untyped-def]
+        bus.send(frame)
+        frame.timestamp = time.time()  # the bus stamps its own copy; the log's clock is time.time(), as received frames'
+        logger(frame)
+
+    commanded = {d.name: [] for d in drives}
+    measured = {d.name: [] for d in drives}
+    starts: list[float] = []
+    reason, detail, failure = "completed", "", None
+    t_start = time.perf_counter()
+    k = 0
+    try:
+        _await_dbc_feedback(drives, latest, lock, enable_timeout_s, stop)
+        t0 = time.perf_counter()
+        n = len(pre.times)
+        while k < n:
+            now = _wait_for_cycle(t0, k, period)
+            monitor.poll(bus)
+            reason, detail = _urgent(stop, monitor)
+            if not reason and now is not None:
+                with lock:
+                    snapshot = dict(latest)
+                reason, detail = _check_dbc(cfg, drives, snapshot, commanded, now, period)
+            if reason:
+                break
+            if now is None:  # late: drop this cycle rather than send it late (the checks above still ran)
+                k += 1
+                continue
+            for d in drives:
+                send(proto.encode_setpoint(d.name, int(counts[d.name][k]), enable=True, counter=k))
+            # Recorded once every frame of the cycle went out, so a send that fails leaves no partial cycle.
+            starts.append(now)
+            for d in drives:
+                commanded[d.name].append(pre.setpoints[d.name][k])
+                measured[d.name].append(d.from_counts(snapshot[d.name][1].position))  # type: ignore[attr-defined]
+            k += 1
+        else:
+            reason, detail = "completed", ""
+    except BaseException as e:  # noqa: BLE001 - classified, the stop below runs, then re-raised unless a bus error
+        reason, detail, failure = _classify(e, monitor)
+    finally:
+        stopped_at = time.perf_counter()
+        ended = stopped_at - t_start
+        # The controlled stop: every drive told to disable, twice, a cycle apart (a DBC has no quick stop).
+        stop_failures = 0
+        for _ in range(2):
+            for d in drives:
+                last = int(counts[d.name][min(k, len(counts[d.name]) - 1)])
+                try:
+                    send(proto.encode_setpoint(d.name, last, enable=False, counter=k))
+                except Exception:  # a dead bus: nothing more can be sent
+                    stop_failures += 1
+            time.sleep(2 * period)
+        with lock:
+            final = {d.name: _dbc_state(latest.get(d.name)) for d in drives}
+        notifier.stop()  # stops (and closes) the bus log too
+        if own_bus:
+            bus.shutdown()
+    summary = _summary(reason, detail, ended, k, starts, period, commanded, measured, final, hw, monitor, t_start)
+    summary.update(stopped_at_perf_counter_s=stopped_at, stop_send_failures=stop_failures)
+    for d in drives:
+        summary["drives"][d.name]["protocol"] = "dbc"
+    return _finish(out_dir, hw, summary, starts, commanded, measured, failure)
+
+
+def _dbc_state(got) -> str:  # type: ignore[no-untyped-def]
+    """A DBC drive's final state from its last feedback: enabled, disabled, or no answer."""
+    if got is None:
+        return NO_ANSWER
+    return "enabled" if got[1].enabled else "disabled"
+
+
+def _await_dbc_feedback(drives, latest, lock, timeout_s: float, stop: threading.Event) -> None:  # type: ignore[no-untyped-def]
+    """Wait [at most timeout_s] until every DBC drive has sent feedback; _EnableFailed names one that has not.
+
+    No drive gets an enabled setpoint before all of them answer, as no CiA 402
+    drive is enabled before all of them are configured.
+    """
+    deadline = time.perf_counter() + timeout_s
+    while not stop.is_set():
+        with lock:
+            missing = [d for d in drives if d.name not in latest]
+        if not missing:
+            return
+        if time.perf_counter() > deadline:
+            d = missing[0]
+            raise _EnableFailed(d.name, d.node_id, f"sends no feedback ({d.feedback_message}) within {timeout_s:.3g} s")
+        time.sleep(0.005)
+
+
+def _check_dbc(cfg, drives, snapshot, commanded, now: float, period: float) -> tuple[str, str]:  # type: ignore[no-untyped-def]
+    """The DBC watchdog [now: perf_counter s]: the first reason to stop, or ("", "")."""
+    timeout = cfg.loop.feedback_timeout_s
+    for d in drives:
+        got = snapshot.get(d.name)
+        if got is None or now - got[0] > timeout + period:
+            return "feedback_timeout", f"no feedback from {d.name!r} for {timeout:.3f} s"
+        if got[1].fault:
+            return "fault", f"{d.name!r} reports a fault"
+        if commanded[d.name] and abs(d.from_counts(got[1].position) - commanded[d.name][-1]) > cfg.loop.following_error_max:
+            return "following_error", f"{d.name!r} is too far from its setpoint"
+    return "", ""
