@@ -2,7 +2,8 @@
 
 ``hand.urdf``, ``meshes/<link>.stl`` (visual) and ``meshes/<link>_collision.stl``
 (convex), ``tendons.csv`` and ``tendons.json`` (the tendon table), ``hand.mjcf.xml``
-(MuJoCo, native tendons; see :mod:`handpipe.compile.mjcf`), ``resolved.yaml`` (the config in SI with every default filled in)
+(MuJoCo, native tendons; see :mod:`handpipe.compile.mjcf`), ``resolved.yaml`` (the config in SI with every default filled in),
+``links.json`` (each link's meshes and inertia under a geometry hash, so that a later build can reuse them)
 and ``build.json`` (input hash, versions, counts, DH tables, masses). The
 folder is assembled under a temporary name and swapped in whole, so a failed
 build leaves the previous output (or nothing) behind.
@@ -72,13 +73,17 @@ def link_meshes(hand: HandSpec) -> dict[str, "object"]:
 
 def input_hash(hand: HandSpec) -> str:
     """SHA-256 over the resolved config and the bytes of every STL it uses."""
-    h = hashlib.sha256()
-    h.update(json.dumps(config_to_plain(resolved_config(hand)), sort_keys=True).encode())
+    h = hashlib.sha256(json.dumps(config_to_plain(resolved_config(hand)), sort_keys=True).encode())
+    _add_style_files(h, hand)
+    return h.hexdigest()
+
+
+def _add_style_files(h: "hashlib._Hash", hand: HandSpec) -> None:
+    """Feed the bytes of every STL the hand's styles use into ``h``."""
     for name in sorted(hand.styles):
         for key, path in sorted(hand.styles[name].files.items()):
             h.update(f"{name}/{key}".encode())
             h.update(path.read_bytes())
-    return h.hexdigest()
 
 
 def geometry_hash(hand: HandSpec) -> str:
@@ -87,10 +92,7 @@ def geometry_hash(hand: HandSpec) -> str:
     for key in NON_GEOMETRIC:
         doc.pop(key, None)
     h = hashlib.sha256(json.dumps(doc, sort_keys=True).encode())
-    for name in sorted(hand.styles):
-        for key, path in sorted(hand.styles[name].files.items()):
-            h.update(f"{name}/{key}".encode())
-            h.update(path.read_bytes())
+    _add_style_files(h, hand)
     return h.hexdigest()
 
 
