@@ -347,3 +347,19 @@ def test_bad_regression_section(tmp_path, section, path, words):
     (issue,) = e.value.issues
     assert issue.file == exp and issue.line is not None and issue.dotted_path.startswith(path), str(issue)
     assert words in issue.message, str(issue)
+
+
+def test_cli_baseline_and_check_exit_codes(runs, tmp_path, capsys):
+    """``handpipe baseline`` into a folder, ``handpipe check`` against it: 0 on the rerun, 3 naming the metric on the soft hand."""
+    from handpipe.cli import main
+
+    assert main(["baseline", str(runs["base"]), "-o", str(tmp_path / "baselines")]) == 0
+    written = json.loads((tmp_path / "baselines" / f"{_metrics(runs['base'])['experiment']}.json").read_text())
+    assert written["metrics"]["tendons.peak_n.left_flexor"] == _metrics(runs["base"])["tendons"]["peak_n"]["left_flexor"]
+    capsys.readouterr()
+    assert main(["check", str(runs["rerun"]), "--against", str(tmp_path / "baselines")]) == 0
+    assert "passed" in capsys.readouterr().out
+    assert main(["check", str(runs["soft"]), "--against", str(tmp_path / "baselines")]) == 3
+    out = capsys.readouterr().out
+    assert "tendons.peak_n.left_flexor" in out and "FAILED" in out
+    assert main(["check", str(tmp_path / "nowhere"), "--against", str(tmp_path / "baselines")]) == 2
