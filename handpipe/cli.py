@@ -501,6 +501,12 @@ def main(argv: Optional[list[str]] = None) -> int:
     except HandpipeError as e:
         typer.echo(f"error: {e}", err=True)
         return EXIT_STAGE_ERROR
+    except FileExistsError as e:  # an output folder that handpipe did not make: the user's to move
+        typer.echo(f"error: {e}", err=True)
+        return EXIT_USER_ERROR
+    except OSError as e:  # a disk full, a folder without write permission: no traceback for those
+        typer.echo(f"error: {e.strerror or e}: {e.filename or ''}".rstrip(": "), err=True)
+        return EXIT_STAGE_ERROR
     return 0
 
 

@@ -300,3 +300,15 @@ def test_a_failing_stage_is_recorded_and_the_stages_before_it_stay_done(workspac
     assert json.loads((run_dir / "hil" / "hil.json").read_text())["reason"] == "refused"
     res = run_pipeline(workspace / "exp.yaml", run_dir, stages=("simulate",))
     assert res.stages == {"build": "cached", "sim": "cached"}
+
+
+def test_a_folder_handpipe_did_not_make_is_never_overwritten(workspace):
+    """A user's own folder where a stage's output goes: exit 2 with the reason, the folder untouched, no traceback."""
+    sim = workspace / "outputs" / "short_grasp" / "default" / "sim"
+    sim.mkdir(parents=True)
+    (sim / "notes.txt").write_text("mine\n")
+    done = subprocess.run(_cli("run", str(workspace / "exp.yaml"), "-o", str(workspace / "outputs")), capture_output=True, text=True)
+    assert done.returncode == 2 and "is not an earlier handpipe output" in done.stderr and "Traceback" not in done.stderr
+    assert sorted(p.name for p in sim.iterdir()) == ["notes.txt"] and (sim / "notes.txt").read_text() == "mine\n"
+    doc = json.loads((sim.parent / "manifest.json").read_text())
+    assert doc["outcome"] == "failed" and set(doc["stages"]) == {"build"}
