@@ -7,7 +7,6 @@ of the gripper, so that the config changes below can be made to the copies.
 from __future__ import annotations
 
 import json
-import os
 import re
 import shutil
 import signal

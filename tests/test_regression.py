@@ -24,7 +24,6 @@ from handpipe.regression import (
     flatten_metrics,
     format_table,
     matches,
-    read_baseline,
     write_baseline,
 )
 from handpipe.regression.baseline import baseline_text

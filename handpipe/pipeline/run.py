@@ -219,5 +219,9 @@ def _locked(run_dir: Path) -> Iterator[None]:
 def _remove_leftovers(run_dir: Path) -> None:
     """Delete the temporaries a killed run left: ``.<name>.<random>.tmp`` / ``.old`` files and folders."""
     for p in run_dir.iterdir():
-        if p.name.startswith(".") and (p.name.endswith(".tmp") or p.name.endswith(".old")):
-            shutil.rmtree(p, ignore_errors=True) if p.is_dir() else p.unlink(missing_ok=True)
+        if not (p.name.startswith(".") and p.name.endswith((".tmp", ".old"))):
+            continue
+        if p.is_dir():
+            shutil.rmtree(p, ignore_errors=True)
+        else:
+            p.unlink(missing_ok=True)
