@@ -215,8 +215,10 @@ def run_cmd(
     Exit code 3 when a simulation missed a success criterion (after every stage ran).
     """
     from handpipe.pipeline import run_pipeline
+    from handpipe.pipeline.run import check_run_id
     from handpipe.simulate.experiment import load_experiment
 
+    check_run_id(run_id)  # a name, not a path: <out>/<experiment>/../../X would write outside <out>
     wanted = [s.strip() for s in stages.split(",") if s.strip()] if stages is not None else None
     failed = False
     for experiment in experiments:

@@ -255,7 +255,8 @@ def test_sigkill_at_any_point_then_rerun_completes_the_same_run(workspace, tmp_p
     doc = json.loads((run_dir / "manifest.json").read_text())
     assert doc["outcome"] == "passed" and set(doc["stages"]) == {"build", "sim", "render"}
     outcomes = [h["outcome"] for h in doc["history"]]
-    assert outcomes[-1] == "passed" and outcomes.count("running") >= 3  # the killed ones never finished
+    assert outcomes[-1] == "passed" and outcomes.count("unfinished") >= 3  # the killed ones never finished
+    assert "in_progress" not in doc
 
 
 def test_hil_stage_replays_the_simulated_trajectory_on_simulated_drives(workspace):
@@ -309,5 +310,5 @@ def test_a_folder_handpipe_did_not_make_is_never_overwritten(workspace):
     done = subprocess.run(_cli("run", str(workspace / "exp.yaml"), "-o", str(workspace / "outputs")), capture_output=True, text=True)
     assert done.returncode == 2 and "is not an earlier handpipe output" in done.stderr and "Traceback" not in done.stderr
     assert sorted(p.name for p in sim.iterdir()) == ["notes.txt"] and (sim / "notes.txt").read_text() == "mine\n"
-    doc = json.loads((sim.parent / "manifest.json").read_text())
-    assert doc["outcome"] == "failed" and set(doc["stages"]) == {"build"}
+    # Refused before anything ran: no manifest written, no stage built.
+    assert sorted(p.name for p in sim.parent.iterdir()) == [".lock", "sim"]

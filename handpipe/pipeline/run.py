@@ -10,22 +10,36 @@ run (dot-named temporaries) are removed when the next one starts.
 
 from __future__ import annotations
 
+import errno
 import fcntl
 import os
-import shutil
+import re
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Iterator, Mapping, Optional, Sequence
 
-from handpipe.errors import HandpipeError, HardwareError
+from handpipe import atomic
+from handpipe.atomic import check_replaceable
+from handpipe.errors import ConfigError, HandpipeError, HardwareError, Issue
 from handpipe.pipeline import manifest as mf
 from handpipe.pipeline.hashing import code_version, digest, library_versions, sha256_file, tree_hashes
-from handpipe.pipeline.stages import ALIASES, ORDER, Context, key, run_stage
+from handpipe.pipeline.stages import ALIASES, ORDER, Context, key, marker, run_stage
 
 LOCK = ".lock"
 DEFAULT_STAGES = ("build", "simulate", "render")
+
+#: A run id names one folder: wider than the config name rule (timestamps such as
+#: ``20260101-000000``, ``v1.2`` are common run ids) but never a path.
+RUN_ID_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}")
+RUN_ID_RULE = "1 to 64 of A-Z a-z 0-9 _ . -, starting with a letter or digit, without '..' or '/'"
+
+
+def check_run_id(run_id: str, field: str = "--run-id") -> None:
+    """ConfigError unless ``run_id`` is a name by :data:`RUN_ID_RULE` (a path would write outside the output folder)."""
+    if not RUN_ID_PATTERN.fullmatch(run_id) or ".." in run_id:
+        raise ConfigError([Issue((field,), f"run id {run_id!r} is not a name: {RUN_ID_RULE}")])
 
 
 @dataclass(frozen=True)
@@ -66,12 +80,18 @@ def run_pipeline(
     action, seconds)`` is told of each stage as it finishes; ``progress(step,
     steps)`` of the simulation's progress.
 
+    ``run_dir``'s last part is the run id: a name by :data:`RUN_ID_RULE`.
+
     Raises:
-        ConfigError: bad experiment, hand, overrides or stage names (nothing run).
+        ConfigError: bad experiment, hand, hardware config, overrides, stage names
+            or run id, or a symlink as the lock (nothing run, the manifest untouched).
+        FileExistsError: a stage's folder that handpipe did not make (nothing run, the manifest untouched).
         BuildError, SimulationError, RenderError, HardwareError: a stage failed;
             the manifest records the error and the stages done before it.
     """
     t0 = time.perf_counter()
+    run_dir = Path(run_dir)
+    check_run_id(run_dir.name, "run_dir")
     exp = _load(Path(experiment), overrides)
     clamp = False
     if exp.config.hil is not None:  # the experiment asks for the hil stage
@@ -81,15 +101,21 @@ def run_pipeline(
     if stages is None:
         stages = DEFAULT_STAGES + (("hil",) if hardware is not None else ())
     wanted = _wanted(stages, hardware)
-    run_dir = Path(run_dir)
+    if "hil" in wanted:
+        from handpipe.config.hardware import load_hardware
+
+        load_hardware(Path(hardware))  # a bad hardware config is a ConfigError now, before the manifest is touched
     run_dir.mkdir(parents=True, exist_ok=True)
     with _locked(run_dir):
         _remove_leftovers(run_dir)
+        # A user's own folder where a stage's output goes is refused before the manifest is written:
+        # a user error leaves the run folder as it was.
+        for stage in wanted:
+            check_replaceable(run_dir / stage, marker(stage))
         doc = mf.load(run_dir)
+        mf.close_unfinished(doc)
         doc.update(_header(Path(experiment), exp, overrides, hardware))
-        doc["outcome"], doc["error"] = "running", None
-        invocation: dict[str, Any] = {"started": mf.now_iso(), "events": [], "outcome": "running"}
-        doc["history"].append(invocation)
+        invocation = mf.start(doc, wanted)
         mf.save(run_dir, doc)
         ctx = Context(run_dir, exp, hardware=hardware, clamp=clamp, jobs=jobs, progress=progress)
         done: dict[str, str] = {}
@@ -103,15 +129,17 @@ def run_pipeline(
                 if on_stage is not None:
                     on_stage(stage, action, seconds)
         except BaseException as e:
-            invocation["outcome"] = doc["outcome"] = "failed" if not isinstance(e, KeyboardInterrupt) else "interrupted"
-            doc["error"] = f"{type(e).__name__}: {e}"
-            invocation["events"].append({"stage": stage, "action": "failed", "error": doc["error"]})
-            mf.save(run_dir, doc)
+            error = f"{type(e).__name__}: {e}"
+            invocation["events"].append({"stage": stage, "action": "failed", "error": error})
+            mf.finish(doc, "failed" if not isinstance(e, KeyboardInterrupt) else "interrupted", time.perf_counter() - t0, error)
+            try:
+                mf.save(run_dir, doc)
+            except OSError:  # a full disk: the manifest on disk stays the last complete one, marked in progress
+                pass
             raise
         metrics = _metrics(run_dir) if "sim" in wanted else {}
         outcome = "passed" if not metrics or metrics["success"]["passed"] else "criteria_failed"
-        invocation["outcome"] = doc["outcome"] = outcome
-        invocation["seconds"] = time.perf_counter() - t0
+        mf.finish(doc, outcome, time.perf_counter() - t0)
         mf.save(run_dir, doc)
     return RunResult(run_dir, outcome, metrics, done, time.perf_counter() - t0)
 
@@ -204,8 +232,15 @@ def _metrics(run_dir: Path) -> dict:
 
 @contextmanager
 def _locked(run_dir: Path) -> Iterator[None]:
-    """Hold the run folder's lock; HandpipeError if another process holds it."""
-    fd = os.open(run_dir / LOCK, os.O_RDWR | os.O_CREAT, 0o644)
+    """Hold the run folder's lock; HandpipeError if another process holds it, ConfigError if it is a symlink."""
+    try:
+        # O_NOFOLLOW: a planted .lock symlink must not make handpipe create or lock a file elsewhere.
+        fd = os.open(run_dir / LOCK, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o644)
+    except OSError as e:
+        if e.errno != errno.ELOOP:
+            raise
+        raise ConfigError([Issue((), f"{run_dir / LOCK} is a symlink; handpipe never follows a lock through a link: "
+                                 "remove it")]) from None
     try:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -217,11 +252,5 @@ def _locked(run_dir: Path) -> Iterator[None]:
 
 
 def _remove_leftovers(run_dir: Path) -> None:
-    """Delete the temporaries a killed run left: ``.<name>.<random>.tmp`` / ``.old`` files and folders."""
-    for p in run_dir.iterdir():
-        if not (p.name.startswith(".") and p.name.endswith((".tmp", ".old"))):
-            continue
-        if p.is_dir():
-            shutil.rmtree(p, ignore_errors=True)
-        else:
-            p.unlink(missing_ok=True)
+    """Delete the temporaries a killed run left (``.<name>.<pid>-<random>.tmp`` / ``.old``; under the lock)."""
+    atomic.remove_leftovers(run_dir, untagged=True)

@@ -81,6 +81,27 @@ def _external_files(exp: Any) -> dict[str, str]:
     return out
 
 
+def marker(stage: str) -> str:
+    """The file that marks ``stage``'s folder as a handpipe output (what its :func:`handpipe.atomic.staged_dir` checks)."""
+    if stage == "build":
+        from handpipe.build import BUILD_JSON
+
+        return BUILD_JSON
+    if stage == "sim":
+        from handpipe.simulate.stage import METRICS
+
+        return METRICS
+    if stage == "render":
+        from handpipe.render.stage import MARKER
+
+        return MARKER
+    if stage == "hil":
+        from handpipe.hil.loop_common import HIL_JSON
+
+        return HIL_JSON
+    raise ValueError(f"unknown stage {stage!r}")
+
+
 def run_stage(stage: str, ctx: Context, previous: Optional[Path]) -> dict[str, Any]:
     """Run ``stage`` into its folder (replaced atomically); a short record of what it did.
 
