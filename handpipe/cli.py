@@ -157,6 +157,8 @@ def hil(
     clamp: bool = typer.Option(False, "--clamp", help="Clamp setpoints to the limits (with a report) instead of refusing."),
     dry_run: bool = typer.Option(False, "--dry-run", help="Encode every frame into the bus log without opening the bus."),
     log: str = typer.Option("bus.blf", "--log", help="Bus log file name; the suffix picks the format (.blf, .asc, .log, .csv)."),
+    move_to_start: bool = typer.Option(False, "--move-to-start", help="Move each drive from where it is to the trajectory's "
+                                       "first sample at its limits first, instead of refusing beyond loop.start_tolerance."),
 ) -> None:
     """Replay a trajectory on the hand's drives over CAN (CiA 402), safely; a virtual bus gets simulated drives."""
     import logging
@@ -166,10 +168,11 @@ def hil(
     # canopen warns that modes of operation are not in the PDOs: handpipe sets CSP once by SDO, on purpose.
     logging.getLogger("canopen").setLevel(logging.ERROR)
     from handpipe.config.hardware import load_hardware
-    from handpipe.hil.replay import targets_from_trajectory
+    from handpipe.hil.replay import check_log_name, targets_from_trajectory
     from handpipe.pipeline.hil_stage import replay_with_simulated_drives
     from handpipe.trajectory import read_csv, read_parquet
 
+    check_log_name(log, "--log")  # before anything is read or created
     hw = load_hardware(hardware)
     path = trajectory / "trajectory.parquet" if trajectory.is_dir() else trajectory
     traj = read_parquet(path) if path.suffix == ".parquet" else read_csv(path)
@@ -182,12 +185,13 @@ def hil(
         _echo(f"virtual bus {hw.config.bus.channel!r}: {kind} " + ", ".join(str(d.node_id) for d in hw.config.actuators))
     try:
         res = replay_with_simulated_drives(hw, times, targets, out_dir, mode="clamp" if clamp else "refuse",
-                                           dry_run=dry_run, log_name=log, stop=stop)
+                                           dry_run=dry_run, log_name=log, stop=stop, move_to_start=move_to_start)
     finally:
         signal.signal(signal.SIGINT, previous)
     s = res.summary
     if res.reason == "dry_run":
-        _echo(f"dry run: {s['frames']} frames over {s['cycles']} cycles written to {out_dir / log}")
+        _echo(f"dry run: {s['frames']} frames over {s['cycles']} cycles written to {out_dir / log} "
+              "(assuming every drive rests on the first sample: a dry run reads no drive)")
         return
     c = s["cycle"]
     _echo(f"hil {res.reason}: {s['cycles_sent']} cycles in {s['ended_after_s']:.2f} s, period mean {c['mean_period_s'] * 1e3:.2f} ms, "

@@ -323,7 +323,7 @@ def test_bad_arguments():
 
 def test_limits_from_config():
     cfg, _ = load_model(HardwareConfig, HW / "sim_gripper.yaml")
-    assert limits_from_config(cfg) == {"close": ActuatorLimits(0.0, 0.03, 0.06, 1.2)}
+    assert limits_from_config(cfg) == {"close": ActuatorLimits(0.0, 0.03, 0.06, 1.2, tolerance=1e-5, resolution=1e-6)}
 
 
 # --------------------------------------------------------------------------- rate_limit

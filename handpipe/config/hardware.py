@@ -13,14 +13,15 @@ limits inside the hand's); :func:`load_hardware` runs both and raises one
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Any, Literal, Optional
+from typing import TYPE_CHECKING, Annotated, Any, Literal, Mapping, Optional
 
 from pydantic import Field, ValidationError, ValidationInfo, field_validator, model_validator
 from pydantic_core import InitErrorDetails, PydanticCustomError
 
 from handpipe.config.base import Model, Name
+from handpipe.hil.safety import MAX_DURATION_S, RATE_HZ_RANGE
 
 if TYPE_CHECKING:  # pragma: no cover
     from handpipe.resolve import HandSpec
@@ -117,6 +118,15 @@ class DriveConfig(Model):
             raise ValueError("only for protocol dbc; a cia402 drive uses its object dictionary, remove this key")
         return v
 
+    @model_validator(mode="after")
+    def _counts_fit_int32(self) -> "DriveConfig":
+        # A CiA 402 target position (0x607A) is an int32; a DBC signal's range is checked at load_hardware.
+        if self.protocol == "cia402":
+            problem = counts_problem(self, INT32_RANGE, "a CiA 402 target position (int32)")
+            if problem is not None:
+                raise _errors_at("DriveConfig", [problem])
+        return self
+
     def to_counts(self, position: float) -> int:
         """Encoder counts for a position [rad or m] (rounded to the nearest count)."""
         return int(round(self.direction * position / self.units_per_count)) + self.zero_offset
@@ -126,11 +136,39 @@ class DriveConfig(Model):
         return self.direction * (counts - self.zero_offset) * self.units_per_count
 
 
+#: The counts a CiA 402 drive takes: target position 0x607A is an int32.
+INT32_RANGE = (-(2**31), 2**31 - 1)
+
+
+def counts_problem(d: DriveConfig, counts: tuple[float, float], what: str) -> Optional[tuple[Loc, str, Any]]:
+    """(field, message, None) if zero_offset, or min..max in counts, leaves ``counts`` (lo, hi); else None."""
+    lo, hi = counts
+    if not lo <= d.zero_offset <= hi:
+        return (("zero_offset",), f"{d.zero_offset} counts is outside {what}: {lo:.0f}..{hi:.0f}", None)
+    ends = sorted(d.direction * x / d.units_per_count + d.zero_offset for x in (d.min, d.max))
+    if ends[0] < lo - 0.5 or ends[1] > hi + 0.5:
+        return (
+            ("units_per_count",),
+            f"min..max [{d.min:g}, {d.max:g}] is {ends[0]:.4g}..{ends[1]:.4g} counts at units_per_count "
+            f"{d.units_per_count:g} and zero_offset {d.zero_offset}, outside {what}: {lo:.0f}..{hi:.0f}",
+            None,
+        )
+    return None
+
+
 class LoopConfig(Model):
     """The real-time replay loop."""
 
-    rate_hz: Positive = 100.0
-    """Cycle rate: one setpoint per drive per cycle [Hz]."""
+    rate_hz: Annotated[float, Field(ge=RATE_HZ_RANGE[0], le=RATE_HZ_RANGE[1])] = 100.0
+    """Cycle rate: one setpoint per drive per cycle [Hz], 1..2000."""
+    max_duration_s: Annotated[float, Field(gt=0, le=7 * 86400.0)] = MAX_DURATION_S
+    """Longest trajectory a replay accepts [s] (the pre-flight refuses a longer one before allocating it)."""
+    start_tolerance: Annotated[float, Field(ge=0)] = 1e-4
+    """Largest distance between a drive's actual position and the first sample that a run starts from
+    without --move-to-start [SI unit of each drive: rad or m]; the way there is rate limited either way."""
+    limit_tolerance: Annotated[float, Field(ge=0, le=1e-3)] = 1e-5
+    """A target at most this far outside a drive's [min, max] is clipped onto the limit without a report
+    [rad or m] (a simulated joint resting on a limit dips a few micro-radians past it)."""
     feedback_timeout_s: Positive = 0.05
     """Stop when a drive's position feedback is older than this [s]."""
     heartbeat_ms: Annotated[int, Field(gt=0)] = 100
@@ -292,6 +330,8 @@ class Hardware:
     hand: "HandSpec"
     source: Path
     dbc_path: Optional[Path]
+    count_ranges: Mapping[str, tuple[int, int]] = field(default_factory=dict)
+    """Drive -> the encoder counts its protocol carries (lo, hi); int32 when absent (CiA 402)."""
 
 
 def load_hardware(path: Path | str) -> Hardware:

@@ -2,7 +2,9 @@
 
 Order of a run: open the bus -> NMT and the 402 state machine to OPERATION
 ENABLED (every drive configured before any is enabled; a drive that does not
-get there ends the run as "enable_failed", the others are disabled) -> one
+get there ends the run as "enable_failed", the others are disabled) -> each
+drive's position actual value (0x6064, by SDO) joined to the first setpoint
+(loop_common._plan_start: the limiter's move, or "start_mismatch") -> one
 cycle per period: watchdog checks (EMCY, heartbeat, feedback timeout, drive
 state, following error), then the RPDO setpoints and a SYNC -> the end (a
 hold for on_end "hold"; a move to rest is already in the setpoints), then
@@ -20,7 +22,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from handpipe.hil.bus import SOCKETCAN_LAYOUT, BusMonitor
-from handpipe.hil.loop_common import NO_ANSWER, ReplayResult, _ChannelFreeLog, _classify, _EnableFailed, _finish, _open_own_bus, _summary, _urgent, _wait_for_cycle
+from handpipe.hil.loop_common import NO_ANSWER, ReplayResult, _ChannelFreeLog, _classify, _EnableFailed, _finish, _open_own_bus, _plan_start, _summary, _urgent, _wait_for_cycle
 from handpipe.hil.protocols import cia402 as p402
 from handpipe.hil.simdrive import EDS_PATH
 
@@ -35,7 +37,7 @@ class _Watch:
     lock: threading.Lock = field(default_factory=threading.Lock)
 
 
-def _run(hw, pre, counts, out_dir: Path, bus, log_path: Path, stop: threading.Event, enable_timeout_s: float) -> ReplayResult:  # type: ignore[no-untyped-def]
+def _run(hw, pre, out_dir: Path, bus, log_path: Path, stop: threading.Event, enable_timeout_s: float, move_to_start: bool = False) -> ReplayResult:  # type: ignore[no-untyped-def]
     """The replay loop for CiA 402 drives: enable, then RPDO setpoints and a SYNC each cycle, TPDO feedback back."""
     import can
     import canopen
@@ -72,25 +74,27 @@ def _run(hw, pre, counts, out_dir: Path, bus, log_path: Path, stop: threading.Ev
     starts: list[float] = []
     syncs: list[float] = []
     k = 0
+    start: dict = {}
     try:
         _add_402_nodes(net, drives, nodes, watch, enable_timeout_s)
         _enable_402(net, drives, nodes, watch, period, enable_timeout_s, answered)
-        t0 = time.perf_counter()
+        setpoints, counts, start = _plan_start(hw, pre, _actual_positions(drives, nodes), move_to_start)
+        t0, cycle = time.perf_counter(), 0  # cycle: the clock's count; k: the next sample to send
         with watch.lock:  # a drive that has not beaten yet gets the timeout from now
             for d in drives:
                 watch.heartbeat.setdefault(d.node_id, t0)
-        n = len(pre.times)
+        n = len(counts[drives[0].name])
         while k < n:
-            now = _wait_for_cycle(t0, k, period)
+            now = _wait_for_cycle(t0, cycle, period)
+            cycle += 1
             monitor.poll(bus)
             reason, detail = _urgent(stop, monitor)
             if not reason and now is not None:
                 reason, detail = _check(watch, cfg, drives, commanded, syncs, now, timeout, hb_timeout)
             if reason:
                 break
-            if now is None:  # late: drop this cycle rather than send it late (the checks above still ran)
-                k += 1
-                continue
+            if now is None:  # late: drop this cycle rather than send it late (the checks above still ran);
+                continue     # the trajectory waits: the next cycle sends this sample, so no step is ever doubled
             with watch.lock:  # the feedback to the previous SYNC, before this cycle's SYNC brings new
                 fbs = {d.name: watch.feedback.get(d.node_id) for d in drives}
             for d in drives:
@@ -104,7 +108,7 @@ def _run(hw, pre, counts, out_dir: Path, bus, log_path: Path, stop: threading.Ev
             # whose sends failed part way was never applied.
             starts.append(now)
             for d in drives:
-                commanded[d.name].append(pre.setpoints[d.name][k])
+                commanded[d.name].append(setpoints[d.name][k])
                 measured[d.name].append(d.from_counts(fbs[d.name][2]) if fbs[d.name] else math.nan)
             k += 1
         else:
@@ -116,15 +120,15 @@ def _run(hw, pre, counts, out_dir: Path, bus, log_path: Path, stop: threading.Ev
     finally:
         stopped_at = time.perf_counter()
         ended = stopped_at - t_start
-        # Quick stop first unless the run ended as planned or nothing moved yet (enabling failed).
-        stop_failures = _controlled_stop(net, nodes, period, quick=reason not in ("completed", "enable_failed"))
+        # Quick stop first unless the run ended as planned or nothing moved yet (enabling failed, a refused start).
+        stop_failures = _controlled_stop(net, nodes, period, quick=reason not in ("completed", "enable_failed", "start_mismatch"))
         final = _states_by_sdo(nodes, answered | _beating(watch, drives)) if reason == "enable_failed" else _states_by_tpdo(nodes)
         net.sync.stop()
         net.disconnect()  # its notifier stops (and closes) the bus log it was given
         if own_bus:
             bus.shutdown()
     summary = _summary(reason, detail, ended, k, starts, period, commanded, measured, final, hw, monitor, t_start)
-    summary.update(stopped_at_perf_counter_s=stopped_at, stop_send_failures=stop_failures)  # when setpoints stopped
+    summary.update(stopped_at_perf_counter_s=stopped_at, stop_send_failures=stop_failures, start=start)  # when setpoints stopped
     return _finish(out_dir, hw, summary, starts, commanded, measured, failure)
 
 
@@ -178,6 +182,17 @@ def _enable_402(net, drives, nodes: dict, watch: _Watch, period: float, timeout_
         except (RuntimeError, ValueError) as e:  # canopen's state-change timeout, an illegal transition
             raise _EnableFailed(d.name, d.node_id, f"did not reach OPERATION ENABLED ({e}; it is in {node.state})") from e
     net.sync.stop()
+
+
+def _actual_positions(drives, nodes: dict) -> dict[str, int]:  # type: ignore[no-untyped-def]
+    """Each enabled drive's position actual value (0x6064) [counts], read by SDO: where it holds now."""
+    out = {}
+    for d in drives:
+        try:
+            out[d.name] = int(nodes[d.name].sdo[p402.OD_POSITION_ACTUAL_VALUE].raw)
+        except Exception as e:  # noqa: BLE001 - an SDO timeout or abort: the drive is not ready to start
+            raise _EnableFailed(d.name, d.node_id, f"does not report its position ({e})") from e
+    return out
 
 
 def _beat(watch: _Watch, nid: int) -> None:

@@ -1,11 +1,18 @@
 """What both replay loops (CiA 402 and DBC) share: cycle timing, the bus watch, and how a run ends.
 
 A cycle that starts more than a period late is skipped (counted as missed):
-setpoints are never sent late. Every cycle, on time or late, checks for a stop
+setpoints are never sent late, and the trajectory waits (the next cycle sends
+the sample the skipped one would have), so a drive never sees a doubled step. Every cycle, on time or late, checks for a stop
 request and for the bus (handpipe.hil.bus.BusMonitor): an error frame or a bus
 state saying error passive or bus off, or a send that raises, ends the run as
 "bus_error"; warnings are only counted. A drive that does not get ready ends
 it as "enable_failed": hil.json is written, then HardwareError is raised.
+
+Start-up (:func:`_plan_start`): once enabled, every drive holds where it is;
+its actual position is read and joined to the first setpoint by the safety
+limiter (handpipe.hil.safety.plan_start). Beyond ``loop.start_tolerance``
+the run is refused ("start_mismatch": nothing moved, drives disabled, the
+distances in hil.json) unless the caller asked to move to the start.
 hil.json (and feedback.parquet) is written however a run that opened the bus
 ends.
 """
@@ -24,8 +31,10 @@ import numpy as np
 from handpipe import atomic
 from handpipe.errors import HardwareError
 from handpipe.hil.bus import BusMonitor
+from handpipe.config.hardware import INT32_RANGE
 from handpipe.hil.protocols import cia402 as p402
 from handpipe.hil.records import cycle_stats, tracking
+from handpipe.hil.safety import limits_from_config, plan_start, start_table
 
 
 HIL_JSON = "hil.json"
@@ -39,6 +48,54 @@ class ReplayResult:
     ended_at_s: float
     cycles: int
     summary: dict
+
+
+class _StartRefused(Exception):
+    """The drives are not where the setpoints start (or outside their limits): nothing is sent."""
+
+    def __init__(self, message: str, report: dict):
+        super().__init__(message)
+        self.report = report
+
+
+def _plan_start(hw, pre, actual_counts: dict[str, int], move: bool) -> tuple[dict, dict, dict]:  # type: ignore[no-untyped-def]
+    """(setpoints [SI], counts, hil.json's "start") from each drive's actual position [counts].
+
+    The setpoints get the limiter's move from where each drive is in front
+    (nothing when every drive rests on its first sample). Raises _StartRefused
+    when a drive is beyond ``loop.start_tolerance`` [SI] and ``move`` is False,
+    or outside its limits.
+    """
+    cfg = hw.config
+    tol = cfg.loop.start_tolerance
+    actual = {d.name: d.from_counts(actual_counts[d.name]) for d in cfg.actuators}
+    plan = plan_start(actual, pre.setpoints, limits_from_config(cfg), cfg.loop.rate_hz, tol, move)
+    report = {"tolerance": tol, "move_to_start": move, "cycles_added": plan.cycles_added,
+              "actual_counts": dict(actual_counts), "drives": {k: dict(v) for k, v in plan.drives.items()}}
+    if not plan.ok:
+        hint = "" if move else " (--move-to-start moves them there at the limits)"
+        raise _StartRefused("the drives are not where the trajectory starts; nothing was sent" + hint + ":\n"
+                            + start_table(plan, tol), report)
+    setpoints = dict(plan.setpoints)
+    return setpoints, counts_for(hw, setpoints), report
+
+
+def counts_for(hw, setpoints) -> dict[str, np.ndarray]:  # type: ignore[no-untyped-def]
+    """Each drive's setpoints [SI] as encoder counts (int64); HardwareError if one leaves the drive's range.
+
+    load_hardware checks that [min, max] fits the protocol's range (int32 for
+    CiA 402, the setpoint signal's for a DBC); this is the last check before a
+    frame is encoded, so that no conversion can overflow.
+    """
+    out = {}
+    for d in hw.config.actuators:
+        lo, hi = hw.count_ranges.get(d.name, INT32_RANGE)
+        values = [d.to_counts(float(v)) for v in setpoints[d.name]]
+        bad = [c for c in values if not lo <= c <= hi]
+        if bad:
+            raise HardwareError(f"drive {d.name!r}: setpoint {bad[0]} counts is outside its range {lo}..{hi}; nothing was sent")
+        out[d.name] = np.array(values, dtype=np.int64)
+    return out
 
 
 class _EnableFailed(Exception):
@@ -119,6 +176,8 @@ def _classify(exc: BaseException, monitor: BusMonitor) -> tuple[str, str, Option
     """
     import can
 
+    if isinstance(exc, _StartRefused):
+        return "start_mismatch", str(exc), exc
     if isinstance(exc, _EnableFailed):
         report = monitor.stop_report()  # a drive that does not answer on a bus in trouble: say both
         return "enable_failed", str(exc) + (f"; the bus reported {report['description']}" if report else ""), exc
@@ -134,11 +193,16 @@ def _finish(out_dir: Path, hw, summary: dict, starts, commanded, measured, failu
     """Write feedback.parquet and hil.json (atomically), then return the result or raise what ended the run."""
     if isinstance(failure, _EnableFailed):
         summary["failed_drive"] = {"name": failure.name, "node_id": failure.node_id}
+    if isinstance(failure, _StartRefused):
+        summary["start"] = failure.report
     _write_feedback(out_dir, hw, starts, commanded, measured)
     atomic.write_text(out_dir / HIL_JSON, json.dumps(summary, indent=2, default=float) + "\n")
     if isinstance(failure, _EnableFailed):
         raise HardwareError(f"{failure}; every drive that answered was disabled" if summary["all_disabled"]
                             else f"{failure}; NOT every drive could be disabled: {summary['final_states']}") from failure
+    if isinstance(failure, _StartRefused):
+        raise HardwareError(f"{failure}\n" + ("every drive was disabled" if summary["all_disabled"]
+                            else f"NOT every drive could be disabled: {summary['final_states']}")) from failure
     if failure is not None:
         raise failure
     return ReplayResult(summary["reason"], summary["ended_after_s"], summary["cycles_planned"], summary)

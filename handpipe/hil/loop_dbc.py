@@ -2,7 +2,9 @@
 
 Order of a run: open the bus -> wait until every drive has sent feedback (one
 that does not ends the run as "enable_failed"; no drive is sent an enabled
-setpoint before all of them answer) -> one cycle per period: watchdog checks
+setpoint before all of them answer) -> each drive's fed back position joined
+to the first setpoint (loop_common._plan_start: the limiter's move, or
+"start_mismatch" before any enabled frame) -> one cycle per period: watchdog checks
 (feedback timeout, a fault, following error), then each drive's setpoint
 frame -> the end or a fault -> every drive told to disable, twice, a cycle
 apart (a DBC has no quick stop). Every frame sent and received goes to the
@@ -18,7 +20,7 @@ from typing import TYPE_CHECKING
 
 from handpipe.errors import HardwareError
 from handpipe.hil.bus import SOCKETCAN_LAYOUT, BusMonitor
-from handpipe.hil.loop_common import NO_ANSWER, ReplayResult, _ChannelFreeLog, _classify, _EnableFailed, _finish, _open_own_bus, _summary, _urgent, _wait_for_cycle
+from handpipe.hil.loop_common import NO_ANSWER, ReplayResult, _ChannelFreeLog, _classify, _EnableFailed, _finish, _open_own_bus, _plan_start, _summary, _urgent, _wait_for_cycle
 
 if TYPE_CHECKING:
     from handpipe.config.hardware import Hardware
@@ -36,7 +38,7 @@ def _dbc_protocol(hw: "Hardware"):  # type: ignore[no-untyped-def]
     return DbcProtocol(load_dbc(hw.dbc_path), channels)
 
 
-def _run_dbc(hw, pre, counts, out_dir: Path, bus, log_path: Path, stop: threading.Event, enable_timeout_s: float) -> ReplayResult:  # type: ignore[no-untyped-def]
+def _run_dbc(hw, pre, out_dir: Path, bus, log_path: Path, stop: threading.Event, enable_timeout_s: float, move_to_start: bool = False) -> ReplayResult:  # type: ignore[no-untyped-def]
     """The replay loop for DBC drives: setpoint frames each cycle, feedback frames back."""
     import can
 
@@ -73,12 +75,18 @@ def _run_dbc(hw, pre, counts, out_dir: Path, bus, log_path: Path, stop: threadin
     reason, detail, failure = "completed", "", None
     t_start = time.perf_counter()
     k = 0
+    counts: dict = {}
+    start: dict = {}
     try:
         _await_dbc_feedback(drives, latest, lock, enable_timeout_s, stop)
-        t0 = time.perf_counter()
-        n = len(pre.times)
+        with lock:
+            actual = {d.name: int(round(latest[d.name][1].position)) for d in drives}  # type: ignore[attr-defined]
+        setpoints, counts, start = _plan_start(hw, pre, actual, move_to_start)
+        t0, cycle = time.perf_counter(), 0  # cycle: the clock's count; k: the next sample to send
+        n = len(counts[drives[0].name])
         while k < n:
-            now = _wait_for_cycle(t0, k, period)
+            now = _wait_for_cycle(t0, cycle, period)
+            cycle += 1
             monitor.poll(bus)
             reason, detail = _urgent(stop, monitor)
             if not reason and now is not None:
@@ -87,15 +95,14 @@ def _run_dbc(hw, pre, counts, out_dir: Path, bus, log_path: Path, stop: threadin
                 reason, detail = _check_dbc(cfg, drives, snapshot, commanded, now, period)
             if reason:
                 break
-            if now is None:  # late: drop this cycle rather than send it late (the checks above still ran)
-                k += 1
-                continue
+            if now is None:  # late: drop this cycle rather than send it late (the checks above still ran);
+                continue     # the trajectory waits: the next cycle sends this sample, so no step is ever doubled
             for d in drives:
                 send(proto.encode_setpoint(d.name, int(counts[d.name][k]), enable=True, counter=k))
             # Recorded once every frame of the cycle went out, so a send that fails leaves no partial cycle.
             starts.append(now)
             for d in drives:
-                commanded[d.name].append(pre.setpoints[d.name][k])
+                commanded[d.name].append(setpoints[d.name][k])
                 measured[d.name].append(d.from_counts(snapshot[d.name][1].position))  # type: ignore[attr-defined]
             k += 1
         else:
@@ -107,9 +114,11 @@ def _run_dbc(hw, pre, counts, out_dir: Path, bus, log_path: Path, stop: threadin
         ended = stopped_at - t_start
         # The controlled stop: every drive told to disable, twice, a cycle apart (a DBC has no quick stop).
         stop_failures = 0
+        with lock:  # before a start plan, the disable frame carries where each drive is
+            here = {d.name: int(round(latest[d.name][1].position)) if d.name in latest else 0 for d in drives}  # type: ignore[attr-defined]
         for _ in range(2):
             for d in drives:
-                last = int(counts[d.name][min(k, len(counts[d.name]) - 1)])
+                last = int(counts[d.name][min(k, len(counts[d.name]) - 1)]) if counts else here[d.name]
                 try:
                     send(proto.encode_setpoint(d.name, last, enable=False, counter=k))
                 except Exception:  # a dead bus: nothing more can be sent
@@ -121,7 +130,7 @@ def _run_dbc(hw, pre, counts, out_dir: Path, bus, log_path: Path, stop: threadin
         if own_bus:
             bus.shutdown()
     summary = _summary(reason, detail, ended, k, starts, period, commanded, measured, final, hw, monitor, t_start)
-    summary.update(stopped_at_perf_counter_s=stopped_at, stop_send_failures=stop_failures)
+    summary.update(stopped_at_perf_counter_s=stopped_at, stop_send_failures=stop_failures, start=start)
     for d in drives:
         summary["drives"][d.name]["protocol"] = "dbc"
     return _finish(out_dir, hw, summary, starts, commanded, measured, failure)

@@ -1,8 +1,11 @@
 """Replay a trajectory on CiA 402 or DBC drives over CAN, with a watchdog and a controlled stop.
 
-Order of a run: pre-flight check of every setpoint against the limits (refuse
-or clamp; with on_end "rest", a move to the rest posture appended first) ->
-a dry run only writes the frames it would send to the bus log -> otherwise
+Order of a run: the log name checked (a plain file name, LOG_SUFFIXES) ->
+pre-flight: duration and rate bounds (before anything is allocated), every
+setpoint against the limits (refuse or clamp; with on_end "rest", a move to
+the rest posture appended first), every count inside the protocol's range ->
+a dry run only writes the frames it would send to the bus log (it reads no
+drive, so it assumes each rests on the first sample; hil.json says so) -> otherwise
 one loop drives the run, with the garbage collector's long pauses kept out:
 handpipe.hil.loop_cia402 (NMT and the 402 state machine, RPDO setpoints and a
 SYNC each cycle) or handpipe.hil.loop_dbc (DBC setpoint and feedback frames).
@@ -18,19 +21,20 @@ from __future__ import annotations
 import contextlib
 import gc
 import json
+import math
 import threading
 from pathlib import Path
-from typing import TYPE_CHECKING, Iterator, Optional
+from typing import TYPE_CHECKING, Iterator, NoReturn, Optional
 
 import numpy as np
 
 from handpipe import atomic
-from handpipe.errors import HardwareError
+from handpipe.errors import ConfigError, HardwareError, Issue
 from handpipe.hil.loop_cia402 import _run
-from handpipe.hil.loop_common import HIL_JSON, NO_ANSWER, ReplayResult  # noqa: F401 - NO_ANSWER: still importable from here
+from handpipe.hil.loop_common import HIL_JSON, NO_ANSWER, ReplayResult, counts_for  # noqa: F401 - NO_ANSWER: still importable from here
 from handpipe.hil.loop_dbc import _dbc_protocol, _run_dbc
 from handpipe.hil.protocols import cia402 as p402
-from handpipe.hil.safety import limits_from_config, preflight, violations_table
+from handpipe.hil.safety import BoundsError, Preflight, check_bounds, limits_from_config, preflight, violations_table
 
 if TYPE_CHECKING:
     import can
@@ -50,30 +54,37 @@ def replay(
     dry_run: bool = False,
     stop: Optional[threading.Event] = None,
     enable_timeout_s: float = 2.0,
+    move_to_start: bool = False,
 ) -> ReplayResult:
     """Replay ``targets`` (drive name -> SI values at ``times`` [s]) on the drives of ``hw``.
 
+    Once enabled, each drive's actual position is read: a drive more than
+    ``loop.start_tolerance`` [SI] from the first sample refuses the run
+    ("start_mismatch") unless ``move_to_start``, which moves it there at its
+    limits first. The way there is rate limited either way.
+
     Raises:
-        HardwareError: the pre-flight check refused the trajectory, or a drive did not get
+        ConfigError: ``log_name`` is not a plain file name with a suffix of LOG_SUFFIXES
+            (checked before anything is created).
+        HardwareError: the pre-flight check refused the trajectory (limits, duration, rate,
+            counts), a drive is not where the trajectory starts, or a drive did not get
             ready (no answer, no feedback, not OPERATION ENABLED within ``enable_timeout_s`` [s]
             per state change); hil.json says why. Any other way a run ends is in the result.
     """
     import can
 
+    check_log_name(log_name)
     cfg = hw.config
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     drives = list(cfg.actuators)
     rate = cfg.loop.rate_hz
     period = 1.0 / rate
-    if cfg.loop.on_end == "rest":
-        times, targets = _with_move_to_rest(hw, np.asarray(times, dtype=float), targets)
-    pre = preflight(times, targets, limits_from_config(cfg), rate, mode=mode)
-    if not pre.ok:
-        summary = {"reason": "refused", "violations": len(pre.violations), "table": violations_table(pre)}
-        atomic.write_text(out_dir / HIL_JSON, json.dumps(summary, indent=2) + "\n")
-        raise HardwareError("the trajectory breaks the drives' limits; nothing was sent:\n" + violations_table(pre))
-    counts = {d.name: np.array([d.to_counts(v) for v in pre.setpoints[d.name]], dtype=np.int64) for d in drives}
+    pre = _preflight(hw, np.asarray(times, dtype=float), targets, mode, out_dir)
+    try:
+        counts = counts_for(hw, pre.setpoints)
+    except HardwareError as e:
+        _refuse(out_dir, {"reason": "count_range", "detail": str(e)}, e)
     n = len(pre.times)
     log_path = out_dir / log_name
     if dry_run:
@@ -90,7 +101,8 @@ def replay(
                 if proto is None:
                     log(can.Message(arbitration_id=0x80, data=b"", is_extended_id=False, timestamp=k * period))
         per_cycle = len(drives) + (0 if all(d.protocol == "dbc" for d in drives) else 1)
-        summary = {"reason": "dry_run", "cycles": n, "frames": n * per_cycle, "log": log_name}
+        summary = {"reason": "dry_run", "cycles": n, "frames": n * per_cycle, "log": log_name,
+                   "start": {"assumed": "every drive at rest on the first sample: a dry run reads no drive"}}
         atomic.write_text(out_dir / HIL_JSON, json.dumps(summary, indent=2) + "\n")
         return ReplayResult("dry_run", 0.0, n, summary)
     protocols = {d.protocol for d in drives}
@@ -98,7 +110,54 @@ def replay(
         raise HardwareError("one run drives either CiA 402 or DBC drives; this config mixes them")
     loop = _run_dbc if protocols == {"dbc"} else _run
     with _no_long_gc_pauses():
-        return loop(hw, pre, counts, out_dir, bus, log_path, stop or threading.Event(), enable_timeout_s)
+        return loop(hw, pre, out_dir, bus, log_path, stop or threading.Event(), enable_timeout_s, move_to_start)
+
+
+#: Bus log formats (python-can's can.Logger picks the writer by suffix); BLF and CSV keep error frames' data.
+LOG_SUFFIXES = (".blf", ".asc", ".log", ".csv")
+
+
+def log_name_problem(name: str) -> Optional[str]:
+    """Why ``name`` is not a bus log file name (a plain name, no folder, a suffix of LOG_SUFFIXES), or None."""
+    if not name or "/" in name or "\\" in name or name in (".", "..") or name.startswith(".") or "\0" in name:
+        return f"{name!r} is not a plain file name (no folders, no leading dot); e.g. bus.blf"
+    suffix = Path(name).suffix.lower()
+    if suffix not in LOG_SUFFIXES:
+        return f"{name!r} has suffix {suffix or '(none)'!r}; bus logs are {', '.join(LOG_SUFFIXES)}"
+    return None
+
+
+def check_log_name(name: str, field: str = "log_name") -> None:
+    """Raise ConfigError (at ``field``) if ``name`` is not a bus log file name."""
+    problem = log_name_problem(name)
+    if problem is not None:
+        raise ConfigError([Issue((field,), problem)])
+
+
+def _refuse(out_dir: Path, summary: dict, error: Exception) -> NoReturn:
+    """Write hil.json for a run refused before the bus, then raise HardwareError."""
+    atomic.write_text(out_dir / HIL_JSON, json.dumps(summary, indent=2) + "\n")
+    raise HardwareError(summary.get("detail") or str(error)) from error
+
+
+def _preflight(hw: "Hardware", times: np.ndarray, targets: dict[str, np.ndarray], mode: str, out_dir: Path) -> Preflight:
+    """The pre-flight check (bounds first, then the move to rest, then limits); hil.json and HardwareError if refused."""
+    cfg = hw.config
+    try:
+        check_bounds(times, cfg.loop.rate_hz, cfg.loop.max_duration_s)
+    except BoundsError as e:
+        _refuse(out_dir, {"reason": "bounds", "detail": f"refused before any allocation: {e}; nothing was sent"}, e)
+    if cfg.loop.on_end == "rest":
+        times, targets = _with_move_to_rest(hw, times, targets)
+    try:
+        pre = preflight(times, targets, limits_from_config(cfg), cfg.loop.rate_hz, mode=mode, max_duration_s=math.inf)
+    except BoundsError as e:  # unreachable after check_bounds above; kept so no BoundsError escapes as a traceback
+        _refuse(out_dir, {"reason": "bounds", "detail": f"{e}; nothing was sent"}, e)
+    if not pre.ok:
+        summary = {"reason": "refused", "violations": len(pre.violations), "table": violations_table(pre),
+                   "detail": "the trajectory breaks the drives' limits; nothing was sent:\n" + violations_table(pre)}
+        _refuse(out_dir, summary, HardwareError(summary["detail"]))
+    return pre
 
 
 @contextlib.contextmanager

@@ -8,7 +8,12 @@ per s^2; times in s, rates in Hz.
   checks them against position, velocity and acceleration limits; it refuses
   (lists every violating sample) or clamps (returns safe setpoints and lists
   every sample it changed).
-* :func:`rate_limit` is one cycle of the same limiter, for the online loop.
+* :func:`rate_limit` is one cycle of the same limiter, for the online loop;
+  :func:`move_to` runs it until a drive rests at a goal (the move to the
+  first sample, the stop ramp), :func:`plan_start` puts that move in front
+  of the setpoints once the drives' actual positions are known.
+* :func:`check_bounds` refuses a trajectory too long (``max_duration_s``) or
+  a rate outside ``RATE_HZ_RANGE`` before anything is allocated.
 
 Velocities and accelerations are finite differences of consecutive setpoints
 one cycle ``dt = 1 / rate_hz`` apart, ``v[k] = (x[k] - x[k-1]) / dt`` and
@@ -21,7 +26,7 @@ last one (it must be able to stop within one cycle after it).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from types import MappingProxyType
 from typing import TYPE_CHECKING, Literal, Mapping, NamedTuple, Optional
 
@@ -39,6 +44,15 @@ REL_TOL = 1e-9
 CHANGE_TOL = 1e-12
 #: Most cycles clamp mode adds after the end to bring a drive to rest at the last target.
 MAX_TAIL_CYCLES = 100_000
+#: Cycle rates a replay may run at [Hz]: below 1 Hz a drive's watchdog cannot see a stall in time,
+#: above 2 kHz no CAN bus carries a SYNC and a setpoint per drive each cycle.
+RATE_HZ_RANGE = (1.0, 2000.0)
+#: Default longest trajectory a replay accepts [s] (``loop.max_duration_s``).
+MAX_DURATION_S = 3600.0
+
+
+class BoundsError(ValueError):
+    """A trajectory too long, or a rate out of range, for a replay (refused before any allocation)."""
 
 
 @dataclass(frozen=True)
@@ -50,16 +64,23 @@ class ActuatorLimits:
         max: highest position [rad or m], above ``min``.
         max_velocity: speed limit [rad/s or m/s], > 0.
         max_acceleration: acceleration limit [rad/s^2 or m/s^2], > 0.
+        tolerance: a target at most this far outside [min, max] is taken as on the limit,
+            clipped there and not reported [rad or m], >= 0 (a simulated joint resting on a
+            limit dips a few micro-radians past it).
+        resolution: one encoder count [rad or m], >= 0; moves planned here (:func:`move_to`)
+            keep a count per cycle of margin so that the rounded counts obey the limits too.
     """
 
     min: float
     max: float
     max_velocity: float
     max_acceleration: float
+    tolerance: float = 0.0
+    resolution: float = 0.0
 
     def __post_init__(self) -> None:
-        vals = (self.min, self.max, self.max_velocity, self.max_acceleration)
-        if not all(math.isfinite(v) for v in vals):
+        vals = (self.min, self.max, self.max_velocity, self.max_acceleration, self.tolerance, self.resolution)
+        if not all(math.isfinite(v) for v in vals) or self.tolerance < 0 or self.resolution < 0:
             raise ValueError(f"limits must be finite, got {vals}")
         if not self.min < self.max:
             raise ValueError(f"min ({self.min}) must be below max ({self.max})")
@@ -71,8 +92,10 @@ class ActuatorLimits:
 
 def limits_from_config(cfg: "HardwareConfig") -> dict[str, ActuatorLimits]:
     """The :class:`ActuatorLimits` of every drive of a hardware config, by drive name."""
+    tol = cfg.loop.limit_tolerance
     return {
-        d.name: ActuatorLimits(d.min, d.max, d.max_velocity, d.max_acceleration) for d in cfg.actuators
+        d.name: ActuatorLimits(d.min, d.max, d.max_velocity, d.max_acceleration, tol, d.units_per_count)
+        for d in cfg.actuators
     }
 
 
@@ -238,6 +261,29 @@ def cycle_times(t0: float, t1: float, rate_hz: float) -> np.ndarray:
     return t0 + np.arange(max(n, 1)) * dt
 
 
+def check_bounds(times: np.ndarray, rate_hz: float, max_duration_s: float = MAX_DURATION_S) -> None:
+    """Raise :class:`BoundsError` if ``times`` [s] span more than ``max_duration_s`` [s] or ``rate_hz`` is out of range.
+
+    Costs nothing: a replay resamples at the rate, so its memory and time grow with duration x rate.
+    """
+    lo, hi = RATE_HZ_RANGE
+    if not lo <= rate_hz <= hi:
+        raise BoundsError(f"rate {rate_hz:g} Hz is outside {lo:g}..{hi:g} Hz")
+    span = float(times[-1] - times[0]) if len(times) else 0.0
+    if span > max_duration_s:
+        raise BoundsError(
+            f"the trajectory lasts {span:.6g} s, more than loop.max_duration_s = {max_duration_s:g} s "
+            f"({span * rate_hz:.3g} cycles at {rate_hz:g} Hz); split it or raise the limit"
+        )
+
+
+def snap_to_limits(x: np.ndarray, lim: ActuatorLimits) -> np.ndarray:
+    """``x`` [unit] with values at most ``lim.tolerance`` outside [min, max] moved onto the limit (others kept)."""
+    near_lo = (x < lim.min) & (x >= lim.min - lim.tolerance)
+    near_hi = (x > lim.max) & (x <= lim.max + lim.tolerance)
+    return np.where(near_lo, lim.min, np.where(near_hi, lim.max, x))
+
+
 def _first_violation(x: np.ndarray, lim: ActuatorLimits, dt: float) -> list[Optional[LimitKind]]:
     """Per sample, the first limit (position, velocity, acceleration) the sequence breaks there."""
     n = len(x)
@@ -271,14 +317,134 @@ def _clamp(x: np.ndarray, lim: ActuatorLimits, dt: float) -> tuple[np.ndarray, l
         )
         out.append(pos)
         bounds.append(b)
-    final = float(r[-1])
-    for _ in range(MAX_TAIL_CYCLES):
-        # Done once on the target and slow enough to stop within one cycle (the drive then holds).
-        if abs(pos - final) <= CHANGE_TOL and abs(vel) <= lim.max_acceleration * dt * (1 + REL_TOL):
-            break
-        pos, vel, _b = _limit_step(pos, vel, final, 0.0, lim.max_velocity, lim.max_acceleration, dt, lim.min, lim.max)
-        out.append(pos)
+    out.extend(_settle(pos, vel, float(r[-1]), lim.max_velocity, lim.max_acceleration, dt, lim, MAX_TAIL_CYCLES))
     return np.asarray(out), bounds
+
+
+def _settle(
+    pos: float, vel: float, goal: float, vmax: float, amax: float, dt: float, lim: ActuatorLimits, max_cycles: int
+) -> list[float]:
+    """The limiter's setpoints from (pos, vel) until at rest on ``goal`` (at most ``max_cycles``)."""
+    out: list[float] = []
+    for _ in range(max_cycles):
+        # Done once on the goal and slow enough to stop within one cycle (the drive then holds).
+        if abs(pos - goal) <= CHANGE_TOL and abs(vel) <= amax * dt * (1 + REL_TOL):
+            break
+        pos, vel, _b = _limit_step(pos, vel, goal, 0.0, vmax, amax, dt, lim.min, lim.max)
+        out.append(pos)
+    return out
+
+
+def move_time(distance: float, max_velocity: float, max_acceleration: float) -> float:
+    """Time [s] of a rest-to-rest move over ``distance`` [unit] at the limits [unit/s, unit/s^2] (trapezoid)."""
+    d, v, a = abs(distance), max_velocity, max_acceleration
+    return d / v + v / a if d > v * v / a else 2.0 * math.sqrt(d / a)
+
+
+def _move_limits(lim: ActuatorLimits, dt: float) -> tuple[float, float]:
+    """(vmax, amax) for a planned move: one count per cycle of margin, so rounded counts stay within the limits.
+
+    Rounding moves each setpoint by at most half a count: a speed by one count per
+    cycle, an acceleration by two counts per cycle squared. Never below half the limit.
+    """
+    q = lim.resolution
+    return max(lim.max_velocity - q / dt, 0.5 * lim.max_velocity), max(lim.max_acceleration - 2 * q / dt**2, 0.5 * lim.max_acceleration)
+
+
+def move_to(start: float, goal: float, lim: ActuatorLimits, dt: float, start_velocity: float = 0.0) -> np.ndarray:
+    """Setpoints [unit] one cycle ``dt`` [s] apart from ``start`` (moving at ``start_velocity``) to rest on ``goal``.
+
+    The limiter of :func:`preflight` (with :func:`_move_limits`' margin): no step breaks
+    a limit, the last setpoint is ``goal`` and the drive can hold it. Both ends must lie
+    inside [min, max]. Empty when already at rest on the goal.
+    """
+    if not (lim.min <= start <= lim.max and lim.min <= goal <= lim.max):
+        raise ValueError(f"a move from {start} to {goal} leaves [{lim.min}, {lim.max}]")
+    vmax, amax = _move_limits(lim, dt)
+    cycles = int(math.ceil((move_time(goal - start, vmax, amax) + 2 * vmax / amax) / dt)) + 10
+    return np.asarray(_settle(float(start), float(start_velocity), float(goal), vmax, amax, dt, lim, cycles), dtype=float)
+
+
+@dataclass(frozen=True)
+class StartPlan:
+    """Result of :func:`plan_start`.
+
+    Attributes:
+        ok: the run may start (every drive inside its limits, and close enough or moved).
+        setpoints: drive -> the move to the first sample, then the setpoints [unit], read-only;
+            None when refused.
+        cycles_added: cycles of that move (0 when every drive rests on its first sample).
+        drives: drive -> ``actual``, ``first`` [unit], ``distance`` (first - actual) [unit],
+            ``move_s`` (a move at the limits) [s], ``within_tolerance``, ``inside_limits``.
+    """
+
+    ok: bool
+    setpoints: Optional[Mapping[str, np.ndarray]]
+    cycles_added: int
+    drives: Mapping[str, Mapping[str, float | bool]]
+
+
+def plan_start(
+    actual: Mapping[str, float],
+    setpoints: Mapping[str, np.ndarray],
+    limits: Mapping[str, ActuatorLimits],
+    rate_hz: float,
+    tolerance: float,
+    move: bool,
+) -> StartPlan:
+    """Join where the drives are to where the setpoints start, through the limiter.
+
+    Args:
+        actual: drive -> its actual position, read from the drive after enabling [unit].
+        setpoints: drive -> the pre-flight checked setpoints [unit] (the drive at rest at the first).
+        limits: drive -> its :class:`ActuatorLimits`.
+        rate_hz: cycle rate [Hz].
+        tolerance: largest |first - actual| [unit] started without asking (``loop.start_tolerance``).
+        move: start from any distance (``--move-to-start``); else refuse beyond ``tolerance``.
+
+    A drive outside its limits (by more than their ``tolerance``) is always refused: no
+    move may start there. Otherwise, even within ``tolerance``, the way from ``actual`` to
+    the first sample is :func:`move_to`'s (never a jump), every drive then holds its first
+    sample until the slowest arrives, and the setpoints follow.
+    """
+    dt = 1.0 / rate_hz
+    report: dict[str, dict[str, float | bool]] = {}
+    for name, x in setpoints.items():
+        lim, a, first = limits[name], float(actual[name]), float(x[0])
+        inside = lim.min - lim.tolerance <= a <= lim.max + lim.tolerance
+        report[name] = {
+            "actual": a, "first": first, "distance": first - a,
+            "move_s": move_time(first - a, lim.max_velocity, lim.max_acceleration),
+            "within_tolerance": abs(first - a) <= tolerance, "inside_limits": inside,
+        }
+    ok = all(r["inside_limits"] for r in report.values()) and (move or all(r["within_tolerance"] for r in report.values()))
+    if not ok:
+        return StartPlan(False, None, 0, MappingProxyType(report))
+    moves = {}
+    for name, x in setpoints.items():
+        a, lim = float(actual[name]), limits[name]
+        # A start a hair outside the limits (within their tolerance) is where the move begins, not a jump onto them.
+        wide = replace(lim, min=min(lim.min, a), max=max(lim.max, a))
+        moves[name] = move_to(a, float(x[0]), wide, dt)
+    n = max(len(m) for m in moves.values())
+    out = {}
+    for name, x in setpoints.items():
+        m = moves[name]
+        arr = np.concatenate([m, np.full(n - len(m), float(x[0])), np.asarray(x, dtype=float)])
+        arr.setflags(write=False)
+        out[name] = arr
+    return StartPlan(True, MappingProxyType(out), n, MappingProxyType(report))
+
+
+def start_table(plan: StartPlan, tolerance: float) -> str:
+    """The drives of a refused :class:`StartPlan` as text: where each is, where the setpoints start, how far."""
+    lines = [f"  {'drive':<10} {'actual':>12} {'first':>12} {'distance':>12}  move at the limits"]
+    for name, r in plan.drives.items():
+        note = "" if r["inside_limits"] else "  OUTSIDE its limits: move it inside by hand first"
+        if r["inside_limits"] and not r["within_tolerance"]:
+            note = f"  beyond the start tolerance {tolerance:g}"
+        lines.append(f"  {name:<10} {r['actual']:>12.6g} {r['first']:>12.6g} {r['distance']:>12.6g}  {r['move_s']:.3g} s{note}")
+    return "\n".join(lines)
 
 
 def preflight(
@@ -287,6 +453,7 @@ def preflight(
     limits: Mapping[str, ActuatorLimits],
     rate_hz: float,
     mode: Mode = "refuse",
+    max_duration_s: float = MAX_DURATION_S,
 ) -> Preflight:
     """Resample targets at the cycle rate and check (or clamp) them against the drives' limits.
 
@@ -301,8 +468,13 @@ def preflight(
             clipped into [min, max], then velocity and acceleration limited
             sample by sample (the output never exceeds them); every sample that
             changed is listed and ``ok`` is True.
+            Either way, a target at most ``tolerance`` outside [min, max] is
+            first clipped onto the limit without being reported.
+        max_duration_s: longest trajectory accepted [s].
 
     Raises:
+        BoundsError: the trajectory spans more than ``max_duration_s`` or the rate is
+            outside ``RATE_HZ_RANGE`` (checked before resampling allocates anything).
         ValueError: bad arguments (shapes, non-finite values, unknown drives, mode).
     """
     if mode not in ("refuse", "clamp"):
@@ -319,6 +491,7 @@ def preflight(
         raise ValueError(f"no limits for {', '.join(missing)}; drives with limits: {', '.join(limits) or 'none'}")
     if not targets:
         raise ValueError("no targets")
+    check_bounds(t, float(rate_hz), max_duration_s)
     dt = 1.0 / float(rate_hz)
     grid = cycle_times(float(t[0]), float(t[-1]), float(rate_hz))
     resampled: dict[str, np.ndarray] = {}
@@ -328,7 +501,7 @@ def preflight(
             raise ValueError(f"targets[{name!r}] has shape {y.shape}, times {t.shape}")
         if not np.all(np.isfinite(y)):
             raise ValueError(f"targets[{name!r}] has non-finite values")
-        resampled[name] = np.interp(grid, t, y)
+        resampled[name] = snap_to_limits(np.interp(grid, t, y), limits[name])
 
     violations: list[Violation] = []
     clamped: dict[str, np.ndarray] = {}

@@ -17,9 +17,13 @@ from handpipe.hil.replay import HIL_JSON
 
 
 def replay_run(
-    hardware: Path, sim_dir: Path, out_dir: Path, *, mode: str = "refuse", stop: Optional[threading.Event] = None
+    hardware: Path, sim_dir: Path, out_dir: Path, *, mode: str = "refuse", stop: Optional[threading.Event] = None,
+    move_to_start: bool = False,
 ) -> dict[str, Any]:
-    """Replay ``sim_dir/trajectory.parquet``; write bus.blf, feedback.parquet, hil.json into ``out_dir`` (whole)."""
+    """Replay ``sim_dir/trajectory.parquet``; write bus.blf, feedback.parquet, hil.json into ``out_dir`` (whole).
+
+    ``move_to_start``: move drives that are not at the first sample there first (else such a run is refused).
+    """
     from handpipe.config.hardware import load_hardware
     from handpipe.hil.replay import targets_from_trajectory
     from handpipe.trajectory import read_parquet
@@ -30,7 +34,7 @@ def replay_run(
     failure: Optional[HardwareError] = None
     with atomic.staged_dir(Path(out_dir), HIL_JSON) as tmp:
         try:
-            res = replay_with_simulated_drives(hw, times, targets, tmp, mode=mode, stop=stop)
+            res = replay_with_simulated_drives(hw, times, targets, tmp, mode=mode, stop=stop, move_to_start=move_to_start)
         except HardwareError as e:
             if not (tmp / HIL_JSON).is_file():
                 raise

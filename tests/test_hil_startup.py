@@ -1,0 +1,215 @@
+"""HIL start-up: no jump on the bus from any starting state; counts, duration and rate within bounds.
+
+Real parts only: python-can's virtual bus, simulated CiA 402 drives (canopen
+LocalNodes) answering on it, the bus log read back with python-can.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import uuid
+from pathlib import Path
+
+import can
+import numpy as np
+import pytest
+
+from handpipe.config.hardware import load_hardware
+from handpipe.errors import ConfigError, HardwareError
+from handpipe.hil.replay import replay
+from handpipe.hil.safety import ActuatorLimits, move_time, move_to, plan_start
+from handpipe.hil.simdrive import run_drives
+
+ROOT = Path(__file__).resolve().parent.parent
+HW = ROOT / "configs" / "hardware"
+HANDS = ROOT / "configs" / "hands"
+
+
+def _gripper(folder: Path, **replace: str) -> "object":
+    """The shipped gripper rig (hand path made absolute), with ``old=new`` text replacements; a 10 mm
+    following-error limit so that a busy host's feedback delay cannot stop a move at full speed."""
+    text = (HW / "sim_gripper.yaml").read_text().replace("hand: ../hands/", f"hand: {HANDS}/")
+    text = text.replace("following_error_max: 0.002", "following_error_max: 0.01")
+    for old, new in replace.items():
+        assert old in text, old
+        text = text.replace(old, new)
+    path = folder / f"rig-{uuid.uuid4().hex[:6]}.yaml"
+    path.write_text(text)
+    return path
+
+
+@contextlib.contextmanager
+def _rig(hw, initial_position: int = 0):
+    """One simulated CiA 402 drive per node of ``hw`` resting at ``initial_position`` [counts], on a fresh
+    channel; yields (a function that opens a new bus for one replay: a replay's canopen network shuts its
+    bus down, the drive host)."""
+    channel = f"start-{uuid.uuid4().hex}"
+    drive_bus = can.Bus(interface="virtual", channel=channel)
+    host = run_drives(drive_bus, [d.node_id for d in hw.config.actuators], time_constant_s=0.02,
+                      heartbeat_ms=hw.config.loop.heartbeat_ms, following_error_window=1_000_000,
+                      max_speed_counts_s=100_000_000, initial_position=initial_position)
+    buses: list = []
+
+    def bus() -> can.BusABC:
+        buses.append(can.Bus(interface="virtual", channel=channel))
+        return buses[-1]
+
+    try:
+        yield bus, host
+    finally:
+        for b in buses:
+            b.shutdown()
+        host.close()
+        drive_bus.shutdown()
+
+
+def _targets(path: Path, node_id: int) -> np.ndarray:
+    """Every RPDO 1 target position [counts] sent to ``node_id``, in log order (read back with python-can)."""
+    return np.array([int.from_bytes(m.data[2:6], "little", signed=True) for m in can.BLFReader(str(path))
+                     if m.arbitration_id == 0x200 + node_id and not m.is_error_frame and len(m.data) == 6])
+
+
+def _max_v_a(counts: np.ndarray, units_per_count: float, dt: float) -> tuple[float, float]:
+    """Largest |v| [unit/s] and |a| [unit/s^2] of consecutive setpoints one cycle apart (from rest before the first)."""
+    x = np.concatenate([[counts[0]], counts, [counts[-1]]]).astype(float) * units_per_count
+    v = np.diff(x) / dt
+    return float(np.abs(v).max()), float(np.abs(np.diff(v) / dt).max())
+
+
+def _held(value: float, seconds: float = 2.0) -> tuple[np.ndarray, dict]:
+    t = np.linspace(0.0, seconds, int(seconds * 100) + 1)
+    return t, {"close": np.full(len(t), value)}
+
+
+def test_a_trajectory_20_mm_away_is_refused_then_reached_within_the_limits(tmp_path):
+    hw = load_hardware(_gripper(tmp_path))
+    d = hw.config.actuators[0]
+    t, targets = _held(0.020)
+    with _rig(hw) as (bus, host):
+        with pytest.raises(HardwareError, match="not where the trajectory starts"):
+            replay(hw, t, targets, tmp_path / "refused", bus=bus())
+        info = json.loads((tmp_path / "refused" / "hil.json").read_text())
+        assert info["reason"] == "start_mismatch" and info["all_disabled"]
+        start = info["start"]["drives"]["close"]
+        assert start["distance"] == pytest.approx(0.020) and start["actual"] == 0.0
+        assert start["move_s"] == pytest.approx(0.020 / 0.06 + 0.06 / 1.2)  # trapezoid at 60 mm/s, 1.2 m/s^2
+        # The drive was enabled where it sat and told nothing else: every target it got is 0 counts.
+        assert set(_targets(tmp_path / "refused" / "bus.blf", d.node_id)) == {0}
+        assert host[d.node_id].state.value == "SWITCH ON DISABLED" and host[d.node_id].position == 0
+
+        res = replay(hw, t, targets, tmp_path / "moved", bus=bus(), move_to_start=True)
+    assert res.reason == "completed", res.summary
+    sent = _targets(tmp_path / "moved" / "bus.blf", d.node_id)
+    assert sent[0] == 0 and sent[-1] == 20_000  # from where the drive sat to the first sample
+    v, a = _max_v_a(sent, d.units_per_count, 1.0 / hw.config.loop.rate_hz)
+    assert v <= d.max_velocity * (1 + 1e-9) and a <= d.max_acceleration * (1 + 1e-9), (v, a)
+    assert v > 0.9 * d.max_velocity  # the move ran at the limits, not crawling
+    assert res.summary["start"]["cycles_added"] >= int(0.38 * hw.config.loop.rate_hz)
+
+
+def test_a_one_row_trajectory_is_moved_to_at_the_limits(tmp_path):
+    hw = load_hardware(_gripper(tmp_path))
+    d = hw.config.actuators[0]
+    with _rig(hw) as (bus, _host):
+        with pytest.raises(HardwareError, match="start"):
+            replay(hw, np.array([0.0]), {"close": np.array([0.015])}, tmp_path / "a", bus=bus())
+        res = replay(hw, np.array([0.0]), {"close": np.array([0.015])}, tmp_path / "b", bus=bus(), move_to_start=True)
+    assert res.reason == "completed", res.summary
+    sent = _targets(tmp_path / "b" / "bus.blf", d.node_id)
+    v, a = _max_v_a(sent, d.units_per_count, 0.01)
+    assert sent[-1] == 15_000 and v <= d.max_velocity * (1 + 1e-9) and a <= d.max_acceleration * (1 + 1e-9)
+
+
+def test_a_start_within_the_tolerance_runs_and_is_rate_limited(tmp_path):
+    hw = load_hardware(_gripper(tmp_path))
+    d = hw.config.actuators[0]
+    t, targets = _held(0.00008, 0.5)  # 80 counts away: inside the 0.1 mm default tolerance
+    with _rig(hw) as (bus, _host):
+        res = replay(hw, t, targets, tmp_path, bus=bus())
+    assert res.reason == "completed"
+    sent = _targets(tmp_path / "bus.blf", d.node_id)
+    v, a = _max_v_a(sent, d.units_per_count, 0.01)
+    # A jump of 80 counts in one cycle would be 0.8 m/s^2 twice over (on and off): the limiter spreads it.
+    assert a <= d.max_acceleration * (1 + 1e-9) and sent[-1] == 80
+
+
+def test_a_huge_zero_offset_is_refused_not_moved_2e9_counts(tmp_path):
+    hw = load_hardware(_gripper(tmp_path, **{"zero_offset: 0": "zero_offset: 2100000000"}))
+    d = hw.config.actuators[0]
+    t, targets = _held(0.0, 0.5)
+    with _rig(hw) as (bus, host):
+        for move in (False, True):  # a drive outside its limits is never moved, asked or not
+            with pytest.raises(HardwareError, match="OUTSIDE its limits"):
+                replay(hw, t, targets, tmp_path / str(move), bus=bus(), move_to_start=move)
+            info = json.loads((tmp_path / str(move) / "hil.json").read_text())
+            assert info["reason"] == "start_mismatch" and not info["start"]["drives"]["close"]["inside_limits"]
+            assert info["start"]["drives"]["close"]["actual"] == pytest.approx(-2100.0)  # m: 0 counts - 2.1e9
+            assert set(_targets(tmp_path / str(move) / "bus.blf", d.node_id)) == {0}
+        assert host[d.node_id].position == 0
+
+
+def test_plan_start_moves_obey_the_limits_in_counts():
+    """The prepended move, rounded to counts as the loop sends it, never breaks a limit (random starts)."""
+    rng = np.random.default_rng(0)
+    lim = ActuatorLimits(0.0, 0.03, 0.06, 1.2, tolerance=1e-5, resolution=1e-6)
+    dt = 0.01
+    for _ in range(50):
+        a, b = rng.uniform(0, 0.03, 2)
+        x = move_to(a, b, lim, dt)
+        counts = np.rint(np.concatenate([[a], x]) / lim.resolution)
+        v, acc = _max_v_a(counts, lim.resolution, dt)
+        assert v <= lim.max_velocity and acc <= lim.max_acceleration and x[-1] == b
+        assert len(x) * dt <= move_time(b - a, 0.06 - 1e-4, 1.2 - 0.02) + 3 * dt  # minimum time, within cycles
+    plan = plan_start({"close": 0.0}, {"close": np.full(3, 0.02)}, {"close": lim}, 100.0, 1e-4, move=False)
+    assert not plan.ok and plan.setpoints is None and plan.drives["close"]["distance"] == 0.02
+
+
+# --------------------------------------------------------------------------- counts, duration, rate
+@pytest.mark.parametrize("old,new,field", [
+    ("units_per_count: 1.0e-6 ", "units_per_count: 1.0e-12 ", "actuators[0].units_per_count"),
+    ("zero_offset: 0", "zero_offset: 3000000000", "actuators[0].zero_offset"),
+    ("rate_hz: 100", "rate_hz: 0.001", "loop.rate_hz"),
+    ("rate_hz: 100", "rate_hz: 5000", "loop.rate_hz"),
+])
+def test_counts_and_rate_out_of_range_are_refused_at_their_line(tmp_path, old, new, field):
+    path = _gripper(tmp_path, **{old: new})
+    with pytest.raises(ConfigError) as e:
+        load_hardware(path)
+    (issue,) = [i for i in e.value.issues if i.dotted_path == field]
+    line = next(n for n, text in enumerate(path.read_text().splitlines(), 1) if new.strip() in text)
+    assert issue.line == line and issue.file == path
+
+
+def test_a_1e7_s_trajectory_is_refused_before_any_allocation(tmp_path):
+    hw = load_hardware(_gripper(tmp_path))
+    with pytest.raises(HardwareError, match="max_duration_s"):
+        replay(hw, np.array([0.0, 1e7]), {"close": np.array([0.0, 0.01])}, tmp_path, dry_run=True)
+    info = json.loads((tmp_path / "hil.json").read_text())
+    assert info["reason"] == "bounds" and "1e+07 s" in info["detail"]
+    assert not (tmp_path / "bus.blf").exists()
+
+
+def test_dry_run_says_what_it_assumed_and_never_overflows(tmp_path):
+    hw = load_hardware(_gripper(tmp_path, **{"zero_offset: 0": "zero_offset: 2147000000"}))
+    t, targets = _held(0.030, 0.2)  # at max: 2147030000 counts, still an int32
+    res = replay(hw, t, targets, tmp_path, dry_run=True)
+    assert "first sample" in res.summary["start"]["assumed"]
+    frames = [m for m in can.BLFReader(str(tmp_path / "bus.blf")) if m.arbitration_id == 0x201]
+    assert {int.from_bytes(m.data[2:6], "little", signed=True) for m in frames} == {2_147_030_000}
+
+
+# --------------------------------------------------------------------------- log names
+@pytest.mark.parametrize("name", ["bus.exe", "../../../X.blf", "sub/bus.blf", ".blf", "bus"])
+def test_a_log_name_that_is_not_a_plain_log_file_is_exit_2_before_anything_is_created(tmp_path, capsys, name):
+    from handpipe.cli import main
+
+    t, targets = _held(0.0, 0.1)
+    from handpipe.trajectory import build_trajectory, write_csv
+
+    write_csv(build_trajectory(t, {"u": targets}, {}), tmp_path / "t.csv")
+    out = tmp_path / "deep" / "a" / "b" / "out"
+    assert main(["hil", str(HW / "sim_gripper.yaml"), str(tmp_path / "t.csv"), "-o", str(out), "--log", name, "--dry-run"]) == 2
+    err = capsys.readouterr().err
+    assert "--log" in err and "Traceback" not in err and ".blf" in err
+    assert not (tmp_path / "deep").exists() and not (tmp_path / "X.blf").exists()
