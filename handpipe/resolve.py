@@ -16,6 +16,7 @@ from typing import Any, Optional
 
 import numpy as np
 
+from handpipe.config.bounds import bound_problems
 from handpipe.config.hand import DHRow, FingerConfig, FingerType, HandConfig, PalmConfig, PhalanxStyle, Pose
 from handpipe.config.tendon import Actuator, JointProps
 from handpipe.config.load import Marks, load_model
@@ -219,6 +220,10 @@ def resolve_hand(
     sink = _Sink(marks or Marks(source))
     ls, ang = LENGTH_SCALE[cfg.units], ANGLE_SCALE[cfg.angles]
     base_dir = base_dir or Path.cwd()
+    # Ranges first: what follows multiplies, meshes and integrates these numbers.
+    for loc, problem in bound_problems(cfg, ls, ang, cfg.units, cfg.angles):
+        sink.add(loc, problem)
+    sink.raise_if_any()
 
     types = dict(builtin_finger_types())
     for name, ft in cfg.finger_types.items():
@@ -251,6 +256,7 @@ def resolve_hand(
         spec = _resolve_finger(fc, ("fingers", i), ls, ang, types, styles, sink)
         if spec is not None:
             fingers.append(spec)
+            _check_link_inertia(spec, fc, ("fingers", i), cfg.density, ls, cfg.units, sink)
     sink.raise_if_any()
 
     postures = {name: _resolve_posture(name, p, fingers, ang, sink) for name, p in cfg.postures.items()}
@@ -368,6 +374,30 @@ def _resolve_finger(
         style=fc.style,
         phalanx_types=_phalanx_types(table),
     )
+
+
+#: Smallest estimated link inertia [kg m^2]: MuJoCo refuses bodies below 1e-15 (mjMINVAL); a factor 10 of margin.
+MIN_LINK_INERTIA = 1e-14
+
+
+def _check_link_inertia(f: FingerSpec, fc: FingerConfig, loc: Loc, density: float, ls: float, unit: str, sink: _Sink) -> None:
+    """Refuse phalanges too small or too light for the physics engines.
+
+    Each size is within its bound, but a small size at a low density still gives
+    a link whose inertia the engines refuse. The estimate is a cube of the
+    finger's smallest size s: I ~ density s^5 / 12 (a lower bound of any style's).
+    """
+    sizes: list[tuple[float, Loc]] = [(v, loc + ("lengths", k)) for k, v in enumerate(f.lengths)]
+    sizes += [(f.width, loc + (("width",) if fc.width is not None else ("lengths",))),
+              (f.height, loc + (("height",) if fc.height is not None else ("lengths",)))]
+    s, where = min(sizes, key=lambda x: x[0])
+    inertia = density * s**5 / 12.0
+    if inertia < MIN_LINK_INERTIA:
+        smallest = (12.0 * MIN_LINK_INERTIA / density) ** 0.2
+        sink.add(where, f"a phalanx {s / ls:.6g} {unit} in size at {density:g} kg/m^3 has an inertia of about {inertia:.2g} kg m^2, "
+                        f"below the {MIN_LINK_INERTIA:g} the physics engines accept; at this density, make every phalanx "
+                        f"length, width and height at least {smallest / ls:.3g} {unit} (the width and height default to "
+                        "1/8 and 1/6 of the finger's length), or raise 'density'")
 
 
 def _phalanx_types(table: DHTable) -> tuple[str, ...]:

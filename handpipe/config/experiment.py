@@ -6,12 +6,14 @@ kg, force in N. The hand is a path to a hand config, relative to this file.
 
 from __future__ import annotations
 
+import math
 from typing import Annotated, Literal, Optional
 
 from pydantic import Field, field_validator, model_validator
 
+from handpipe.config import bounds as B
 from handpipe.config.base import Model, Name
-from handpipe.config.hand import AngleUnit, LengthUnit, Pose
+from handpipe.config.hand import Angle, AngleUnit, Coord, LengthUnit, Pose, Size
 from handpipe.config.sweep import SweepSection
 
 Positive = Annotated[float, Field(gt=0)]
@@ -21,12 +23,12 @@ NonNeg = Annotated[float, Field(ge=0)]
 class Physics(Model):
     """Integration settings."""
 
-    dt: Positive = 0.001
-    """Time step [s]."""
-    duration: Positive = 2.0
+    dt: Annotated[Positive, B.DT] = 0.001
+    """Time step [s]; shorter than the duration."""
+    duration: Annotated[Positive, B.DURATION] = 2.0
     """Simulated time [s]."""
     gravity: tuple[float, float, float] = (0.0, 0.0, -9.81)
-    """Gravity in the world [m/s^2]."""
+    """Gravity in the world [m/s^2], at most 1000 m/s^2 in magnitude."""
     solver_iterations: Annotated[int, Field(ge=1, le=1000)] = 50
     """PyBullet constraint solver iterations per step."""
     substeps: Annotated[int, Field(ge=1, le=64)] = 1
@@ -34,21 +36,29 @@ class Physics(Model):
     torques held, while tendons and controllers run once per dt (control decimation)."""
     seed: int = 0
     """Seed of every random choice (recorded with the trajectory)."""
-    inextensible_stiffness: Optional[Positive] = None
+    inextensible_stiffness: Optional[Annotated[Positive, B.TENDON_STIFFNESS]] = None
     """Stiffness [N/m] given to inextensible tendons in tendon-space dynamics; without it,
     such tendons are an error there (dynamics needs a finite stiffness)."""
+
+    @field_validator("gravity")
+    @classmethod
+    def _gravity(cls, v: tuple[float, float, float]) -> tuple[float, float, float]:
+        norm = math.hypot(*v)  # no overflow for components near 1e308
+        if norm > B.MAX_GRAVITY:
+            raise ValueError(f"|gravity| = {norm:.6g} m/s^2 is above {B.MAX_GRAVITY:g} m/s^2 (100 g)")
+        return v
 
 
 class Table(Model):
     """A fixed table under the hand."""
 
-    height: float = 0.0
+    height: Coord = 0.0
     """Top surface z [length unit]."""
-    size: tuple[Positive, Positive] = (600.0, 600.0)
+    size: tuple[Size, Size] = (600.0, 600.0)
     """Top surface x, y extent [length unit]."""
-    xy: tuple[float, float] = (0.0, 0.0)
+    xy: tuple[Coord, Coord] = (0.0, 0.0)
     """Centre of the top surface [length unit]."""
-    friction: NonNeg = 0.8
+    friction: Annotated[NonNeg, B.FRICTION] = 0.8
     """Lateral friction coefficient."""
 
 
@@ -58,23 +68,23 @@ class SceneObject(Model):
     name: Name
     shape: Literal["box", "sphere", "cylinder", "mesh"]
     """Shape; box needs size, sphere radius, cylinder radius and height, mesh stl (+ scale)."""
-    size: Optional[tuple[Positive, Positive, Positive]] = None
+    size: Optional[tuple[Size, Size, Size]] = None
     """Box extents [length unit]."""
-    radius: Optional[Positive] = None
+    radius: Optional[Size] = None
     """Sphere or cylinder radius [length unit]."""
-    height: Optional[Positive] = None
+    height: Optional[Size] = None
     """Cylinder height (along its z) [length unit]."""
     stl: Optional[str] = None
     """Mesh file, relative to the experiment file; its own unit times 'scale' gives metres."""
-    scale: Positive = 1.0
+    scale: Annotated[Positive, B.SCALE] = 1.0
     """Mesh scale to metres (e.g. 0.001 for an STL in mm)."""
-    mass: Positive = 0.1
+    mass: Annotated[Positive, B.MASS] = 0.1
     """Mass [kg]."""
-    friction: NonNeg = 0.8
+    friction: Annotated[NonNeg, B.FRICTION] = 0.8
     """Lateral friction coefficient."""
     pose: Pose = Pose()
     """Initial pose in the world."""
-    held_until: Optional[NonNeg] = None
+    held_until: Optional[Annotated[NonNeg, B.TIME]] = None
     """Hold the object fixed at its pose until this time [s] (handed over, then released)."""
 
     @model_validator(mode="after")
@@ -99,27 +109,27 @@ class Scene(Model):
 class Keyframe(Model):
     """A target at a time: a named posture, joint values, actuator pull-ins or tendon tensions."""
 
-    t: NonNeg
+    t: Annotated[NonNeg, B.TIME]
     """Time [s]."""
     posture: Optional[Name] = None
     """Joint space: a named posture of the hand."""
-    q: Optional[dict[Name, float]] = None
+    q: Optional[dict[Name, Angle]] = None
     """Joint space: joint values by name [angle unit]; joints not named keep the posture's (or 0)."""
-    pull: Optional[dict[Name, float]] = None
+    pull: Optional[dict[Name, Coord]] = None
     """Tendon space: actuator pull-ins by actuator name [length unit]; others 0."""
-    tension: Optional[dict[Name, NonNeg]] = None
+    tension: Optional[dict[Name, Annotated[NonNeg, B.FORCE]]] = None
     """Tendon space: tensions by tendon name [N]; a tendon named in any keyframe is
     force-controlled for the whole run (it keeps its last commanded tension)."""
-    hand_xyz: Optional[tuple[float, float, float]] = None
+    hand_xyz: Optional[tuple[Coord, Coord, Coord]] = None
     """Move the hand base to this position [length unit] (a driven base), keeping its orientation."""
 
 
 class Gains(Model):
     """Joint PD gains, scaled to each joint's inertia: kp = M_jj w^2, kd = 2 zeta M_jj w."""
 
-    bandwidth: Positive = 40.0
+    bandwidth: Annotated[Positive, B.BANDWIDTH] = 40.0
     """w [rad/s]; the validator refuses w dt > 0.5, where the explicit PD would go unstable."""
-    damping_ratio: Positive = 1.0
+    damping_ratio: Annotated[Positive, B.DAMPING_RATIO] = 1.0
     """zeta."""
     feedforward: bool = True
     """Add inverse-dynamics torques (Pinocchio RNEA) of the reference motion."""
@@ -167,15 +177,15 @@ class Drive(Model):
 class Success(Model):
     """Criteria the run must meet; a failed one makes ``handpipe simulate`` exit with code 3."""
 
-    max_tracking_rms: Optional[Positive] = None
+    max_tracking_rms: Optional[Annotated[Positive, B.ANGLE_TOL]] = None
     """Largest RMS joint tracking error [rad] (joint mode)."""
     max_tension_limit_hits: Optional[Annotated[int, Field(ge=0)]] = None
     """Most samples in which a tendon sits at its upper tension limit."""
     lifted: Optional[Name] = None
     """This object must be lifted by at least min_lift and held over the hold window."""
-    min_lift: Positive = 20.0
+    min_lift: Annotated[Positive, B.COORD] = 20.0
     """[length unit]."""
-    max_slip: Positive = 5.0
+    max_slip: Annotated[Positive, B.COORD] = 5.0
     """Largest object displacement over the hold window [length unit]."""
     min_contacts: Optional[Annotated[int, Field(ge=0)]] = None
     """Fewest finger links touching objects at the end."""
@@ -183,7 +193,7 @@ class Success(Model):
     """Links (or fingers: any of their links) that must touch an object at the end."""
     final_posture: Optional[Name] = None
     """The final posture must be within final_posture_tol of this named posture."""
-    final_posture_tol: Positive = 0.05
+    final_posture_tol: Annotated[Positive, B.ANGLE_TOL] = 0.05
     """[rad], per joint."""
 
 
@@ -192,9 +202,9 @@ class CameraConfig(Model):
 
     name: Name = "iso"
     """Preset name, or any name for a free camera (then give position)."""
-    position: Optional[tuple[float, float, float]] = None
+    position: Optional[tuple[Coord, Coord, Coord]] = None
     """Free camera position in the world [length unit]."""
-    look_at: Optional[tuple[float, float, float]] = None
+    look_at: Optional[tuple[Coord, Coord, Coord]] = None
     """Point looked at [length unit]; default: the hand's centre."""
     fov: Annotated[float, Field(gt=1, lt=179)] = 45.0
     """Vertical field of view [deg]."""
@@ -209,7 +219,7 @@ class RenderConfig(Model):
     """Image width [px]."""
     height: Annotated[int, Field(ge=16, le=4096)] = 480
     """Image height [px]."""
-    fps: Positive = 30.0
+    fps: Annotated[Positive, B.FPS] = 30.0
     """Frames per second of simulated time, for frames/ and video.mp4."""
     tendons: bool = True
     """Draw tendon routes coloured by tension."""
@@ -222,14 +232,14 @@ class RenderConfig(Model):
 class Outputs(Model):
     """What to record."""
 
-    rate: Positive = 100.0
-    """Samples per second in the trajectory."""
+    rate: Annotated[Positive, B.RATE] = 100.0
+    """Samples per second in the trajectory [1/s]; at most one sample per time step is recorded."""
 
 
 class Metrics(Model):
     """How metrics are computed."""
 
-    hold_window: Optional[tuple[NonNeg, NonNeg]] = None
+    hold_window: Optional[Annotated[tuple[NonNeg, NonNeg], B.TIME]] = None
     """[start, end] time [s] over which the object must not move; default: the last 20% of the run."""
 
 

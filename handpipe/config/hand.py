@@ -13,6 +13,7 @@ from typing import Annotated, Literal, Optional
 import numpy as np
 from pydantic import Field, field_validator, model_validator
 
+from handpipe.config import bounds as B
 from handpipe.config.base import NAME_PATTERN, Model, Name, Range  # noqa: F401  (re-exported)
 from handpipe.config.tendon import Actuator, Coupling, JointProps, Tendon
 
@@ -20,6 +21,12 @@ LengthUnit = Literal["mm", "cm", "m"]
 AngleUnit = Literal["deg", "rad"]
 Motion = Literal["flexion", "abduction", "rotation"]
 PhalanxType = Literal["base", "proximal", "middle", "distal"]
+
+#: Ranges of lengths and angles in SI, checked in the file's units by :mod:`handpipe.config.bounds`.
+Coord = Annotated[float, B.COORD]
+Angle = Annotated[float, B.ANGLE]
+Size = Annotated[float, Field(gt=0), B.SIZE]
+AngleRange = Annotated[Range, B.ANGLE]
 
 #: A DH length entry: a number (in the file's length unit), ``"Lk"`` (the k-th
 #: phalanx length, 1-based), ``"L"`` (the phalanx this repeated row builds),
@@ -30,12 +37,12 @@ LENGTH_EXPR_PATTERN = r"^\s*(?:(?P<scale>[-+]?\d+(?:\.\d*)?(?:[eE][-+]?\d+)?)\s*
 class Pose(Model):
     """A rigid transform, as ``xyz`` + ``rpy`` or as a 4x4 ``matrix``."""
 
-    xyz: Optional[tuple[float, float, float]] = None
+    xyz: Optional[tuple[Coord, Coord, Coord]] = None
     """Translation [length unit]. Default: origin."""
-    rpy: Optional[tuple[float, float, float]] = None
+    rpy: Optional[tuple[Angle, Angle, Angle]] = None
     """Roll, pitch, yaw about fixed x, y, z (URDF convention) [angle unit].
     For a finger base the default points the finger along the hand's +z."""
-    matrix: Optional[tuple[tuple[float, float, float, float], ...]] = None
+    matrix: Optional[tuple[tuple[float, float, float, Coord], ...]] = None
     """Homogeneous 4x4 transform, rows; translation in the length unit."""
 
     @field_validator("matrix")
@@ -67,17 +74,17 @@ class Pose(Model):
 class DHRow(Model):
     """One row of a finger type's standard DH table, eq. (1) of the paper."""
 
-    a: float | str = 0.0
+    a: Coord | str = 0.0
     """Link length along x_i: a number [length unit], 'Lk', 'L' or 'c*Lk'."""
-    alpha: float = 0.0
+    alpha: Angle = 0.0
     """Link twist about x_i [angle unit]."""
-    d: float | str = 0.0
+    d: Coord | str = 0.0
     """Link offset along z_{i-1}: a number [length unit], 'Lk', 'L' or 'c*Lk'."""
-    theta: float = 0.0
+    theta: Angle = 0.0
     """Joint angle offset about z_{i-1} [angle unit]; the joint variable adds to it."""
     motion: Motion = "flexion"
     """What the joint does; chooses default limits and labels."""
-    limits: Optional[Range] = None
+    limits: Optional[AngleRange] = None
     """Default joint limits [angle unit] for fingers of this type."""
 
     @field_validator("a", "d")
@@ -137,17 +144,17 @@ class FingerConfig(Model):
     """Finger name; joints are '<name>_j<k>', links '<name>_l<k>', tip '<name>_tip'."""
     type: Name = "index1"
     """Finger type (kinematic model); built-in: index1, index2, index3, thumb1."""
-    lengths: Annotated[tuple[Annotated[float, Field(gt=0)], ...], Field(min_length=1, max_length=12)]
+    lengths: Annotated[tuple[Size, ...], Field(min_length=1, max_length=12)]
     """Phalanx lengths, proximal to distal [length unit]; their number is the number of phalanges."""
-    width: Optional[Annotated[float, Field(gt=0)]] = None
+    width: Optional[Size] = None
     """Phalanx width along the flexion axis [length unit]. Default: total length / 8 (paper Fig. 4)."""
-    height: Optional[Annotated[float, Field(gt=0)]] = None
+    height: Optional[Size] = None
     """Phalanx height in the flexion plane [length unit]. Default: total length / 6 (paper Fig. 4)."""
     base: Pose = Pose()
     """Pose of the finger's DH frame 0 in the hand frame."""
-    joint_offset: Optional[tuple[float, ...]] = None
+    joint_offset: Optional[tuple[Angle, ...]] = None
     """Added to each joint's DH theta [angle unit]. Default: zeros."""
-    joint_limits: Optional[tuple[Range, ...]] = None
+    joint_limits: Optional[tuple[AngleRange, ...]] = None
     """[lower, upper] per joint [angle unit]. Default: the finger type's."""
     style: Name = "capsule"
     """Phalanx style; built-in: box, capsule, cylinder, or one from 'styles'."""
@@ -156,14 +163,14 @@ class FingerConfig(Model):
 class PalmConfig(Model):
     """Options of the generated palm; it adapts to the fingers' bases and sizes."""
 
-    margin: Annotated[float, Field(ge=0)] = 0.0
+    margin: Annotated[float, Field(ge=0), B.COORD] = 0.0
     """Extra border around the finger base footprints [length unit]."""
-    length: Optional[Annotated[float, Field(ge=0)]] = None
+    length: Optional[Annotated[float, Field(ge=0), B.COORD]] = None
     """How far the palm reaches below the lowest finger base, along -z [length unit].
     Default: the longest finger's length."""
-    thickness: Optional[Annotated[float, Field(gt=0)]] = None
+    thickness: Optional[Size] = None
     """Palm thickness along y [length unit]. Default: the largest finger height."""
-    rpy: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    rpy: tuple[Angle, Angle, Angle] = (0.0, 0.0, 0.0)
     """Orientation of the palm plate in the hand frame [angle unit]: its outline
     lies in the rotated x-z plane, its thickness along the rotated y."""
 
@@ -177,14 +184,14 @@ class HandConfig(Model):
     """Length unit of every length in this file."""
     angles: AngleUnit
     """Angle unit of every angle in this file."""
-    density: Annotated[float, Field(gt=0)] = 1200.0
+    density: Annotated[float, Field(gt=0), B.DENSITY] = 1200.0
     """Material density for inertias [kg/m^3]. Default: printed plastic."""
     frame: Pose = Pose()
     """Pose of the hand frame in the world (hand z along the fingers, palm facing -y)."""
     palm: PalmConfig = PalmConfig()
     fingers: Annotated[tuple[FingerConfig, ...], Field(min_length=1)]
     """The fingers, in order."""
-    postures: dict[Name, dict[Name, tuple[float, ...]]] = {}
+    postures: dict[Name, dict[Name, tuple[Angle, ...]]] = {}
     """Named postures: posture -> finger -> joint angles [angle unit]; fingers left out stay at 0."""
     finger_types: dict[Name, FingerType] = {}
     """Finger types defined by this file, in addition to the built-in ones."""

@@ -11,20 +11,23 @@ from typing import Annotated, Literal, Optional
 
 from pydantic import Field, field_validator, model_validator
 
+from handpipe.config import bounds as B
 from handpipe.config.base import Model, Name
 
 NonNeg = Annotated[float, Field(ge=0)]
 Positive = Annotated[float, Field(gt=0)]
+#: A position or distance [length unit], bounded by :data:`handpipe.config.bounds.COORD` in SI.
+Coord = Annotated[float, B.COORD]
 
 
 class JointProps(Model):
     """Passive properties of one joint."""
 
-    stiffness: NonNeg = 0.0
+    stiffness: Annotated[NonNeg, B.JOINT_STIFFNESS] = 0.0
     """Torsional spring [N m/rad]."""
-    rest: float = 0.0
+    rest: Annotated[float, B.ANGLE] = 0.0
     """Spring rest angle [angle unit]."""
-    damping: NonNeg = 0.0
+    damping: Annotated[NonNeg, B.JOINT_DAMPING] = 0.0
     """Viscous damping [N m s/rad]."""
 
 
@@ -35,9 +38,9 @@ class Coupling(Model):
     """The follower joint, e.g. index_j4 (DIP)."""
     follows: Name
     """The leader joint, e.g. index_j3 (PIP)."""
-    ratio: float = 1.0
+    ratio: Annotated[float, B.RATIO] = 1.0
     """Multiplier (URDF mimic multiplier)."""
-    offset: float = 0.0
+    offset: Annotated[float, B.ANGLE] = 0.0
     """Offset [angle unit]."""
 
 
@@ -46,7 +49,7 @@ class Pulley(Model):
 
     joint: Name
     """Joint the tendon crosses."""
-    radius: Positive
+    radius: Annotated[Positive, B.SIZE]
     """Moment arm [length unit]."""
     side: Literal["flexor", "extensor"] = "flexor"
     """flexor: pulling flexes (positive joint torque); extensor: pulling extends."""
@@ -57,22 +60,22 @@ class ViaPoint(Model):
 
     link: Name
     """Link it is fixed to: palm, <finger>_l<k>, or <finger>_tip."""
-    xyz: tuple[float, float, float]
+    xyz: tuple[Coord, Coord, Coord]
     """Position in the link frame [length unit]."""
 
 
 class Actuator(Model):
     """A motor that pulls one or more tendons."""
 
-    max_pull: Optional[Positive] = None
+    max_pull: Optional[Annotated[Positive, B.COORD]] = None
     """Largest pull-in [length unit]; none: unlimited."""
-    min_pull: float = 0.0
+    min_pull: Coord = 0.0
     """Smallest pull-in [length unit]; negative lets the actuator pay out beyond rest."""
-    max_speed: Optional[Positive] = None
+    max_speed: Optional[Annotated[Positive, B.SPEED]] = None
     """Largest pull-in speed [length unit/s]."""
-    max_force: Optional[Positive] = None
+    max_force: Optional[Annotated[Positive, B.FORCE]] = None
     """Largest total tendon force it can hold [N]."""
-    time_constant: NonNeg = 0.0
+    time_constant: Annotated[NonNeg, B.TIME_CONSTANT] = 0.0
     """First-order response time [s] (used by the dynamics stage)."""
 
     @model_validator(mode="after")
@@ -89,26 +92,26 @@ class Tendon(Model):
     """Tendon name; columns tension/<name>, length/<name>."""
     actuator: Optional[Name] = None
     """Actuator that pulls it; default: an actuator of its own, named like the tendon."""
-    gain: Positive = 1.0
+    gain: Annotated[Positive, B.GAIN] = 1.0
     """Tendon pull-in per unit of actuator pull-in (a shared motor's pulley ratio)."""
     pulleys: Optional[Annotated[tuple[Pulley, ...], Field(min_length=1)]] = None
     """Constant moment arms: l(q) = free_length - sum(+-r_j q_j)."""
-    free_length: Optional[Positive] = None
+    free_length: Optional[Annotated[Positive, B.TENDON_LENGTH]] = None
     """Pulley tendons: length at q = 0 [length unit]. Default 100 mm; only differences matter."""
     path: Optional[tuple[ViaPoint, ...]] = None
     """Spatial routing: origin, eyelets, insertion (at least two points)."""
-    stiffness: Optional[Positive] = None
+    stiffness: Optional[Annotated[Positive, B.TENDON_STIFFNESS]] = None
     """Axial stiffness [N/m]; leave out for an inextensible tendon."""
-    damping: NonNeg = 0.0
+    damping: Annotated[NonNeg, B.TENDON_DAMPING] = 0.0
     """Axial damping [N s/m]."""
-    rest_length: Optional[Positive] = None
+    rest_length: Optional[Annotated[Positive, B.TENDON_LENGTH]] = None
     """Unstretched length at zero pull-in [length unit]."""
     taut_at: Optional[Name] = None
     """Posture at which the tendon is just taut at zero pull-in (instead of rest_length).
     Default: the hand's reference posture."""
-    pretension: NonNeg = 0.0
+    pretension: Annotated[NonNeg, B.FORCE] = 0.0
     """Tension at the rest length with zero pull-in [N] (elastic tendons)."""
-    tension_limits: tuple[NonNeg, Positive] = (0.0, 1000.0)
+    tension_limits: tuple[Annotated[NonNeg, B.FORCE], Annotated[Positive, B.FORCE]] = (0.0, 1000.0)
     """Smallest and largest tension [N]."""
 
     @field_validator("path")

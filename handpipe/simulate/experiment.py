@@ -13,6 +13,7 @@ from typing import Optional
 
 import numpy as np
 
+from handpipe.config.bounds import MAX_STEPS, bound_problems
 from handpipe.config.experiment import ExperimentConfig
 from handpipe.config.load import Marks, load_model
 from handpipe.errors import ConfigError, Issue
@@ -125,6 +126,10 @@ def resolve_experiment(
 
     def add(loc: tuple, msg: str) -> None:
         issues.append(marks.issue(loc, msg))
+
+    _check_ranges(cfg, add)
+    if issues:  # before the hand is loaded and anything is computed from these numbers
+        raise ConfigError(issues)
 
     hand_path = (base_dir / cfg.hand).resolve()
     if hand is None:
@@ -245,6 +250,26 @@ def resolve_experiment(
     _check_success(spec, marks)
     _check_stability(spec, marks)
     return spec
+
+
+def _check_ranges(cfg: ExperimentConfig, add) -> None:  # type: ignore[no-untyped-def]
+    """Values outside their physical bounds (in the file's units), a time step that does
+    not fit the duration, and runs too long to be meant."""
+    ls, ang = LENGTH_SCALE[cfg.units], ANGLE_SCALE[cfg.angles]
+    problems = bound_problems(cfg, ls, ang, cfg.units, cfg.angles)
+    for loc, problem in problems:
+        add(loc, problem)
+    ph = cfg.physics
+    if any(loc[:1] == ("physics",) for loc, _ in problems):
+        return  # the step count of values out of range says nothing more
+    if ph.dt >= ph.duration:
+        # round(duration / dt) would be 0 or 1 steps: nothing simulated, every criterion vacuous.
+        add(("physics", "dt"), f"time step {ph.dt:g} s is not shorter than the duration {ph.duration:g} s; "
+                               "a run needs many steps (dt is typically 0.001 s)")
+    elif ph.duration / ph.dt * ph.substeps > MAX_STEPS:
+        add(("physics", "dt"), f"duration {ph.duration:g} s / dt {ph.dt:g} s x {ph.substeps} substep(s) = "
+                               f"{ph.duration / ph.dt * ph.substeps:.3g} engine steps, more than the {MAX_STEPS:.0e} a run may take; "
+                               "use a larger dt or a shorter duration")
 
 
 def _mesh_problem(path: Path) -> str:
