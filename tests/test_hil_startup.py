@@ -213,3 +213,57 @@ def test_a_log_name_that_is_not_a_plain_log_file_is_exit_2_before_anything_is_cr
     err = capsys.readouterr().err
     assert "--log" in err and "Traceback" not in err and ".blf" in err
     assert not (tmp_path / "deep").exists() and not (tmp_path / "X.blf").exists()
+
+
+# --------------------------------------------------------------------------- shipped configs together
+EXPERIMENTS = sorted((ROOT / "configs" / "experiments").glob("*.yaml"))
+HARDWARE = sorted(HW.glob("*.yaml"))
+
+
+@pytest.fixture(scope="module")
+def shipped_runs(tmp_path_factory):
+    """(experiment, hardware config) for every shipped pair of the same hand, each experiment simulated once
+    with its shipped settings (``handpipe run --stages build,simulate``); -> [(exp path, hw path, sim dir)]."""
+    from handpipe.cli import main
+    from handpipe.simulate.experiment import load_experiment
+
+    out = tmp_path_factory.mktemp("shipped")
+    hands = {hw: load_hardware(hw).hand.name for hw in HARDWARE}
+    pairs = []
+    for exp in EXPERIMENTS:
+        spec = load_experiment(exp)
+        mine = [hw for hw, hand in hands.items() if hand == spec.hand.name]
+        if mine:
+            assert main(["run", str(exp), "--stages", "build,simulate", "-o", str(out)]) == 0, exp
+            pairs += [(exp, hw, out / spec.name / "default" / "sim") for hw in mine]
+    # Every shipped hardware config has a shipped experiment to replay.
+    assert {hw for _, hw, _ in pairs} == set(HARDWARE)
+    return pairs
+
+
+def test_every_shipped_experiment_passes_preflight_and_a_dry_run_on_its_hand_s_hardware(shipped_runs, tmp_path):
+    from handpipe.hil.replay import targets_from_trajectory
+    from handpipe.trajectory import read_parquet
+
+    for exp, hw_path, sim in shipped_runs:
+        hw = load_hardware(hw_path)
+        times, targets = targets_from_trajectory(read_parquet(sim / "trajectory.parquet"), hw)
+        out = tmp_path / f"{exp.stem}-{hw_path.stem}"
+        res = replay(hw, times, targets, out, dry_run=True)  # refuse mode: nothing may break a limit
+        assert res.reason == "dry_run" and res.cycles >= times[-1] * hw.config.loop.rate_hz, (exp, hw_path)
+        for d in hw.config.actuators:  # every frame inside the drive's limits
+            sent = _targets(out / "bus.blf", d.node_id)
+            assert len(sent) == res.cycles
+            assert d.min <= d.from_counts(int(sent.min())) and d.from_counts(int(sent.max())) <= d.max + d.units_per_count
+
+
+def test_a_shipped_gripper_run_replays_on_the_virtual_bus_from_the_cli(shipped_runs, tmp_path, capsys):
+    from handpipe.cli import main
+
+    (sim,) = [sim for exp, hw, sim in shipped_runs if exp.stem == "tendon_sweep" and hw.name == "sim_gripper.yaml"]
+    assert main(["hil", str(HW / "sim_gripper.yaml"), str(sim), "-o", str(tmp_path)]) == 0, capsys.readouterr().err
+    info = json.loads((tmp_path / "hil.json").read_text())
+    assert info["reason"] == "completed" and info["start"]["cycles_added"] == 0  # the simulated drive rests at 0
+    sent = _targets(tmp_path / "bus.blf", 1)
+    v, a = _max_v_a(sent, 1e-6, 0.01)
+    assert v <= 0.06 * (1 + 1e-9) and a <= 1.2 * (1 + 1e-9), (v, a)

@@ -2,6 +2,9 @@
 # joint drives on python-can's in-process 'virtual' bus. Limits sit inside
 # the hand's joint limits (f1_j1 [-10, 90] deg, f1_j2 [-20, 20] deg,
 # f1_j3 and f1_j4 [0, 90] deg) with a small margin; positions in rad.
+# f1_j3 and f1_j4 rest on their 0 limit, which the drives share (a drive may
+# not reach past the hand's limit): the simulation dips up to 6 micro-rad
+# below it, which loop.limit_tolerance (default 1e-5 rad) clips onto the limit.
 hand: ../hands/paper_hand.yaml
 bus:
   interface: virtual
