@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import os
 import threading
 import time
 import uuid
@@ -22,6 +23,12 @@ from handpipe.hil.simdrive import run_drives
 ROOT = Path(__file__).resolve().parent.parent
 HW = ROOT / "configs" / "hardware"
 TAU = 0.02
+
+
+@pytest.fixture(autouse=True)
+def _shipped_configs_are_inside_the_config_root(monkeypatch):
+    """Test rigs written to tmp_path name the shipped hands by absolute path: allow configs/ and handpipe/data/ (the shipped DBC) as config roots."""
+    monkeypatch.setenv("HANDPIPE_CONFIG_ROOT", os.pathsep.join([str(ROOT / "configs"), str(ROOT / "handpipe" / "data")]))
 
 
 @contextlib.contextmanager

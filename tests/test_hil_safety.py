@@ -24,6 +24,12 @@ from handpipe.resolve import load_hand
 
 ROOT = Path(__file__).resolve().parents[1]
 HW = ROOT / "configs" / "hardware"
+
+
+@pytest.fixture(autouse=True)
+def _shipped_configs_are_inside_the_config_root(monkeypatch):
+    """Configs written to tmp_path name the shipped hands by absolute path: allow configs/ as a config root."""
+    monkeypatch.setenv("HANDPIPE_CONFIG_ROOT", str(ROOT / "configs"))
 HANDS = ROOT / "configs" / "hands"
 TOL = 1e-9
 

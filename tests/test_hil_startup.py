@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import os
 import uuid
 from pathlib import Path
 
@@ -24,6 +25,12 @@ from handpipe.hil.simdrive import run_drives
 ROOT = Path(__file__).resolve().parent.parent
 HW = ROOT / "configs" / "hardware"
 HANDS = ROOT / "configs" / "hands"
+
+
+@pytest.fixture(autouse=True)
+def _shipped_configs_are_inside_the_config_root(monkeypatch):
+    """Test rigs written to tmp_path name the shipped hands by absolute path: allow configs/ and handpipe/data/ (the shipped DBC) as config roots."""
+    monkeypatch.setenv("HANDPIPE_CONFIG_ROOT", os.pathsep.join([str(ROOT / "configs"), str(ROOT / "handpipe" / "data")]))
 
 
 def _gripper(folder: Path, **replace: str) -> "object":
@@ -267,3 +274,78 @@ def test_a_shipped_gripper_run_replays_on_the_virtual_bus_from_the_cli(shipped_r
     sent = _targets(tmp_path / "bus.blf", 1)
     v, a = _max_v_a(sent, 1e-6, 0.01)
     assert v <= 0.06 * (1 + 1e-9) and a <= 1.2 * (1 + 1e-9), (v, a)
+
+
+# --------------------------------------------------------------------------- DBC drives
+def _dbc_config(tmp_path: Path, dbc: Path, units_per_count: str = "1.0e-5", message: str = "SETPOINT_1") -> Path:
+    lines = [
+        f"hand: {HANDS / 'paper_hand.yaml'}",
+        f"dbc_file: {dbc}",
+        "bus: {interface: virtual, channel: dbc_start}",
+        "actuators:",
+        f"  - {{name: f2_j1, kind: joint, node_id: 1, protocol: dbc, units_per_count: {units_per_count}, min: 0.0, max: 1.5,"
+        f" max_velocity: 3.0, max_acceleration: 30.0, setpoint_message: {message}, setpoint_signal: position,"
+        " feedback_message: FEEDBACK_1, feedback_signal: position}",
+        "loop: {rate_hz: 100, feedback_timeout_s: 0.1, heartbeat_ms: 100, following_error_max: 0.3, on_end: disable}",
+    ]
+    path = tmp_path / f"dbc-{uuid.uuid4().hex[:6]}.yaml"
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def _issue_at(path: Path, field: str) -> "object":
+    with pytest.raises(ConfigError) as e:
+        load_hardware(path)
+    (issue,) = [i for i in e.value.issues if i.dotted_path == field]
+    return issue
+
+
+def test_a_dbc_file_that_is_not_a_dbc_is_refused_at_its_line_without_quoting_it(tmp_path):
+    bad = tmp_path / "not.dbc"
+    bad.write_text("root:x:0:0:SECRET_TOKEN=abc\n")
+    path = _dbc_config(tmp_path, bad)
+    issue = _issue_at(path, "dbc_file")
+    assert issue.line == 2 and "at line 1, column" in issue.message and "SECRET" not in issue.message and "x:0:0" not in issue.message
+
+
+def test_dbc_names_and_count_ranges_are_checked_at_load(tmp_path):
+    from handpipe.hil.protocols.dbc import SHIPPED_DBC
+
+    issue = _issue_at(_dbc_config(tmp_path, SHIPPED_DBC, message="NOPE"), "actuators[0].setpoint_message")
+    assert "SETPOINT_1" in issue.message and issue.line == 5
+    # The shipped DBC's position signal is an int32: 1.5 rad at 1e-12 rad per count does not fit.
+    issue = _issue_at(_dbc_config(tmp_path, SHIPPED_DBC, units_per_count="1.0e-12"), "actuators[0].units_per_count")
+    assert "2147483647" in issue.message
+    assert load_hardware(_dbc_config(tmp_path, SHIPPED_DBC)).count_ranges == {"f2_j1": (-(2**31), 2**31 - 1)}
+
+
+def test_a_dbc_drive_away_from_the_start_is_refused_then_moved_within_the_limits(tmp_path):
+    from handpipe.hil.protocols.dbc import SHIPPED_DBC
+    from handpipe.hil.replay import _dbc_protocol
+    from handpipe.hil.simdbc import SimulatedDbcDevice
+
+    hw = load_hardware(_dbc_config(tmp_path, SHIPPED_DBC))
+    proto = _dbc_protocol(hw)
+    t = np.linspace(0, 0.5, 51)
+    targets = {"f2_j1": np.full(len(t), 0.5)}  # 0.5 rad from where the device sits (0)
+    channel = f"dbc-{uuid.uuid4().hex}"
+    dev_bus = can.Bus(interface="virtual", channel=channel)
+    dev = SimulatedDbcDevice(dev_bus, proto, limits={"f2_j1": (0, 150_000)})
+    buses = [can.Bus(interface="virtual", channel=channel) for _ in range(2)]
+    try:
+        with pytest.raises(HardwareError, match="not where the trajectory starts"):
+            replay(hw, t, targets, tmp_path / "a", bus=buses[0])
+        assert json.loads((tmp_path / "a" / "hil.json").read_text())["reason"] == "start_mismatch"
+        assert all(not proto.decode_setpoint(m)[2] for m in can.BLFReader(str(tmp_path / "a" / "bus.blf"))
+                   if proto.decode_setpoint(m) is not None)  # no enabled setpoint ever went out
+        res = replay(hw, t, targets, tmp_path / "b", bus=buses[1], move_to_start=True)
+    finally:
+        for b in buses:
+            b.shutdown()
+        dev.close()
+        dev_bus.shutdown()
+    assert res.reason == "completed", res.summary
+    sent = np.array([sp[1] for m in can.BLFReader(str(tmp_path / "b" / "bus.blf"))
+                     if (sp := proto.decode_setpoint(m)) is not None and sp[2]])
+    v, a = _max_v_a(np.concatenate([[0], sent]), 1e-5, 0.01)  # from where the device sat: no enable frame before
+    assert sent[-1] == 50_000 and v <= 3.0 * (1 + 1e-9) and a <= 30.0 * (1 + 1e-9), (v, a)

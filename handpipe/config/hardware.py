@@ -352,11 +352,53 @@ def load_hardware(path: Path | str) -> Hardware:
     hand = load_hand(hand_path)
     issues = [marks.issue(i.loc, i.message) for i in check_against_hand(cfg, hand)]
     dbc_path = None
+    ranges: dict[str, tuple[int, int]] = {}
     if cfg.dbc_file is not None:
         dbc_path = (path.parent / cfg.dbc_file).resolve()
         if not dbc_path.is_file():
             issues.append(marks.issue(("dbc_file",), f"DBC file not found: {dbc_path}"))
+        else:
+            problems, ranges = check_dbc(cfg, dbc_path)
+            issues += [marks.issue(loc, message) for loc, message in problems]
     if issues:
         raise ConfigError(issues)
-    return Hardware(cfg, hand, path, dbc_path)
+    return Hardware(cfg, hand, path, dbc_path, ranges)
+
+
+def check_dbc(cfg: HardwareConfig, dbc_path: Path) -> tuple[list[tuple[Loc, str]], dict[str, tuple[int, int]]]:
+    """Parse the DBC; (problems as (field path, message), drive -> counts its setpoint signal carries).
+
+    Each dbc drive's messages and signals must exist, and its [min, max] in
+    counts must fit the setpoint signal. Messages never quote the file.
+    """
+    from handpipe.errors import HardwareError
+    from handpipe.hil.protocols.dbc import load_dbc, signal_range
+
+    try:
+        db = load_dbc(dbc_path)
+    except HardwareError as e:
+        return [(("dbc_file",), str(e))], {}
+    problems: list[tuple[Loc, str]] = []
+    ranges: dict[str, tuple[int, int]] = {}
+    messages = {m.name: m for m in db.messages}
+    for i, d in enumerate(cfg.actuators):
+        if d.protocol != "dbc":
+            continue
+        found = True
+        for msg_field, sig_field in (("setpoint_message", "setpoint_signal"), ("feedback_message", "feedback_signal")):
+            name, sig = getattr(d, msg_field), getattr(d, sig_field)
+            if name not in messages:
+                problems.append((("actuators", i, msg_field), f"no message {name!r} in the DBC; messages: {', '.join(messages) or 'none'}"))
+                found = False
+            elif sig not in [s.name for s in messages[name].signals]:
+                problems.append((("actuators", i, sig_field), f"message {name!r} has no signal {sig!r}; signals: "
+                                 + ", ".join(s.name for s in messages[name].signals)))
+                found = False
+        if not found:
+            continue
+        ranges[d.name] = signal_range(db, d.setpoint_message, d.setpoint_signal)
+        problem = counts_problem(d, ranges[d.name], f"the range of signal {d.setpoint_signal!r} of {d.setpoint_message!r}")
+        if problem is not None:
+            problems.append((("actuators", i) + problem[0], problem[1]))
+    return problems, ranges
 

@@ -50,13 +50,31 @@ class Feedback:
 
 
 def load_dbc(path: Path) -> "cantools.database.Database":
-    """Read a DBC file (cantools); a bad file is a HardwareError naming it."""
+    """Read a DBC file (cantools); a bad file is a HardwareError naming it (and where, never what it holds)."""
+    import re
+
     import cantools
 
     try:
         return cantools.database.load_file(str(path), database_format="dbc")
     except Exception as e:  # cantools raises parser-specific errors
-        raise HardwareError(f"cannot read DBC {path}: {e}") from e
+        # cantools quotes the offending text; a file that is not a DBC may hold anything (secrets too).
+        where = re.search(r"line (\d+), column (\d+)", str(e))
+        at = f" (invalid syntax at line {where[1]}, column {where[2]})" if where else f" ({type(e).__name__})"
+        raise HardwareError(f"{path} is not a DBC file cantools can read{at}") from None
+
+
+def signal_range(db: "cantools.database.Database", message: str, signal: str) -> tuple[int, int]:
+    """The whole values [the signal's unit: counts] ``signal`` of ``message`` carries: its raw bit range
+    (length, signedness) scaled, within its declared minimum/maximum when the DBC gives them."""
+    import math
+
+    sig = db.get_message_by_name(message).get_signal_by_name(signal)
+    raw = (-(2 ** (sig.length - 1)), 2 ** (sig.length - 1) - 1) if sig.is_signed else (0, 2**sig.length - 1)
+    ends = sorted(r * sig.scale + sig.offset for r in raw)
+    lo = max(ends[0], sig.minimum) if sig.minimum is not None else ends[0]
+    hi = min(ends[1], sig.maximum) if sig.maximum is not None else ends[1]
+    return math.ceil(lo), math.floor(hi)
 
 
 class DbcProtocol:
