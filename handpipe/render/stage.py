@@ -4,7 +4,9 @@ A hand (YAML or build folder): ``postures/<name>.png`` and ``contact_sheet.png``
 A run (a ``handpipe simulate`` folder): ``frames/[<camera>/]NNNNN.png`` at the
 experiment's frame rate, ``video.mp4``, ``contact_sheet.png`` (the keyframes),
 ``run.rrd`` (rerun), ``plots/*.png`` and ``report.md``. Frames can be split
-across processes; each process opens its own OSMesa context.
+across processes; each process opens its own OSMesa context. Temporaries go
+next to the output folder, dot-named with the owner's pid; ``handpipe render``
+removes those of a killed render when it starts.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ import numpy as np
 from handpipe import atomic
 from handpipe.render.images import Camera, Painter, contact_sheet, png_bytes
 from handpipe.render.scene import draw_model, pose_frame
+from handpipe.render.video import encode_mp4
 from handpipe.resolve import HandSpec
 
 if TYPE_CHECKING:
@@ -137,7 +140,7 @@ def render_run(
     if rc.video:
         for cam in cameras:
             name = "video.mp4" if len(cameras) == 1 else f"video_{cam.name}.mp4"
-            files[name] = _mp4(frames[cam.name], rc.fps)
+            files[name] = encode_mp4(frames[cam.name], rc.fps, Path(out_dir).parent)
     key_times = sorted({round(float(t), 9) for t in exp.keyframe_times if t <= traj.time[-1]} | {round(float(traj.time[-1]), 9)})
     labels = [f"t = {t:.2f} s" + _keyframe_label(exp, t) for t in key_times]
     sheet = _render_frames(str(run_dir), cameras[:1], key_times, rc.width, rc.height, rc.tendons, rc.contacts)
@@ -220,23 +223,6 @@ def _arrows(traj, k: int, exp) -> list[tuple[np.ndarray, np.ndarray, float]]:  #
     return out
 
 
-def _mp4(frames: Sequence[np.ndarray], fps: float) -> bytes:
-    """H.264 MP4 bytes through imageio's ffmpeg wheel (no system ffmpeg)."""
-    import tempfile
-
-    import imageio
-
-    with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / "video.mp4"
-        writer = imageio.get_writer(path, fps=fps, codec="libx264", macro_block_size=1, quality=7, ffmpeg_log_level="error")
-        try:
-            for img in frames:
-                writer.append_data(img)
-        finally:
-            writer.close()
-        return path.read_bytes()
-
-
 def _pose7(T: np.ndarray) -> np.ndarray:
     from scipy.spatial.transform import Rotation
 
@@ -267,6 +253,8 @@ def render_target(target: Path, out_dir: Path, jobs: int = 1, camera: str = "iso
     from handpipe.resolve import load_hand
 
     target = Path(target)
+    # What a killed render left next to its output (staging folders, a video's temporary).
+    atomic.remove_leftovers(Path(out_dir).parent, untagged=False)
     if (target / "trajectory.parquet").is_file():
         return render_run(target, out_dir, jobs=jobs)
     if (target / "hand.urdf").is_file():

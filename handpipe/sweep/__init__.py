@@ -17,7 +17,9 @@ sweep are kept (not listed in the table). Points run in this process
 same paths (a shared file system); give them one thread each, ``dask worker
 --nthreads 1``, the set-up the tests use: two points in threads of one process
 would share PyBullet and MuJoCo, which are not known to be thread-safe). A point that raises is recorded with its error and
-the others go on; in the pool, a point that kills its worker process too.
+the others go on; in the pool, a point that kills its worker process too
+(the points that were running are rerun alone, and ``worker_deaths`` in
+sweep.json and the summary lines say which and how that went).
 With ``jobs=1`` a point that crashes the interpreter ends the sweep.
 """
 
@@ -45,7 +47,8 @@ class SweepResult:
 
     Attributes:
         rows: per point, sorted by id: ``point``, ``params``, ``metrics``, ``outcome``
-            ("passed", "criteria_failed", "failed"), ``error``, ``stages``, ``seconds`` [s], ``run_dir``.
+            ("passed", "criteria_failed", "failed"), ``error``, ``stages``, ``seconds`` [s], ``run_dir``,
+            ``worker_deaths`` (times a pool worker died while the point ran, see :attr:`worker_deaths`).
         missing_metrics: metric paths found in no point's metrics.json (a typo, or a metric
             this experiment does not have); their columns are all null.
         seconds: wall time of the whole sweep [s].
@@ -67,6 +70,13 @@ class SweepResult:
         return {k: c.get(k, 0) for k in ("passed", "criteria_failed", FAILED)}
 
     @property
+    def worker_deaths(self) -> list[dict[str, Any]]:
+        """Points that were running when a pool worker died: ``point``, ``params``, ``deaths`` and the
+        ``outcome`` of their rerun alone ("failed" when the worker died again)."""
+        return [{"point": r["point"], "params": r["params"], "deaths": r["worker_deaths"], "outcome": r["outcome"]}
+                for r in self.rows if r.get("worker_deaths")]
+
+    @property
     def exit_code(self) -> int:
         """1 when any point failed with an error, else 0 (a missed success criterion is a result, not an error)."""
         from handpipe.errors import EXIT_STAGE_ERROR
@@ -85,6 +95,13 @@ class SweepResult:
         for r in self.rows:
             if r["outcome"] == FAILED:
                 lines.append(f"  FAILED {r['point']} ({_params(r['params'])}): {r['error']}".splitlines()[0])
+        deaths = self.worker_deaths
+        if deaths:
+            lines.append(f"  a worker process died while {len(deaths)} point(s) ran (a crash or a kill); "
+                         "each was rerun alone:")
+            for d in deaths:
+                verdict = "died again: FAILED" if d["outcome"] == FAILED else f"recovered: {d['outcome']}"
+                lines.append(f"    {d['point']} ({_params(d['params'])}): {verdict}")
         if self.missing_metrics:
             lines.append(f"  no point has the metric(s) {', '.join(self.missing_metrics)}; their columns are empty")
         lines += [f"  table  {self.table}", f"  plot   {self.plot}", f"  record {self.record}",
@@ -138,7 +155,8 @@ def run_sweep(
         rows.append({
             "point": p.id, "params": dict(p.params), "metrics": rec["metrics"], "outcome": rec["outcome"],
             "error": report.error_text(rec, out_dir), "stages": rec["stages"], "seconds": rec["seconds"],
-            "run_dir": f"{POINTS_DIR}/{p.id}", "traceback": rec.get("traceback"),
+            "run_dir": f"{POINTS_DIR}/{p.id}", "worker_deaths": rec.get("worker_deaths", 0),
+            "traceback": rec.get("traceback"),
         })
     ok = [records[p.id] for p in plan.points if records[p.id]["outcome"] != FAILED]
     missing = tuple(m for m in plan.metrics if ok and all(m in r.get("absent", ()) for r in ok))
@@ -163,6 +181,7 @@ def run_sweep(
         "force": force,
         "counts": result.counts,
         "missing_metrics": list(missing),
+        "worker_deaths": result.worker_deaths,
         "seconds": seconds,
         "points": rows,
     })

@@ -3,14 +3,20 @@
 All three call :func:`handpipe.sweep.worker.run_point` on the same plain-dict
 tasks, so they give the same records. The pool uses the spawn start method: a
 forked child would inherit PyBullet/MuJoCo/OpenGL state of the parent.
-Results come back in completion order; the caller sorts them.
+Results come back in completion order; the caller sorts them. Pool workers
+die with the sweep process (see :mod:`handpipe.lifetime`).
 """
 
 from __future__ import annotations
 
+import os
+import re
+import signal
 import sys
+import threading
 import uuid
-from typing import Any, Callable, Optional, Sequence
+from contextlib import contextmanager
+from typing import Any, Callable, Iterator, Optional, Sequence
 
 from handpipe.errors import ConfigError, Issue
 from handpipe.sweep.worker import FAILED, Runner, run_point
@@ -84,21 +90,83 @@ def _on_pool(tasks: Sequence[dict[str, Any]], jobs: int, runner: Optional[Runner
     unfinished points go to a fresh pool, except those that were running at the
     time (each worker marks the point it runs): they are retried one by one, each
     in a pool of its own, and one that kills its worker again is recorded as failed.
+    Every point that was running when a worker died gets ``worker_deaths`` in its
+    record (0 for the others), recovered or not.
+
+    The workers die with this process (even on SIGKILL), a SIGTERM is a clean
+    exit (the workers stopped, the marks folder removed), and a marks folder
+    that a killed sweep left is removed by the next one.
     """
     import tempfile
     from pathlib import Path
 
-    with tempfile.TemporaryDirectory(prefix="handpipe-sweep-") as marks:
+    remove_dead_sweep_folders()
+    deaths: dict[str, int] = {}
+
+    def noted(rec: Record) -> None:
+        rec["worker_deaths"] = deaths.get(rec["point"], 0)
+        finish(rec)
+
+    with _sigterm_exits(), tempfile.TemporaryDirectory(prefix=f"{SWEEP_TMP_PREFIX}{os.getpid()}-") as marks:
         pending = list(tasks)
         while pending:
-            broken = _pool_round(pending, jobs, runner, finish, Path(marks))
+            broken = _pool_round(pending, jobs, runner, noted, Path(marks))
             suspects = [t for t in broken if (Path(marks) / t["point"]).exists()] or broken
             pending = [t for t in broken if t not in suspects]
             for t in suspects:
+                deaths[t["point"]] = deaths.get(t["point"], 0) + 1
                 (Path(marks) / t["point"]).unlink(missing_ok=True)
-                if _pool_round([t], 1, runner, finish, Path(marks)):
-                    finish(lost(t, WorkerDied("a worker process died running this point, twice (a crash in a backend"
-                                            " such as a segfault, or an out-of-memory kill)"), None))
+                if _pool_round([t], 1, runner, noted, Path(marks)):
+                    deaths[t["point"]] += 1
+                    noted(lost(t, WorkerDied("a worker process died running this point, twice (a crash in a backend"
+                                             " such as a segfault, or an out-of-memory kill)"), None))
+
+
+#: Name prefix of a pooled sweep's marks folder in the system temp folder; the owner's pid follows.
+SWEEP_TMP_PREFIX = "handpipe-sweep-"
+_SWEEP_TMP = re.compile(rf"^{SWEEP_TMP_PREFIX}(\d+)-")
+
+
+def remove_dead_sweep_folders() -> list[str]:
+    """Remove the marks folders of sweeps whose process is gone (a SIGKILL leaves them); their paths."""
+    import shutil
+    import tempfile
+
+    from handpipe.lifetime import pid_alive
+
+    removed = []
+    root = tempfile.gettempdir()
+    for name in os.listdir(root):
+        m = _SWEEP_TMP.match(name)
+        path = os.path.join(root, name)
+        if m and not pid_alive(int(m[1])) and os.path.isdir(path) and not os.path.islink(path):
+            shutil.rmtree(path, ignore_errors=True)
+            removed.append(path)
+    return removed
+
+
+@contextmanager
+def _sigterm_exits() -> Iterator[None]:
+    """While the block runs, SIGTERM raises SystemExit(143) so that clean-up runs (main thread only)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def terminate(signum: int, frame: Any) -> None:
+        raise SystemExit(128 + signum)
+
+    previous = signal.signal(signal.SIGTERM, terminate)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _init_worker(parent_pid: int) -> None:
+    """Pool worker start-up: die with the sweep process, whatever kills it."""
+    from handpipe.lifetime import die_with_parent
+
+    die_with_parent(parent_pid)
 
 
 def _pool_round(tasks: Sequence[dict[str, Any]], jobs: int, runner: Optional[Runner], finish: Callable[[Record], None],
@@ -110,7 +178,8 @@ def _pool_round(tasks: Sequence[dict[str, Any]], jobs: int, runner: Optional[Run
 
     ctx = multiprocessing.get_context("spawn")
     broken = []
-    with ProcessPoolExecutor(max_workers=min(jobs, len(tasks)), mp_context=ctx) as pool:
+    with ProcessPoolExecutor(max_workers=min(jobs, len(tasks)), mp_context=ctx, initializer=_init_worker,
+                             initargs=(os.getpid(),)) as pool:
         futures = {pool.submit(_run_marked, t, runner, str(marks)): t for t in tasks}
         try:
             for fut in as_completed(futures):
@@ -121,7 +190,10 @@ def _pool_round(tasks: Sequence[dict[str, Any]], jobs: int, runner: Optional[Run
                 except Exception as e:  # noqa: BLE001 - e.g. a result that cannot be unpickled
                     finish(lost(futures[fut], e, "the worker process failed"))
         except BaseException:
-            # Ctrl-C: drop the points not started yet instead of waiting for all of them.
+            # Ctrl-C, SIGTERM: stop now rather than wait for the running points (a run killed
+            # mid-stage is redone by the next sweep, see handpipe.pipeline); drop the others.
+            for proc in list(getattr(pool, "_processes", {}).values()):  # no public handle on the workers
+                proc.terminate()
             pool.shutdown(wait=True, cancel_futures=True)
             raise
     return sorted(broken, key=lambda t: t["point"])
