@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Sequence
 
 #: Exit code of the CLI when the input is wrong (bad config, bad arguments).
 EXIT_USER_ERROR = 2
@@ -17,6 +18,10 @@ EXIT_USER_ERROR = 2
 EXIT_STAGE_ERROR = 1
 #: Exit code of the CLI when a run completes but misses a success criterion it states.
 EXIT_CRITERIA = 3
+#: Most problems the CLI prints for one command; one more line counts the rest.
+MAX_PRINTED_ISSUES = 50
+#: Longest key shown in a field path [characters]; a longer one is cut.
+_MAX_PATH_PART = 60
 
 
 @dataclass(frozen=True)
@@ -45,7 +50,8 @@ class Issue:
             if isinstance(part, int):
                 out += f"[{part}]"
             else:
-                out += f".{part}" if out else str(part)
+                part = part if len(part) <= _MAX_PATH_PART else part[: _MAX_PATH_PART - 3] + "..."
+                out += f".{part}" if out else part
         return out or "<document>"
 
     def __str__(self) -> str:
@@ -57,16 +63,47 @@ class Issue:
         return f"{where}: {self.dotted_path}: {self.message}"
 
 
+def issue_lines(issues: Sequence[Issue], more: int = 0, limit: int = MAX_PRINTED_ISSUES) -> list[str]:
+    """The lines to print for ``issues``: the first ``limit``, then one line that counts the rest.
+
+    Args:
+        issues: the problems, in the order to print them.
+        more: problems found beyond ``issues`` (counted, not kept).
+        limit: how many to print.
+
+    The count line has the same ``<file>: <path>: <message>`` form, naming the
+    file of the last problem shown.
+    """
+    lines = [str(i) for i in issues[:limit]]
+    rest = len(issues[limit:]) + more
+    if rest:
+        last = issues[min(limit, len(issues)) - 1] if issues else None
+        where = str(last.file) if last is not None and last.file is not None else "<config>"
+        shown = f"the first {min(limit, len(issues))} are shown"
+        lines.append(f"{where}: <document>: ... and {rest} more problem{'s' if rest > 1 else ''} ({shown})")
+    return lines
+
+
 class HandpipeError(Exception):
     """Base class of every error handpipe raises on purpose."""
 
 
 class ConfigError(HandpipeError):
-    """A config (YAML file or Python arguments) is invalid."""
+    """A config (YAML file or Python arguments) is invalid.
 
-    def __init__(self, issues: list[Issue] | tuple[Issue, ...]):
+    Attributes:
+        issues: the problems, one per place.
+        more: how many further problems were found but not kept (a hostile
+            file can hold tens of thousands; see :func:`issue_lines`).
+    """
+
+    def __init__(self, issues: list[Issue] | tuple[Issue, ...], more: int = 0):
         self.issues = tuple(issues)
-        super().__init__("\n".join(str(i) for i in self.issues))
+        self.more = more
+        super().__init__()
+
+    def __str__(self) -> str:  # on demand: the lines of 50,000 issues are not built to be dropped
+        return "\n".join(issue_lines(self.issues, self.more, limit=len(self.issues)))
 
 
 class BuildError(HandpipeError):

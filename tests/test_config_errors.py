@@ -365,7 +365,7 @@ CASES: list[Case] = [
           - name: no
             lengths: [30, 20, 10]
         """,
-        Expect("fingers[0].name", "name: no", ("expected a string", "quotes", "False")),
+        Expect("fingers[0].name", "name: no", ("expected a string", "quotes", "got false")),
     ),
     case(
         "duplicate_finger_names",

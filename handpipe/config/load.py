@@ -1,18 +1,35 @@
 """YAML -> validated model, with every error pointing at file:line:column.
 
-PyYAML's composer keeps the position of every node; we construct plain
-Python data from the node tree ourselves so that we can (1) remember where
-each value and key sits and (2) refuse duplicate keys, which PyYAML would
-silently overwrite.
+We build the node tree from libyaml's event stream ourselves (PyYAML's own
+composer is recursive, follows aliases without counting and keeps every
+tag) and construct plain Python data from it, so that we can
+
+1. remember where each value and key sits,
+2. refuse duplicate keys, which PyYAML would silently overwrite,
+3. bound the work a hostile file can cause: its size, nesting depth, number
+   of values (aliases expanded) and number of aliases, each refused at the
+   line that crosses the limit before the work is done, and
+4. refuse every tag but the five standard scalar ones (``!!str``, ``!!int``,
+   ``!!float``, ``!!bool``, ``!!null``) and merge keys (``<<``).
+
+Nothing quotes a file that is not a config: a document that is not a mapping
+is described by its kind and size, binary data as binary data, and any value
+shown in a message is cut to :data:`MAX_QUOTE` characters.
 """
 
 from __future__ import annotations
 
+import contextlib
 import difflib
+import gc
+import os
+import re
+import stat
 import types
 import typing
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, Iterator, TypeVar
 
 import yaml
 from pydantic import BaseModel, ValidationError
@@ -21,6 +38,40 @@ from handpipe.errors import ConfigError, Issue
 
 M = TypeVar("M", bound=BaseModel)
 Loc = tuple[str | int, ...]
+
+#: Largest config file read [bytes]. The largest shipped config or baseline is 13 KB.
+MAX_BYTES = 4 * 1024 * 1024
+#: Deepest nesting of lists and mappings (aliases expanded). Shipped configs nest 6 deep.
+MAX_DEPTH = 64
+#: Most values (scalars, lists and mappings, aliases expanded) in one file. Shipped: at most 1,016.
+MAX_NODES = 50_000
+#: Most problems kept from one validation; the rest are counted (:attr:`ConfigError.more`).
+MAX_ISSUES = 1_000
+#: Most aliases (``*name``) in one file. Shipped configs use none.
+MAX_ALIASES = 1_000
+#: Longest value quoted in a message [characters]; longer ones are cut.
+MAX_QUOTE = 60
+#: Files up to this size [characters] get PyYAML's wordier syntax messages (a second, slow parse).
+FRIENDLY_SYNTAX_CHARS = 256 * 1024
+
+_TAG = "tag:yaml.org,2002:"
+_STR, _INT, _FLOAT, _BOOL, _NULL = (_TAG + k for k in ("str", "int", "float", "bool", "null"))
+_MERGE = _TAG + "merge"
+#: What a plain scalar may resolve to besides the scalar tags; read as text.
+_AS_TEXT = (_TAG + "timestamp", _TAG + "value")
+#: libyaml's parser when PyYAML was built with it (20x faster), else PyYAML's own.
+_FAST_LOADER: Any = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+_RESOLVER = yaml.resolver.Resolver()
+_CONSTRUCTOR = yaml.constructor.SafeConstructor()
+_SCALAR_TAGS = {
+    _STR: _CONSTRUCTOR.construct_yaml_str,
+    _INT: _CONSTRUCTOR.construct_yaml_int,
+    _FLOAT: _CONSTRUCTOR.construct_yaml_float,
+    _BOOL: _CONSTRUCTOR.construct_yaml_bool,
+    _NULL: _CONSTRUCTOR.construct_yaml_null,
+}
+_WHAT_TAG = {_STR: "text", _INT: "a whole number", _FLOAT: "a number", _BOOL: "true or false", _NULL: "null"}
+_NON_PRINTABLE = yaml.reader.Reader.NON_PRINTABLE
 
 
 class Marks:
@@ -58,41 +109,225 @@ def read_yaml(path: Path) -> tuple[Any, Marks]:
     """Parse one YAML file into plain data and the positions of its nodes.
 
     Raises:
-        ConfigError: the file is missing, not UTF-8, not YAML, or has duplicate keys.
+        ConfigError: the file is missing, not a regular file, too large, not
+            UTF-8, not YAML, over a limit, or has duplicate keys or tags.
     """
     path = Path(path)
     marks = Marks(path)
+    return parse_yaml(_read_text(path), marks), marks
+
+
+def _read_text(path: Path) -> str:
+    """The text of a config file, read only if it is a regular file and at most :data:`MAX_BYTES` long."""
+
+    def refuse(message: str, line: int | None = None) -> ConfigError:
+        return ConfigError([Issue((), message, file=path, line=line)])
+
+    if Path(os.path.realpath(path)).parts[1:2] in (("proc",), ("sys",), ("dev",)):
+        raise refuse("is a file of the operating system (/proc, /sys, /dev), not a config file")
     try:
-        text = path.read_text(encoding="utf-8")
+        # O_NONBLOCK: opening a FIFO must not wait for a writer; it is refused below.
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
     except FileNotFoundError:
-        raise ConfigError([Issue((), "file not found", file=path)]) from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise ConfigError([Issue((), f"cannot read file: {e}", file=path)]) from None
-    return parse_yaml(text, marks), marks
+        raise refuse("file not found") from None
+    except OSError as e:
+        raise refuse(f"cannot read file: {e.strerror or e}") from None
+    st = os.fstat(fd)
+    if not stat.S_ISREG(st.st_mode):
+        os.close(fd)
+        if stat.S_ISDIR(st.st_mode):
+            raise refuse("is a folder, not a config file")
+        raise refuse(f"is not a regular file ({_file_kind(st.st_mode)}); a config is a regular file")
+    with os.fdopen(fd, "rb") as f:
+        try:
+            data = f.read(MAX_BYTES + 1)  # never more: a file can grow while it is read
+        except OSError as e:
+            raise refuse(f"cannot read file: {e.strerror or e}") from None
+    if len(data) > MAX_BYTES:
+        size = f"{st.st_size} bytes" if st.st_size > MAX_BYTES else f"more than {MAX_BYTES} bytes"
+        raise refuse(f"the file is {size}; a config may be at most {MAX_BYTES} bytes ({MAX_BYTES >> 20} MiB)")
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        line = data[: e.start].count(b"\n") + 1
+        raise refuse(f"not YAML text: byte 0x{data[e.start]:02X} on line {line} is not UTF-8 (binary data?)", line) from None
+
+
+def _file_kind(mode: int) -> str:
+    for test, kind in ((stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
+                       (stat.S_ISFIFO, "a named pipe"), (stat.S_ISSOCK, "a socket")):
+        if test(mode):
+            return kind
+    return "not a file"
 
 
 def parse_yaml(text: str, marks: Marks) -> Any:
     """Parse YAML text; see :func:`read_yaml`."""
-    try:
-        node = yaml.compose(text, Loader=yaml.SafeLoader)
-    except yaml.MarkedYAMLError as e:
-        raise ConfigError([_syntax_issue(e, marks.file)]) from None
-    except yaml.YAMLError as e:
-        raise ConfigError([Issue((), f"YAML error: {e}", file=marks.file)]) from None
-    if node is None:
-        raise ConfigError([Issue((), "the file is empty; expected a mapping of fields", file=marks.file, line=1)])
-    issues: list[Issue] = []
-    data = _construct(node, (), marks, issues, yaml.SafeLoader(""))
+    file = marks.file
+    if len(text) > MAX_BYTES:
+        raise ConfigError([Issue((), f"the text is {len(text)} characters; a config may be at most {MAX_BYTES}", file=file)])
+    bad = _NON_PRINTABLE.search(text)
+    if bad:
+        line = text.count("\n", 0, bad.start()) + 1
+        raise ConfigError([Issue((), f"not YAML text: control character #x{ord(bad.group()):02X} on line {line} "
+                                     "(binary data?)", file=file, line=line)])
+    with _collector_paused():
+        node = _compose(text, file)
+        if node is None:
+            raise ConfigError([Issue((), "the file is empty; expected a mapping of fields", file=file, line=1)])
+        issues: list[Issue] = []
+        data = _construct(node, (), marks, issues)
     if issues:
         raise ConfigError(issues)
     return data
 
 
-def _syntax_issue(e: yaml.MarkedYAMLError, file: Path | None) -> Issue:
+@contextlib.contextmanager
+def _collector_paused() -> Iterator[None]:
+    """Pause Python's cycle collector: it would rescan the growing (acyclic) node tree
+    every few hundred nodes, which doubles the time a large file takes."""
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was:
+            gc.enable()
+
+
+@dataclass
+class _Open:
+    """A list or mapping whose end event has not come yet."""
+
+    node: yaml.CollectionNode
+    anchor: str | None
+    size: int = 1
+    height: int = 1
+    key: yaml.Node | None = None
+    items: list[Any] = field(default_factory=list)
+
+
+def _compose(text: str, file: Path | None) -> yaml.Node | None:
+    """The node tree of a one-document YAML text, built from the parser's events without recursion.
+
+    Raises:
+        ConfigError: a syntax error, more than one document, or a limit crossed
+            (at the line that crosses it, before any expansion is done).
+    """
+
+    def refuse(mark: Any, message: str) -> ConfigError:
+        return ConfigError([Issue((), message, file=file, line=mark.line + 1, column=mark.column + 1)])
+
+    anchors: dict[str, tuple[yaml.Node, int, int, Any]] = {}  # name -> node, size, height, mark
+    stack: list[_Open] = []
+    total = aliases = documents = 0
+    root: yaml.Node | None = None
+    starts = {yaml.SequenceStartEvent: yaml.SequenceNode, yaml.MappingStartEvent: yaml.MappingNode}
+    try:
+        for ev in yaml.parse(text, Loader=_FAST_LOADER):
+            cls = type(ev)
+            if cls is yaml.ScalarEvent:
+                total += 1
+                if total > MAX_NODES:
+                    raise refuse(ev.start_mark, f"more than {MAX_NODES} values in one file, the limit for a config")
+                done = (yaml.ScalarNode(_scalar_tag(ev), ev.value, ev.start_mark, ev.end_mark, style=ev.style), 1, 0)
+                anchor = ev.anchor
+            elif cls in starts:
+                total += 1
+                if total > MAX_NODES:
+                    raise refuse(ev.start_mark, f"more than {MAX_NODES} values in one file, the limit for a config")
+                if len(stack) >= MAX_DEPTH:
+                    raise refuse(ev.start_mark, f"lists and mappings nested more than {MAX_DEPTH} deep, "
+                                                "the limit for a config")
+                # An explicit tag is kept, to be refused; the plain kinds carry none.
+                tag = ev.tag if ev.tag not in (None, "!") else None
+                stack.append(_Open(starts[cls](tag, [], ev.start_mark, ev.end_mark, flow_style=ev.flow_style), ev.anchor))
+                continue
+            elif cls is yaml.SequenceEndEvent or cls is yaml.MappingEndEvent:
+                top = stack.pop()
+                top.node.value, top.node.end_mark = top.items, ev.end_mark
+                done, anchor = (top.node, top.size, top.height), top.anchor
+            elif cls is yaml.AliasEvent:
+                aliases += 1
+                if aliases > MAX_ALIASES:
+                    raise refuse(ev.start_mark, f"more than {MAX_ALIASES} aliases (*name) in one file")
+                if ev.anchor not in anchors:
+                    raise refuse(ev.start_mark, f"alias *{_cut(ev.anchor)} has no complete anchor "
+                                                f"&{_cut(ev.anchor)} above it")
+                node, size, height, _ = anchors[ev.anchor]
+                total += size  # what constructing it will walk: an alias of a list of aliases multiplies
+                if total > MAX_NODES:
+                    raise refuse(ev.start_mark, f"alias *{_cut(ev.anchor)} ({size} values) takes the file over "
+                                                f"{MAX_NODES} values, the limit for a config")
+                if len(stack) + height > MAX_DEPTH:
+                    raise refuse(ev.start_mark, f"alias *{_cut(ev.anchor)} nests lists and mappings more than "
+                                                f"{MAX_DEPTH} deep, the limit for a config")
+                done, anchor = (node, size, height), None
+            elif cls is yaml.DocumentStartEvent:
+                documents += 1
+                if documents > 1:
+                    raise refuse(ev.start_mark, "the file holds more than one YAML document (---); a config is one")
+                continue
+            else:  # stream start and end, document end
+                continue
+            if anchor is not None:
+                if anchor in anchors:
+                    first = anchors[anchor][3]
+                    raise refuse(done[0].start_mark, f"anchor &{_cut(anchor)} is defined twice "
+                                                     f"(first on line {first.line + 1})")
+                anchors[anchor] = (*done, done[0].start_mark)
+            if not stack:
+                root = done[0]
+                continue
+            parent = stack[-1]
+            parent.size += done[1]
+            if done[2] >= parent.height:
+                parent.height = done[2] + 1
+            if parent.node.__class__ is yaml.SequenceNode:
+                parent.items.append(done[0])
+            elif parent.key is None:
+                parent.key = done[0]
+            else:
+                parent.items.append((parent.key, done[0]))
+                parent.key = None
+    except yaml.MarkedYAMLError as e:
+        raise ConfigError([_syntax_issue(e, file, text)]) from None
+    except yaml.YAMLError as e:
+        raise ConfigError([Issue((), f"YAML error: {_cut(str(e).splitlines()[0], 200)}", file=file)]) from None
+    return root
+
+
+def _scalar_tag(ev: yaml.ScalarEvent) -> str | None:
+    """The tag of a scalar: its explicit tag, text when quoted, None for a plain scalar (resolved by :func:`_scalar`)."""
+    if ev.tag not in (None, "!"):
+        return ev.tag
+    # Resolving is a handful of regexes per value: it waits until the limits have passed.
+    return None if ev.implicit[0] else _STR
+
+
+def _resolve(node: yaml.ScalarNode) -> str:
+    """What YAML 1.1 reads a plain scalar as; dates and ``=`` are text here."""
+    tag = _RESOLVER.resolve(yaml.ScalarNode, node.value, (True, False))
+    return _STR if tag in _AS_TEXT else tag
+
+
+def _syntax_issue(e: yaml.MarkedYAMLError, file: Path | None, text: str = "") -> Issue:
     """One issue for a YAML syntax error, at the line the user has to fix."""
-    problem, context = e.problem or "invalid YAML", e.context or ""
+    if 0 < len(text) <= FRIENDLY_SYNTAX_CHARS and _bracket_depth(text) <= MAX_DEPTH:
+        # libyaml's messages are terse ("did not find expected ',' or ']'"); PyYAML's own
+        # parser says what it found instead. It is 20x slower, and quadratic in the depth
+        # of nested brackets, so only for files of human size and depth.
+        try:
+            for _ in yaml.parse(text, Loader=yaml.SafeLoader):
+                pass
+        except yaml.MarkedYAMLError as friendly:
+            e = friendly
+    problem, context = _cut_quotes(e.problem or "invalid YAML"), _cut_quotes(e.context or "")
     pmark, cmark = e.problem_mark, e.context_mark
     mark = pmark or cmark
+    if "nesting depth" in problem:  # libyaml's own limit (1000) on a line it scans whole before our limit
+        return Issue((), f"lists and mappings nested more than {MAX_DEPTH} deep, the limit for a config", file=file,
+                     line=mark.line + 1 if mark else None, column=mark.column + 1 if mark else None)
     if context.startswith("while parsing a flow") and cmark is not None:
         # An unclosed '[' or '{' is only noticed where the next token does not
         # fit, often lines later: point at the bracket, say where it broke.
@@ -117,39 +352,113 @@ def _syntax_issue(e: yaml.MarkedYAMLError, file: Path | None) -> Issue:
     )
 
 
-def _construct(node: yaml.Node, loc: Loc, marks: Marks, issues: list[Issue], loader: yaml.SafeLoader) -> Any:
-    marks.values[loc] = (node.start_mark.line + 1, node.start_mark.column + 1)
-    if isinstance(node, (yaml.MappingNode, yaml.SequenceNode)):
+def _bracket_depth(text: str) -> int:
+    """The deepest nesting of ``[`` and ``{`` in a text (quotes and comments not told apart: an estimate)."""
+    depth = deepest = 0
+    for c in re.findall(r"[][{}]", text):
+        depth = depth + 1 if c in "[{" else max(0, depth - 1)
+        deepest = max(deepest, depth)
+    return deepest
+
+
+def _cut(text: str, n: int = MAX_QUOTE) -> str:
+    """``text`` cut to ``n`` characters, the cut marked."""
+    return text if len(text) <= n else text[: n - 3] + "..."
+
+
+def _cut_quotes(message: str) -> str:
+    """A PyYAML message with every quoted snippet (an alias, a tag, a character) cut to :data:`MAX_QUOTE`."""
+    return re.sub(r"'([^']{%d,})'" % (MAX_QUOTE + 1), lambda m: repr(_cut(m.group(1))), message)
+
+
+def _tag_name(tag: str) -> str:
+    """A tag as written in YAML: ``!!binary`` for the standard ones, cut to :data:`MAX_QUOTE`."""
+    return _cut("!!" + tag[len(_TAG) :] if tag.startswith(_TAG) else tag)
+
+
+def _refused_tag(node: yaml.Node) -> str:
+    return (
+        f"tag {_tag_name(node.tag)} is not allowed: a config holds plain text, numbers, true/false, null, "
+        "lists and mappings (the only tags allowed are !!str, !!int, !!float, !!bool and !!null, on single values)"
+    )
+
+
+_REFUSED = object()  # a value whose issue is already recorded
+
+
+def _construct(node: yaml.Node, loc: Loc, marks: Marks, issues: list[Issue]) -> Any:
+    """Plain data of a node (recursion bounded by :data:`MAX_DEPTH`); positions go into ``marks``."""
+    pos = (node.start_mark.line + 1, node.start_mark.column + 1)
+    marks.values[loc] = pos
+    if isinstance(node, yaml.CollectionNode):
         marks.collections.add(loc)
+        if node.tag is not None:
+            issues.append(Issue(loc, _refused_tag(node), marks.file, *pos))
+            return _REFUSED
     if isinstance(node, yaml.MappingNode):
         out: dict[Any, Any] = {}
         for key_node, value_node in node.value:
-            key = loader.construct_object(key_node, deep=True) if isinstance(key_node, yaml.ScalarNode) else None
             kpos = (key_node.start_mark.line + 1, key_node.start_mark.column + 1)
-            if not isinstance(key, (str, int)) or isinstance(key, bool):
-                issues.append(Issue(loc, f"keys must be plain names, got {key_node.value!r}", marks.file, *kpos))
+            if isinstance(key_node, yaml.ScalarNode) and (key_node.tag or _resolve(key_node)) == _MERGE:
+                issues.append(Issue(loc, "merge keys (<<) are not supported; write the keys out", marks.file, *kpos))
                 continue
-            key = str(key) if not isinstance(key, int) else key
+            key = _scalar(key_node, loc, marks, issues) if isinstance(key_node, yaml.ScalarNode) else _REFUSED
+            if key is _REFUSED and isinstance(key_node, yaml.ScalarNode):
+                continue
+            if not isinstance(key, (str, int)) or isinstance(key, bool):
+                got = "a list" if isinstance(key_node, yaml.SequenceNode) else "a mapping" if key is _REFUSED else _show(key)
+                issues.append(Issue(loc, f"keys must be plain names, got {got}", marks.file, *kpos))
+                continue
             if key in out:
                 first = marks.keys[loc + (key,)]
                 issues.append(
-                    Issue(loc + (key,), f"duplicate key {key!r} (first defined on line {first[0]})", marks.file, *kpos)
+                    Issue(loc + (key,), f"duplicate key {_show(key)} (first defined on line {first[0]})", marks.file, *kpos)
                 )
                 continue
             marks.keys[loc + (key,)] = kpos
-            out[key] = _construct(value_node, loc + (key,), marks, issues, loader)
+            out[key] = _construct(value_node, loc + (key,), marks, issues)
         return out
     if isinstance(node, yaml.SequenceNode):
-        return [_construct(v, loc + (i,), marks, issues, loader) for i, v in enumerate(node.value)]
-    return loader.construct_object(node, deep=True)
+        return [_construct(v, loc + (i,), marks, issues) for i, v in enumerate(node.value)]
+    return _scalar(node, loc, marks, issues)
+
+
+def _scalar(node: yaml.ScalarNode, loc: Loc, marks: Marks, issues: list[Issue]) -> Any:
+    """The value of a scalar by its tag; a tag that is not a standard scalar one is an issue."""
+    pos = (node.start_mark.line + 1, node.start_mark.column + 1)
+    tag = node.tag or _resolve(node)
+    if tag == _MERGE:  # '<<' as a value, not a key: nothing to merge, just text
+        return node.value
+    construct = _SCALAR_TAGS.get(tag)
+    if construct is None:
+        issues.append(Issue(loc, _refused_tag(node), marks.file, *pos))
+        return _REFUSED
+    try:
+        return construct(node)
+    except (ValueError, KeyError, OverflowError):
+        # '!!int abc', '!!bool maybe', or a whole number of more than 4,300 digits (Python's limit).
+        what = f"{len(node.value)} characters" if len(node.value) > MAX_QUOTE else repr(node.value)
+        issues.append(Issue(loc, f"cannot read {what} as {_WHAT_TAG[tag]}", marks.file, *pos))
+        return _REFUSED
 
 
 def validate(model: type[M], data: Any, marks: Marks) -> M:
-    """Validate plain data against ``model``; every pydantic error becomes an Issue."""
+    """Validate plain data against ``model``; every pydantic error becomes an Issue.
+
+    A document that is not a mapping (a text file, ``/etc/passwd``) is
+    described by its kind and size, never quoted.
+    """
+    if not isinstance(data, dict):
+        line, col = marks.values.get((), (None, None))
+        found = _kind(data)
+        raise ConfigError([Issue((), f"expected a mapping of fields (key: value lines), found {found}; "
+                                     "is this a config file?", marks.file, line, col)])
     try:
         return model.model_validate(data)
     except ValidationError as e:
-        raise ConfigError(_to_issues(model, e.errors(), marks)) from None
+        errors = e.errors()
+        # Converting an error costs more than finding it: the first MAX_ISSUES are kept, the rest counted.
+        raise ConfigError(_to_issues(model, errors[:MAX_ISSUES], marks), more=max(0, len(errors) - MAX_ISSUES)) from None
 
 
 def _to_issues(root: type[BaseModel], errors: list[Any], marks: Marks) -> list[Issue]:
@@ -197,15 +506,39 @@ def _strip(loc: Any, marks: Marks | None = None) -> Loc:
 
 
 def _show(value: Any, *, brief: bool = False) -> str:
-    """A value as the user wrote it, for messages; ``brief`` names only its kind for collections."""
+    """A value as the user wrote it, for messages, at most about :data:`MAX_QUOTE` characters.
+
+    ``brief`` names only the kind of a collection.
+    """
     if value is None:
         return "nothing (null)"
+    if isinstance(value, bool):
+        return "true" if value else "false"  # YAML's words, not Python's
     if isinstance(value, dict):
         return "a mapping" if value else "an empty mapping {}"
     if isinstance(value, (list, tuple)):
         text = repr(list(value))
-        return text if len(text) <= 60 and not brief else f"a list of {len(value)} item(s)"
+        return text if len(text) <= MAX_QUOTE and not brief else f"a list of {len(value)} item(s)"
+    if isinstance(value, int) and abs(value) >= 10**MAX_QUOTE:
+        return f"a whole number of {len(str(abs(value)))} digits"
+    if isinstance(value, str) and len(value) > MAX_QUOTE:
+        return f"{_cut(value)!r} (a string of {len(value)} characters)"
     return repr(value)
+
+
+def _kind(value: Any) -> str:
+    """What a value is, without any of its content (for documents that may not be configs)."""
+    if value is None:
+        return "nothing (null)"
+    if isinstance(value, bool):
+        return "true or false"
+    if isinstance(value, (int, float)):
+        return "a single number"
+    if isinstance(value, str):
+        return f"a string of {len(value)} characters"
+    if isinstance(value, list):
+        return f"a list of {len(value)} item(s)"
+    return "a mapping"
 
 
 _MAPPING_TYPES = ("model_type", "model_attributes_type", "dict_type")
@@ -220,6 +553,7 @@ _TYPE_MESSAGES = {
     "float_parsing": "expected a number",
     "int_type": "expected a whole number",
     "int_parsing": "expected a whole number",
+    "int_from_float": "expected a whole number",
     "string_type": "expected a string (put it in quotes if YAML reads it as something else)",
     "bool_type": "expected true or false",
     "finite_number": "expected a finite number (not .nan or .inf)",
@@ -257,10 +591,10 @@ def _to_issue(root: type[BaseModel], err: Any, marks: Marks) -> Issue:
     if kind == "extra_forbidden":
         owner = _model_at(root, loc[:-1])
         valid = list(owner.model_fields) if owner else []
-        close = difflib.get_close_matches(str(loc[-1]), valid, n=1, cutoff=0.7)
+        close = difflib.get_close_matches(_cut(str(loc[-1])), valid, n=1, cutoff=0.7)
         hint = f" (did you mean {close[0]!r}?)" if close else ""
         return marks.issue(
-            loc, f"unknown key {loc[-1]!r}{hint}; valid keys here: {', '.join(valid) or '?'}", at_key=True
+            loc, f"unknown key {_show(loc[-1])}{hint}; valid keys here: {', '.join(valid) or '?'}", at_key=True
         )
     if kind == "missing":
         owner = _model_at(root, loc[:-1])
@@ -278,7 +612,7 @@ def _to_issue(root: type[BaseModel], err: Any, marks: Marks) -> Issue:
     elif isinstance(value, (dict, list, tuple)) or value is None:
         shown = f", got {_show(value, brief=kind in _MAPPING_TYPES)}" if kind in _TYPE_MESSAGES else ""
     else:
-        shown = f", got {value!r}"
+        shown = f", got {_show(value)}"
     return marks.issue(loc, f"{msg}{shown}")
 
 
