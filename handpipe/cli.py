@@ -405,14 +405,15 @@ def fk(
 @app.command()
 def validate(files: List[Path] = typer.Argument(..., help="Hand, experiment, hardware or sweep configs to check.")) -> None:
     """Check hand, experiment, hardware and sweep configs; print every problem with file:line and field path."""
-    issues = []
+    issues, more = [], 0
     for path in files:
         try:
             _echo(f"ok: {path} ({_validate_one(path)})")
         except ConfigError as e:
             issues.extend(e.issues)
+            more += e.more
     if issues:
-        raise ConfigError(issues)
+        raise ConfigError(issues, more)
 
 
 def _validate_one(path: Path) -> str:
@@ -501,8 +502,10 @@ def main(argv: Optional[list[str]] = None) -> int:
         typer.echo("interrupted", err=True)
         return 130
     except ConfigError as e:
-        for issue in e.issues:
-            typer.echo(f"error: {issue}", err=True)
+        from handpipe.errors import issue_lines
+
+        for line in issue_lines(e.issues, e.more):  # a broken 4 MB file has thousands of problems: the first few help
+            typer.echo(f"error: {line}", err=True)
         return EXIT_USER_ERROR
     except HandpipeError as e:
         typer.echo(f"error: {e}", err=True)
