@@ -27,34 +27,21 @@ from handpipe.pipeline import run_pipeline
 from handpipe.pipeline.hashing import tree_hashes
 from handpipe.pipeline.run import check_run_id
 from handpipe.sweep.execute import remove_dead_sweep_folders
+from test_pipeline import EXPERIMENT as PIPELINE_EXPERIMENT
 
 HANDPIPE = str(Path(sys.executable).parent / "handpipe")
 
-#: A small, short run: about 2 s of build + simulate.
-EXPERIMENT = """\
-name: tiny
-hand: hand.yaml
-units: mm
-angles: deg
-physics: {dt: 0.002, duration: 0.3, solver_iterations: 20}
-scene:
-  hand_pose: {xyz: [0, 0, 126], rpy: [180, 0, 0]}
-  table: {height: 0, size: [400, 400], friction: 1.0}
-  objects:
-    - {name: can, shape: cylinder, radius: 25, height: 90, mass: 0.12, friction: 1.0, pose: {xyz: [0, 30, 45]}}
-drive:
-  mode: tendon
-  interpolation: linear
-  keyframes:
-    - {t: 0.0, pull: {close: 0}}
-    - {t: 0.3, pull: {close: 6}}
-outputs: {rate: 100}
-render:
-  width: 240
-  height: 180
-  fps: 30
-  cameras: [{name: iso}]
-"""
+def _tiny(text: str) -> str:
+    """test_pipeline's experiment, shorter (about 2 s of build + simulate) and with a video long enough to see ffmpeg."""
+    for old, new in (("name: short_grasp", "name: tiny"), ("dt: 0.001, duration: 0.8, solver_iterations: 40",
+                      "dt: 0.002, duration: 0.3, solver_iterations: 20"), ("t: 0.6, pull: {close: 12}", "t: 0.3, pull: {close: 6}"),
+                     ("width: 96", "width: 240"), ("height: 72", "height: 180"), ("fps: 10", "fps: 30")):
+        assert text.count(old) == 1, old
+        text = text.replace(old, new)
+    return text
+
+
+EXPERIMENT = _tiny(PIPELINE_EXPERIMENT)
 
 DEADLINE_S = 60.0
 

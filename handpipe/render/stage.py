@@ -123,7 +123,10 @@ def render_run(
         # Each worker opens its own OSMesa context; "spawn" keeps the parent's libraries out of it.
         import multiprocessing as mp
 
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as pool:
+        from handpipe.lifetime import die_with_parent
+
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn"), initializer=die_with_parent,
+                                 initargs=(os.getpid(),)) as pool:
             results = list(pool.map(_render_frames, *zip(*args)))
     for cam in cameras:
         ordered: list[Optional[np.ndarray]] = [None] * n_frames
@@ -294,7 +297,10 @@ def render_targets(targets: Sequence[Path], out: Optional[Path], jobs: int = 1, 
     import multiprocessing as mp
     from concurrent.futures import as_completed
 
-    with ProcessPoolExecutor(max_workers=min(jobs, len(targets)), mp_context=mp.get_context("spawn")) as pool:
+    from handpipe.lifetime import die_with_parent
+
+    with ProcessPoolExecutor(max_workers=min(jobs, len(targets)), mp_context=mp.get_context("spawn"),
+                             initializer=die_with_parent, initargs=(os.getpid(),)) as pool:
         futures = {pool.submit(render_target, Path(t), d, 1, camera): t for t, d in zip(targets, dests)}
         bar = progress(len(futures), "render") if progress else None
         for fut in as_completed(futures):

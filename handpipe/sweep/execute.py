@@ -162,13 +162,6 @@ def _sigterm_exits() -> Iterator[None]:
         signal.signal(signal.SIGTERM, previous)
 
 
-def _init_worker(parent_pid: int) -> None:
-    """Pool worker start-up: die with the sweep process, whatever kills it."""
-    from handpipe.lifetime import die_with_parent
-
-    die_with_parent(parent_pid)
-
-
 def _pool_round(tasks: Sequence[dict[str, Any]], jobs: int, runner: Optional[Runner], finish: Callable[[Record], None],
                 marks: Any) -> list[dict[str, Any]]:
     """One process pool over ``tasks``; returns the tasks it could not finish because a worker died."""
@@ -176,9 +169,12 @@ def _pool_round(tasks: Sequence[dict[str, Any]], jobs: int, runner: Optional[Run
     from concurrent.futures import ProcessPoolExecutor, as_completed
     from concurrent.futures.process import BrokenProcessPool
 
+    from handpipe.lifetime import die_with_parent
+
     ctx = multiprocessing.get_context("spawn")
     broken = []
-    with ProcessPoolExecutor(max_workers=min(jobs, len(tasks)), mp_context=ctx, initializer=_init_worker,
+    # Workers die with this process, whatever kills it: no orphan keeps running points (or our stdout).
+    with ProcessPoolExecutor(max_workers=min(jobs, len(tasks)), mp_context=ctx, initializer=die_with_parent,
                              initargs=(os.getpid(),)) as pool:
         futures = {pool.submit(_run_marked, t, runner, str(marks)): t for t in tasks}
         try:
