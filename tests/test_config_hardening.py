@@ -222,38 +222,32 @@ def test_merge_keys_are_refused_at_their_line(tmp_path: Path) -> None:
 # --- strict types ---------------------------------------------------------------------------
 
 
-def test_true_is_not_a_force(tree: Path) -> None:
-    path = tree / "hands" / "gripper3.yaml"
-    text = path.read_text().replace("max_force: 150", "max_force: true")
-    path.write_text(text)
-    [(line, field, message)] = refused(path)
-    assert (line, field) == (line_of(text, "max_force: true"), "actuators.close.max_force")
-    assert message == "expected a number, got true"
-
-
-def test_a_quoted_number_is_not_a_radius(tree: Path) -> None:
-    path = tree / "experiments" / "power_grasp.yaml"
-    text = path.read_text().replace("radius: 25", "radius: '6.5'")
-    path.write_text(text)
-    [(line, field, message)] = refused(path)
-    assert (line, field) == (line_of(text, "radius: '6.5'"), "scene.objects[0].radius")
-    assert message == "expected a number, got '6.5'"
-
-
 @pytest.mark.parametrize(
-    "old, new, field, message",
+    "config, old, new, field, message",
     [
-        ("outputs: {rate: 100}", "outputs: {rate: '100'}", "outputs.rate", "expected a number, got '100'"),
-        ("seed: 0}", "seed: 0.0}", "physics.seed", "expected a whole number, got 0.0"),
-        ("seed: 0}", "seed: false}", "physics.seed", "expected a whole number, got false"),
-        ("  mode: joint\n", "  mode: joint\n  gains: {feedforward: 1}\n", "drive.gains.feedforward",
-         "expected true or false, got 1"),
-        ("  mode: joint\n", "  mode: joint\n  gains: {feedforward: 'yes'}\n", "drive.gains.feedforward",
-         "expected true or false, got 'yes'"),
+        # issue 11: 'max_force: true' was 1 N, "radius: '6.5'" was 6.5
+        ("hands/gripper3.yaml", "max_force: 150", "max_force: true", "actuators.close.max_force",
+         "expected a number, got true"),
+        ("experiments/power_grasp.yaml", "radius: 25", "radius: '6.5'", "scene.objects[0].radius",
+         "expected a number, got '6.5'"),
+        ("hardware/sim_gripper.yaml", "direction: 1", "direction: true", "actuators[0].direction",
+         "must be 1 or -1, got true"),
+        ("experiments/figure8_postures.yaml", "outputs: {rate: 100}", "outputs: {rate: '100'}", "outputs.rate",
+         "expected a number, got '100'"),
+        ("experiments/figure8_postures.yaml", "seed: 0}", "seed: 0.0}", "physics.seed", "expected a whole number, got 0.0"),
+        ("experiments/figure8_postures.yaml", "seed: 0}", "seed: false}", "physics.seed",
+         "expected a whole number, got false"),
+        ("experiments/figure8_postures.yaml", "  mode: joint\n", "  mode: joint\n  gains: {feedforward: 1}\n",
+         "drive.gains.feedforward", "expected true or false, got 1"),
+        ("experiments/figure8_postures.yaml", "  mode: joint\n", "  mode: joint\n  gains: {feedforward: 'yes'}\n",
+         "drive.gains.feedforward", "expected true or false, got 'yes'"),
     ],
+    ids=["max_force_true", "radius_string", "direction_true", "rate_string", "seed_float", "seed_false",
+         "feedforward_1", "feedforward_yes"],
 )
-def test_numbers_bools_and_whole_numbers_are_not_mixed(tree: Path, old: str, new: str, field: str, message: str) -> None:
-    path = tree / "experiments" / "figure8_postures.yaml"
+def test_a_value_of_another_type_is_refused_at_its_line(tree: Path, config: str, old: str, new: str, field: str,
+                                                        message: str) -> None:
+    path = tree / config
     text = path.read_text()
     assert old in text
     text = text.replace(old, new)
@@ -261,15 +255,6 @@ def test_numbers_bools_and_whole_numbers_are_not_mixed(tree: Path, old: str, new
     [(line, got_field, got_message)] = refused(path)
     assert (got_field, got_message) == (field, message)
     assert line == line_of(text, new.strip().splitlines()[-1].strip())
-
-
-def test_true_is_not_a_direction(tree: Path) -> None:
-    path = tree / "hardware" / "sim_gripper.yaml"
-    text = path.read_text().replace("direction: 1", "direction: true")
-    path.write_text(text)
-    [(line, field, message)] = refused(path)
-    assert (line, field) == (line_of(text, "direction: true"), "actuators[0].direction")
-    assert message == "must be 1 or -1, got true"
 
 
 def test_a_whole_number_of_5000_digits_is_refused(tmp_path: Path) -> None:
