@@ -32,6 +32,25 @@ def _echo(msg: str) -> None:
     typer.echo(msg)
 
 
+@app.callback()
+def _global_options(
+    config_root: Optional[Path] = typer.Option(
+        None, "--config-root", exists=True, file_okay=False, dir_okay=True,
+        help="Let config file references point into this folder too (besides the parent of the named file's "
+             "folder); sets HANDPIPE_CONFIG_ROOT, which sweep workers inherit.",
+    ),
+) -> None:
+    """Options of every command."""
+    if config_root is not None:
+        import os
+
+        from handpipe.config.paths import ROOT_ENV
+
+        # Through the environment, so that processes handpipe starts (sweep workers) apply the same root.
+        earlier = os.environ.get(ROOT_ENV, "")
+        os.environ[ROOT_ENV] = os.pathsep.join(p for p in (earlier, str(config_root.resolve())) if p)
+
+
 @app.command()
 def build(
     hand: Path = typer.Argument(..., help="Hand config (YAML)."),

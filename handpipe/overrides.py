@@ -34,6 +34,7 @@ from pydantic import BaseModel
 from pydantic_core import PydanticUndefined
 
 from handpipe.config.load import Loc, Marks, read_yaml, validate
+from handpipe.config.paths import ConfigRoot, config_root, resolve_reference
 from handpipe.errors import ConfigError, Issue
 from handpipe.resolve import config_to_plain, plain_data
 
@@ -75,6 +76,7 @@ def load_experiment_with(
     *,
     source: Optional[Path] = None,
     sites: Optional[Mapping[str, Site]] = None,
+    root: Optional[ConfigRoot] = None,
 ) -> "ExperimentSpec":
     """Read an experiment and its hand, apply ``overrides``, validate and resolve them.
 
@@ -85,6 +87,8 @@ def load_experiment_with(
         source: the file the overrides come from (e.g. a sweep), named in errors
             about them when ``sites`` does not give their lines.
         sites: override key -> where it was written, so errors point at that line.
+        root: the config root of the files' references (an overridden ``experiment.hand``
+            too); default: the experiment file's own (:func:`handpipe.config.paths.config_root`).
 
     Returns:
         The same kind of object as :func:`handpipe.simulate.experiment.load_experiment`;
@@ -100,21 +104,20 @@ def load_experiment_with(
     from handpipe.simulate.experiment import resolve_experiment
 
     path = Path(path)
+    root = root or config_root(path)
     split = _split(overrides, source, sites)
     exp_data, exp_marks = _read(path)
     applied = _apply_all(exp_data, ExperimentConfig, split["experiment"], source, sites, "experiment")
     with _blame(applied, "experiment", path, source, sites):
         cfg = validate(ExperimentConfig, exp_data, exp_marks)
-    hand_path = (path.parent / cfg.hand).resolve()
-    if not hand_path.is_file():
-        raise ConfigError([exp_marks.issue(("hand",), f"hand config not found: {hand_path}")])
+        hand_path = resolve_reference(path.parent, cfg.hand, exp_marks, ("hand",), kind="hand config", root=root)
     hand_data, hand_marks = _read(hand_path)
     applied += _apply_all(hand_data, HandConfig, split["hand"], source, sites, "hand")
     with _blame(applied, "hand", hand_path, source, sites):
         hand_cfg = validate(HandConfig, hand_data, hand_marks)
-        hand = resolve_hand(hand_cfg, marks=hand_marks, base_dir=hand_path.parent, source=hand_path)
+        hand = resolve_hand(hand_cfg, marks=hand_marks, base_dir=hand_path.parent, source=hand_path, root=root)
     with _blame(applied, "experiment", path, source, sites):
-        return resolve_experiment(cfg, marks=exp_marks, base_dir=path.parent, source=path, hand=hand)
+        return resolve_experiment(cfg, marks=exp_marks, base_dir=path.parent, source=path, hand=hand, root=root)
 
 
 def check_paths(
@@ -123,11 +126,13 @@ def check_paths(
     *,
     source: Optional[Path] = None,
     sites: Optional[Mapping[str, Site]] = None,
+    root: Optional[ConfigRoot] = None,
 ) -> None:
     """Check that every dotted path in ``keys`` names a field of the experiment at ``path`` or of its hand.
 
     Only the paths: no value is validated and nothing is resolved or run. Hand
-    paths are checked against the hand the experiment file names.
+    paths are checked against the hand the experiment file names (a reference
+    within ``root``, default the experiment file's own).
 
     Raises:
         ConfigError: one issue per unknown path, listing the valid keys where it fails.
@@ -143,9 +148,10 @@ def check_paths(
     docs = {"experiment": (exp_data, ExperimentConfig)}
     if split["hand"]:
         hand = exp_data.get("hand") if isinstance(exp_data, dict) else None
-        if not isinstance(hand, str) or not (path.parent / hand).is_file():
+        if not isinstance(hand, str):
             raise ConfigError([exp_marks.issue(("hand",), f"hand config not found: {path.parent / str(hand)}")])
-        docs["hand"] = (_read((path.parent / hand).resolve())[0], HandConfig)
+        hand_path = resolve_reference(path.parent, hand, exp_marks, ("hand",), kind="hand config", root=root or config_root(path))
+        docs["hand"] = (_read(hand_path)[0], HandConfig)
     for doc, (data, model) in docs.items():
         for key, (parts, _) in split[doc].items():
             try:

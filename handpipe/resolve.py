@@ -17,6 +17,7 @@ from typing import Any, Optional
 import numpy as np
 
 from handpipe.config.bounds import bound_problems
+from handpipe.config.paths import ConfigRoot, mesh_problem, reference_problem, root_for
 from handpipe.config.hand import DHRow, FingerConfig, FingerType, HandConfig, PalmConfig, PhalanxStyle, Pose
 from handpipe.config.tendon import Actuator, JointProps
 from handpipe.config.load import Marks, load_model
@@ -202,24 +203,40 @@ class _Sink:
             raise ConfigError(self.issues)
 
 
-def load_hand(path: Path | str) -> HandSpec:
+def load_hand(path: Path | str, *, root: Optional[ConfigRoot] = None) -> HandSpec:
     """Read, validate and resolve a hand config file.
+
+    Args:
+        root: the config root its style files must stay inside; default: the hand
+            file's own (:func:`handpipe.config.paths.config_root`), as when it is
+            named on the command line. A file loaded on behalf of another passes that one's.
 
     Raises:
         ConfigError: with one issue per problem, each with file:line and field path.
     """
     path = Path(path)
     cfg, marks = load_model(HandConfig, path)
-    return resolve_hand(cfg, marks=marks, base_dir=path.parent, source=path)
+    return resolve_hand(cfg, marks=marks, base_dir=path.parent, source=path, root=root)
+
+
+def load_recorded_hand(path: Path | str) -> HandSpec:
+    """Load a hand as a build recorded it (a build folder's resolved.yaml, style files by
+    absolute path, checked when it was built): not confined again, special files still refused."""
+    return load_hand(path, root=ConfigRoot.anywhere())
 
 
 def resolve_hand(
-    cfg: HandConfig, *, marks: Optional[Marks] = None, base_dir: Optional[Path] = None, source: Optional[Path] = None
+    cfg: HandConfig, *, marks: Optional[Marks] = None, base_dir: Optional[Path] = None, source: Optional[Path] = None,
+    root: Optional[ConfigRoot] = None,
 ) -> HandSpec:
-    """Resolve a validated hand config into SI with every default filled in."""
+    """Resolve a validated hand config into SI with every default filled in.
+
+    ``root``: where its style files may be (default: the root of ``source``, or of ``base_dir``).
+    """
     sink = _Sink(marks or Marks(source))
     ls, ang = LENGTH_SCALE[cfg.units], ANGLE_SCALE[cfg.angles]
-    base_dir = base_dir or Path.cwd()
+    base_dir = base_dir or (source.parent if source is not None else Path.cwd())
+    root = root or root_for(source, base_dir)
     # Ranges first: what follows multiplies, meshes and integrates these numbers.
     for loc, problem in bound_problems(cfg, ls, ang, cfg.units, cfg.angles):
         sink.add(loc, problem)
@@ -240,12 +257,7 @@ def resolve_hand(
         if name in styles:
             sink.add(("styles", name), f"style {name!r} already exists (built in or shipped); choose another name")
             continue
-        entry = style_from_config(name, st, base_dir)
-        for key, path in entry.files.items():
-            if not path.is_file():
-                attr = "stl" if key == "*" else key
-                sink.add(("styles", name, attr), f"STL file not found: {path}")
-        styles[name] = entry
+        styles[name] = style_from_config(name, st, base_dir, resolve=functools.partial(_style_file, name, base_dir, root, sink))
 
     fingers = []
     seen: dict[str, int] = {}
@@ -284,6 +296,19 @@ def resolve_hand(
         config=cfg,
         source=source,
     )
+
+
+def _style_file(style: str, base_dir: Path, root: ConfigRoot, sink: _Sink, field: str, value: str) -> Optional[Path]:
+    """A style's STL, checked where it may be and that it meshes; None (and an issue) if not."""
+    loc = ("styles", style, field)
+    problem, path = reference_problem(base_dir, value, kind="STL file", root=root)
+    if not problem:
+        why = mesh_problem(path)
+        problem = f"{path} is not a usable STL mesh: {why}" if why else ""
+    if problem:
+        sink.add(loc, problem)
+        return None
+    return path
 
 
 def pose_to_matrix(p: Pose, ls: float, ang: float, default_rot: Optional[np.ndarray] = None) -> np.ndarray:

@@ -14,10 +14,11 @@ import math
 import re
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Optional
+from typing import Callable, Optional
 
 import numpy as np
 
+from handpipe.config.paths import locate
 from handpipe.config.hand import LENGTH_EXPR_PATTERN, DHRow, FingerType, Model, PhalanxStyle
 from handpipe.config.hand import AngleUnit, LengthUnit, Name
 
@@ -238,13 +239,28 @@ class StyleEntry:
         return self.files.get(phalanx_type) or self.files.get("*")
 
 
-def style_from_config(name: str, cfg: PhalanxStyle, base_dir: Path) -> StyleEntry:
-    """Resolve a style's STL paths relative to the YAML that defined it."""
+#: A style's STL fields: (key in StyleEntry.files, field name); "*" serves every phalanx type without a file of its own.
+STYLE_FILE_FIELDS: tuple[tuple[str, str], ...] = (
+    ("*", "stl"), ("base", "base"), ("proximal", "proximal"), ("middle", "middle"), ("distal", "distal"),
+)
+
+
+def style_from_config(
+    name: str, cfg: PhalanxStyle, base_dir: Path, *, resolve: Optional[Callable[[str, str], Optional[Path]]] = None
+) -> StyleEntry:
+    """Resolve a style's STL paths relative to the YAML that defined it.
+
+    ``resolve(field, value)``, when given, turns each reference into a checked
+    path (None: refused, left out; see :func:`handpipe.config.paths.resolve_reference`);
+    without it the paths are only located (handpipe's own package data).
+    """
     files = {}
-    for key, attr in (("*", "stl"), ("base", "base"), ("proximal", "proximal"), ("middle", "middle"), ("distal", "distal")):
+    for key, attr in STYLE_FILE_FIELDS:
         value = getattr(cfg, attr)
         if value:
-            files[key] = (base_dir / value).resolve()
+            path = resolve(attr, value) if resolve is not None else locate(base_dir, value)
+            if path is not None:
+                files[key] = path
     return StyleEntry(name=name, files=files, axis=cfg.axis)
 
 

@@ -15,6 +15,20 @@ SHIPPED_HANDS = sorted(p.stem for p in HANDS_DIR.glob("*.yaml"))
 os.environ.setdefault("MUJOCO_GL", "osmesa")
 
 
+@pytest.fixture(scope="module")
+def shipped_configs_root():
+    """Let configs that tests write into tmp folders reference the shipped configs by absolute path.
+
+    Those lie outside a tmp file's config root (the parent of its folder), so a test
+    module that writes such configs allows configs/ explicitly, as a user would with
+    --config-root: ``pytestmark = pytest.mark.usefixtures("shipped_configs_root")``.
+    Module-scoped, so that module-scoped fixtures that load configs see it too.
+    """
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("HANDPIPE_CONFIG_ROOT", str(ROOT / "configs"))
+        yield
+
+
 @pytest.fixture(scope="session")
 def built(tmp_path_factory):
     """name -> (HandSpec, BuildArtifacts) for every shipped hand, built on first use."""

@@ -36,9 +36,11 @@ def _edit(path: Path, old: str, new: str) -> int:
     return text[: text.index(old)].count("\n") + 1
 
 
-def _run(capsys, *argv: str) -> tuple[int, str]:
-    code = main([*map(str, argv)])
-    return code, capsys.readouterr().err
+def _run(capsys, *argv) -> tuple[int, str]:
+    """Exit code and everything printed (stderr then stdout)."""
+    code = main([str(a) for a in argv])
+    out = capsys.readouterr()
+    return code, out.err + out.out
 
 
 def test_tiny_length_is_refused_at_its_line_in_mm(tmp_path, capsys):

@@ -24,6 +24,9 @@ ROOT = Path(__file__).resolve().parent.parent
 HW = ROOT / "configs" / "hardware"
 TAU = 0.02
 
+#: Configs written into tmp folders reference the shipped ones by absolute path (see conftest).
+pytestmark = pytest.mark.usefixtures("shipped_configs_root")
+
 
 @pytest.fixture(autouse=True)
 def _shipped_configs_are_inside_the_config_root(monkeypatch):

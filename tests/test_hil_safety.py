@@ -33,6 +33,9 @@ def _shipped_configs_are_inside_the_config_root(monkeypatch):
 HANDS = ROOT / "configs" / "hands"
 TOL = 1e-9
 
+#: Configs written into tmp folders reference the shipped ones by absolute path (see conftest).
+pytestmark = pytest.mark.usefixtures("shipped_configs_root")
+
 
 # --------------------------------------------------------------------------- shipped configs
 @pytest.mark.parametrize(

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
@@ -13,6 +14,9 @@ from handpipe.simulate.experiment import load_experiment
 
 ROOT = Path(__file__).resolve().parent.parent
 POWER = ROOT / "configs" / "experiments" / "power_grasp.yaml"  # gripper3: fingers left/right/opposed, tendons *_flexor
+
+#: Configs written into tmp_path reference the shipped ones by absolute path (see conftest).
+pytestmark = pytest.mark.usefixtures("shipped_configs_root")
 
 
 def _from_file(tmp_path: Path, text: str) -> tuple[dict, dict, Path]:
@@ -61,10 +65,15 @@ def test_each_kind_of_path():
     assert hand.tendon_set.actuators["close"].max_pull == pytest.approx(0.025)
 
 
-def test_an_override_of_the_hand_file_follows_it(tmp_path):
+def test_an_override_of_the_hand_file_follows_it(tmp_path, monkeypatch):
     hand = (ROOT / "configs" / "hands" / "gripper3.yaml").read_text().replace("name: gripper3", "name: other_gripper")
     (tmp_path / "other.yaml").write_text(hand)
-    exp = load_experiment_with(POWER, {"experiment.hand": str(tmp_path / "other.yaml"), "hand.fingers.left.width": 10})
+    overrides = {"experiment.hand": str(tmp_path / "other.yaml"), "hand.fingers.left.width": 10}
+    # The overridden hand is checked against the experiment's config root like the one it replaces.
+    with pytest.raises(ConfigError, match="outside the config root"):
+        load_experiment_with(POWER, overrides)
+    monkeypatch.setenv("HANDPIPE_CONFIG_ROOT", os.pathsep.join([str(ROOT / "configs"), str(tmp_path)]))
+    exp = load_experiment_with(POWER, overrides)
     assert exp.hand.name == "other_gripper" and exp.hand.finger("left").width == pytest.approx(0.010)
 
 

@@ -21,6 +21,9 @@ from conftest import ROOT
 from handpipe.pipeline import run_pipeline
 from handpipe.pipeline.hashing import tree_hashes
 
+#: Configs written into tmp folders reference the shipped ones by absolute path (see conftest).
+pytestmark = pytest.mark.usefixtures("shipped_configs_root")
+
 EXPERIMENT = """\
 name: short_grasp
 hand: hand.yaml

@@ -31,6 +31,9 @@ from handpipe.simulate.experiment import load_experiment
 from handpipe.simulate.stage import run_simulation
 from handpipe.trajectory import read_parquet
 
+#: Configs written into tmp folders reference the shipped ones by absolute path (see conftest).
+pytestmark = pytest.mark.usefixtures("shipped_configs_root")
+
 #: The loose tolerances of the 'loose' run's regression section.
 LOOSE = {
     "metrics": {"tendons.*.left_flexor": {"rel": 0.05}, "fingertips_at_keyframes_m.*": {"abs": 0.005}},

@@ -11,6 +11,9 @@ from conftest import HANDS_DIR, ROOT
 from handpipe.render.images import Camera, Painter, contact_sheet, png_bytes
 from handpipe.render.scene import draw_model, pose_frame
 
+#: Configs written into tmp folders reference the shipped ones by absolute path (see conftest).
+pytestmark = pytest.mark.usefixtures("shipped_configs_root")
+
 
 @pytest.fixture(scope="module")
 def paper(built):

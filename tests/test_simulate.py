@@ -19,6 +19,9 @@ from handpipe.simulate.experiment import load_experiment
 from handpipe.simulate.stage import run_simulation
 from handpipe.trajectory import read_parquet
 
+#: Configs written into tmp_path reference the shipped ones by absolute path (see conftest).
+pytestmark = pytest.mark.usefixtures("shipped_configs_root")
+
 EXPERIMENTS = ROOT / "configs" / "experiments"
 SHIPPED_EXPERIMENTS = sorted(p.stem for p in EXPERIMENTS.glob("*.yaml"))
 

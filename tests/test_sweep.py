@@ -18,6 +18,10 @@ ROOT = Path(__file__).resolve().parent.parent
 POWER = ROOT / "configs" / "experiments" / "power_grasp.yaml"
 SWEEPS = sorted((ROOT / "configs" / "sweeps").glob("*.yaml"))
 
+#: Configs written into tmp_path reference the shipped ones by absolute path (see conftest).
+pytestmark = pytest.mark.usefixtures("shipped_configs_root")
+
+
 #: 0.3 s of the power grasp (about 0.2 s of work a point): the fingers just reach the can.
 SHORT = """\
 experiment: {exp}
@@ -233,7 +237,7 @@ def test_cached_rerun_in_process(eight, pooled, capsys):
     tmp, f, bad = eight
     again = run_sweep(f, tmp / "pool", jobs=1, progress=True)
     assert again.table.read_bytes() == pooled.table.read_bytes()
-    assert all(r["stages"] == {"build": "cached", "sim": "cached"} for r in again.rows if r["point"] != bad)
+    assert all(r["stages"] == {"build": "cached", "sim": "cached"} for r in again.rows if r["point"] != bad), [(r["stages"], r["error"]) for r in again.rows]
     assert "8/8" in capsys.readouterr().err  # the progress bar, asked for
     assert "7 fully cached" in again.summary_lines()[0]
 

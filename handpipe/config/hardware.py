@@ -343,10 +343,11 @@ def load_hardware(path: Path | str) -> Hardware:
     from handpipe.config.load import load_model
     from handpipe.errors import ConfigError
     from handpipe.resolve import load_hand
+    from handpipe.config.paths import config_root, resolve_reference
 
     path = Path(path)
     cfg, marks = load_model(HardwareConfig, path)
-    hand_path = (path.parent / cfg.hand).resolve()
+    hand_path = resolve_reference(path.parent, cfg.hand, marks, ("hand",), kind="hand config", root=config_root(path))
     if not hand_path.is_file():
         raise ConfigError([marks.issue(("hand",), f"hand config not found: {hand_path}")])
     hand = load_hand(hand_path)
@@ -354,7 +355,7 @@ def load_hardware(path: Path | str) -> Hardware:
     dbc_path = None
     ranges: dict[str, tuple[int, int]] = {}
     if cfg.dbc_file is not None:
-        dbc_path = (path.parent / cfg.dbc_file).resolve()
+        dbc_path = resolve_reference(path.parent, cfg.dbc_file, marks, ("dbc_file",), kind="DBC file", root=config_root(path))
         if not dbc_path.is_file():
             issues.append(marks.issue(("dbc_file",), f"DBC file not found: {dbc_path}"))
         else:

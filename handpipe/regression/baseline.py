@@ -140,9 +140,9 @@ def flatten_metrics(metrics: Mapping[str, Any]) -> dict[str, Any]:
 
 def keyframe_times(sim_dir: Path) -> list[float]:
     """The keyframe times [s] of the experiment as run in ``sim_dir`` (distinct, increasing)."""
-    from handpipe.simulate.experiment import load_experiment
+    from handpipe.simulate.experiment import load_recorded_experiment
 
-    spec = load_experiment(experiment_path(sim_dir))
+    spec = load_recorded_experiment(experiment_path(sim_dir))
     return sorted({float(t) for t in spec.keyframe_times})
 
 

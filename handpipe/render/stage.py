@@ -95,12 +95,12 @@ def render_run(
     """
     import time
 
-    from handpipe.simulate.experiment import load_experiment
+    from handpipe.simulate.experiment import load_recorded_experiment
     from handpipe.trajectory import read_parquet
 
     t0 = time.perf_counter()
     run_dir = Path(run_dir)
-    exp = load_experiment(run_dir / "experiment.yaml")
+    exp = load_recorded_experiment(run_dir / "experiment.yaml")
     traj = read_parquet(run_dir / "trajectory.parquet")
     metrics = json.loads((run_dir / "metrics.json").read_text())
     rc = render if render is not None else exp.config.render
@@ -180,10 +180,10 @@ def _keyframe_label(exp, t: float) -> str:  # type: ignore[no-untyped-def]
 def _render_frames(run_dir: str, cameras: list[Camera], times: list[float], width: int, height: int,
                    tendons: bool, contacts: bool) -> dict[str, list[np.ndarray]]:
     """Render the run at the given times from every camera (runs in a worker process too)."""
-    from handpipe.simulate.experiment import load_experiment
+    from handpipe.simulate.experiment import load_recorded_experiment
     from handpipe.trajectory import read_parquet
 
-    exp = load_experiment(Path(run_dir) / "experiment.yaml")
+    exp = load_recorded_experiment(Path(run_dir) / "experiment.yaml")
     traj = read_parquet(Path(run_dir) / "trajectory.parquet")
     hand = exp.hand
     dm = draw_model(hand, Path(run_dir) / "build" / "hand.urdf", table=exp.table, objects=exp.objects, width=width, height=height)
@@ -253,7 +253,7 @@ def render_target(target: Path, out_dir: Path, jobs: int = 1, camera: str = "iso
     import tempfile
 
     from handpipe.build import build
-    from handpipe.resolve import load_hand
+    from handpipe.resolve import load_hand, load_recorded_hand
 
     target = Path(target)
     # What a killed render left next to its output (staging folders, a video's temporary).
@@ -261,7 +261,7 @@ def render_target(target: Path, out_dir: Path, jobs: int = 1, camera: str = "iso
     if (target / "trajectory.parquet").is_file():
         return render_run(target, out_dir, jobs=jobs)
     if (target / "hand.urdf").is_file():
-        return render_postures(load_hand(target / "resolved.yaml"), target / "hand.urdf", out_dir, Camera(camera))
+        return render_postures(load_recorded_hand(target / "resolved.yaml"), target / "hand.urdf", out_dir, Camera(camera))
     hand = load_hand(target)
     with tempfile.TemporaryDirectory(prefix="handpipe-render-") as tmp:
         art = build(hand, Path(tmp) / "build")

@@ -15,6 +15,7 @@ import numpy as np
 
 from handpipe.config.bounds import MAX_STEPS, bound_problems
 from handpipe.config.experiment import ExperimentConfig
+from handpipe.config.paths import ConfigRoot, locate, mesh_problem, reference_problem, resolve_reference, root_for
 from handpipe.config.load import Marks, load_model
 from handpipe.errors import ConfigError, Issue
 from handpipe.resolve import HandSpec, load_hand, pose_to_matrix
@@ -97,15 +98,30 @@ class ExperimentSpec:
         return int(round(self.duration / self.dt))
 
 
-def load_experiment(path: Path | str) -> ExperimentSpec:
+def load_experiment(path: Path | str, *, root: Optional[ConfigRoot] = None) -> ExperimentSpec:
     """Read, validate and resolve an experiment file (and the hand it names).
+
+    Args:
+        root: the config root its references (hand, meshes, drive file, hardware)
+            must stay inside; default: the file's own, as when it is named on the
+            command line (:func:`handpipe.config.paths.config_root`).
 
     Raises:
         ConfigError: every problem, with file:line and field path.
     """
     path = Path(path)
     cfg, marks = load_model(ExperimentConfig, path)
-    return resolve_experiment(cfg, marks=marks, base_dir=path.parent, source=path)
+    return resolve_experiment(cfg, marks=marks, base_dir=path.parent, source=path, root=root)
+
+
+def load_recorded_experiment(path: Path | str) -> ExperimentSpec:
+    """Load the experiment as a run recorded it (a run folder's experiment.yaml).
+
+    handpipe wrote it, with absolute references that were checked against the
+    config root when the run was made; they are not confined again (the run
+    folder is elsewhere), but special files are still refused.
+    """
+    return load_experiment(path, root=ConfigRoot.anywhere())
 
 
 def resolve_experiment(
@@ -115,13 +131,17 @@ def resolve_experiment(
     base_dir: Optional[Path] = None,
     source: Optional[Path] = None,
     hand: Optional[HandSpec] = None,
+    root: Optional[ConfigRoot] = None,
 ) -> ExperimentSpec:
     """Resolve a validated experiment config into SI, checking names against its hand.
 
-    ``hand``, when given, is used instead of loading ``cfg.hand`` (a hand with overrides applied).
+    ``hand``, when given, is used instead of loading ``cfg.hand`` (a hand with overrides applied,
+    its reference checked by the caller). ``root``: the config root of the references (default:
+    the root of ``source``, or of ``base_dir``).
     """
     marks = marks or Marks(source)
-    base_dir = base_dir or Path.cwd()
+    base_dir = base_dir or (source.parent if source is not None else Path.cwd())
+    root = root or root_for(source, base_dir)
     issues: list[Issue] = []
 
     def add(loc: tuple, msg: str) -> None:
@@ -131,11 +151,15 @@ def resolve_experiment(
     if issues:  # before the hand is loaded and anything is computed from these numbers
         raise ConfigError(issues)
 
-    hand_path = (base_dir / cfg.hand).resolve()
     if hand is None:
-        if not hand_path.is_file():
-            raise ConfigError([marks.issue(("hand",), f"hand config not found: {hand_path}")])
-        hand = load_hand(hand_path)  # its own errors name the hand file
+        hand_path = resolve_reference(base_dir, cfg.hand, marks, ("hand",), kind="hand config", root=root)
+        hand = load_hand(hand_path, root=root)  # its own errors name the hand file
+    else:
+        hand_path = locate(base_dir, cfg.hand)
+    if cfg.hil is not None:
+        problem, _ = reference_problem(base_dir, cfg.hil.hardware, kind="hardware config", root=root)
+        if problem:
+            add(("hil", "hardware"), problem)
     ls, ang = LENGTH_SCALE[cfg.units], ANGLE_SCALE[cfg.angles]
     ph = cfg.physics
 
@@ -152,13 +176,12 @@ def resolve_experiment(
         seen.add(o.name)
         stl = None
         if o.stl is not None:
-            stl = (base_dir / o.stl).resolve()
-            if not stl.is_file():
-                add(("scene", "objects", i, "stl"), f"STL file not found: {stl}")
-            else:
-                problem = _mesh_problem(stl)
-                if problem:
-                    add(("scene", "objects", i, "stl"), f"{stl} is not a usable STL mesh: {problem}")
+            problem, stl = reference_problem(base_dir, o.stl, kind="STL file", root=root)
+            if not problem:
+                why = mesh_problem(stl)
+                problem = f"{stl} is not a usable STL mesh: {why}" if why else ""
+            if problem:
+                add(("scene", "objects", i, "stl"), problem)
         objects.append(
             ObjectSpec(
                 name=o.name, shape=o.shape, size=np.asarray(o.size) * ls if o.size else None,
@@ -219,7 +242,7 @@ def resolve_experiment(
             base_rows.append(np.asarray(kf.hand_xyz) * ls if kf.hand_xyz is not None else None)
         force_tendons, tension_rows = _tension_rows(hand, drive.keyframes, add)
     else:
-        mode, times, rows, base_rows = _file_targets(hand, base_dir / (drive.file or ""), add)
+        mode, times, rows, base_rows = _file_targets(hand, base_dir, drive.file or "", root, add)
     if mode == "tendon":
         for i, t in enumerate(hand.tendons):
             if t.stiffness is None and ph.inextensible_stiffness is None and i not in force_tendons:
@@ -272,25 +295,6 @@ def _check_ranges(cfg: ExperimentConfig, add) -> None:  # type: ignore[no-untype
                                "use a larger dt or a shorter duration")
 
 
-def _mesh_problem(path: Path) -> str:
-    """Why an object's STL cannot be simulated ("" if it can).
-
-    Checked here because PyBullet, handed a file it cannot parse, may crash the
-    process instead of raising.
-    """
-    import trimesh
-
-    try:
-        mesh = trimesh.load(path, file_type="stl", force="mesh")
-    except Exception as e:  # trimesh raises parser-specific errors
-        return f"it does not parse ({e})"
-    if len(mesh.faces) == 0:
-        return "it has no triangles"
-    if not np.all(np.isfinite(mesh.vertices)):
-        return "it has non-finite vertices"
-    return ""
-
-
 def _couple(hand: HandSpec, q: np.ndarray) -> np.ndarray:
     """Make followers agree with their leaders."""
     for c in hand.tendon_set.couplings:
@@ -333,15 +337,27 @@ def _tension_rows(hand: HandSpec, keyframes, add) -> tuple[tuple[int, ...], list
     return tuple(force), rows
 
 
-def _file_targets(hand: HandSpec, path: Path, add) -> tuple[str, list[float], list[np.ndarray], list]:  # type: ignore[no-untyped-def]
+#: Suffixes of trajectory files: only a file named as a trajectory is read (its reader quotes cells in errors).
+TRAJECTORY_SUFFIXES = (".csv", ".parquet")
+
+
+def _file_targets(hand: HandSpec, base_dir: Path, value: str, root: ConfigRoot, add) -> tuple[str, list[float], list[np.ndarray], list]:  # type: ignore[no-untyped-def]
     """Targets from a trajectory file: joint space with q/<joint>, tendon space with u/<actuator>."""
     from handpipe import trajectory as tr
 
     dummy = ("joint", [0.0], [np.zeros(hand.n_joints)], [None])
-    if not path.is_file():
-        add(("drive", "file"), f"trajectory file not found: {path}")
+    problem, path = reference_problem(base_dir, value, kind="trajectory file", root=root)
+    if not problem and path.suffix.lower() not in TRAJECTORY_SUFFIXES:
+        problem = f"{value} is not a trajectory file: expected a {' or '.join(TRAJECTORY_SUFFIXES)} file"
+    if problem:
+        add(("drive", "file"), problem)
         return dummy
-    traj = tr.read_parquet(path) if path.suffix == ".parquet" else tr.read_csv(path)
+    try:
+        traj = tr.read_parquet(path) if path.suffix.lower() == ".parquet" else tr.read_csv(path)
+    except ConfigError as e:
+        shown = "; ".join(str(i) for i in e.issues[:3]) + (f"; and {len(e.issues) - 3} more" if len(e.issues) > 3 else "")
+        add(("drive", "file"), f"{path} does not read as a trajectory: {shown}")
+        return dummy
     missing_q = [j for j in hand.joint_names if j not in traj.joint_names()]
     if not missing_q:
         return "joint", list(traj.time), list(traj.matrix("q", hand.joint_names)), [None] * len(traj.time)

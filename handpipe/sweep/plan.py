@@ -17,10 +17,13 @@ from pathlib import Path
 from typing import Any, Mapping, Optional
 
 from handpipe.config.load import Marks, read_yaml, validate
+from handpipe.config.paths import ConfigRoot, config_root, resolve_reference
 from handpipe.config.sweep import SweepConfig, SweepSection
 from handpipe.errors import ConfigError, Issue
 from handpipe.overrides import Site, check_paths, load_experiment_with
 
+#: Most points of one sweep: at 10-30 ms to validate each and seconds to run, 10,000 is a day of computing.
+MAX_POINTS = 10_000
 #: Hex digits of a point id (48 bits: a collision within a sweep is out of reach).
 ID_LENGTH = 12
 
@@ -75,21 +78,21 @@ def load_sweep(path: Path, *, render: Optional[bool] = None, check_values: bool 
         ConfigError: every problem, at the sweep file's line (or the experiment's).
     """
     path = Path(path)
+    root = config_root(path)  # the sweep file is the one named on the command line
     data, marks = read_yaml(path)
     if isinstance(data, dict) and "drive" in data:  # an experiment that declares its own sweep
         cfg, experiment, default_name = _own_sweep(path, data, marks)
         marks = _Within(marks, ("sweep",))  # the section's problems at the experiment file's lines
     else:
         cfg = validate(SweepConfig, data, marks)
-        experiment = (path.parent / cfg.experiment).resolve()
-        if not experiment.is_file():
-            raise ConfigError([marks.issue(("experiment",), f"experiment file not found: {experiment}")])
+        experiment = resolve_reference(path.parent, cfg.experiment, marks, ("experiment",), kind="experiment file", root=root)
         default_name = path.stem
     name = cfg.name or default_name
     if cfg.name is None and not _is_name(name):
         raise ConfigError([Issue(("name",), f"the file name {path.stem!r} is not a valid sweep name ([a-z][a-z0-9_]*); set 'name'", file=path, line=1)])
 
     _check_points_keys(cfg, marks)
+    _check_point_count(cfg, marks)
     grid_sites = {k: [Site(marks, ("grid", k), ("grid", k, i)) for i in range(len(v))] for k, v in cfg.grid.items()}
     combos = list(itertools.product(*[list(enumerate(v)) for v in cfg.grid.values()])) if cfg.grid else [()]
     extra = list(enumerate(cfg.points)) or [(None, {})]
@@ -127,13 +130,13 @@ def load_sweep(path: Path, *, render: Optional[bool] = None, check_values: bool 
             key_sites.setdefault(k, s)
     # With the hand itself swept, hand paths are checked per point, against each point's hand.
     upfront = [k for k in params_order if "experiment.hand" not in params_order or not k.startswith("hand.")]
-    check_paths(experiment, upfront, source=path, sites=key_sites)
+    check_paths(experiment, upfront, source=path, sites=key_sites, root=root)
     metrics = cfg.metrics
     if check_values:
-        specs = _check_points(experiment, points, path)
+        specs = _check_points(experiment, points, path, root)
         metrics = metrics or default_metrics(specs[0])
     elif metrics is None:
-        metrics = default_metrics(load_experiment_with(experiment, points[0].params, source=path, sites=points[0].sites))
+        metrics = default_metrics(load_experiment_with(experiment, points[0].params, source=path, sites=points[0].sites, root=root))
     _check_metric_syntax(metrics, marks)
     do_render = cfg.render if render is None else render
     stages = ("build", "simulate", "render") if do_render else ("build", "simulate")
@@ -173,13 +176,13 @@ def default_metrics(exp: Any) -> tuple[str, ...]:
     return tuple(out)
 
 
-def _check_points(experiment: Path, points: list[Point], source: Path) -> list[Any]:
+def _check_points(experiment: Path, points: list[Point], source: Path, root: ConfigRoot) -> list[Any]:
     """Load and resolve every point's experiment; every point's problems at once (repeats merged)."""
     specs: list[Any] = []
     issues: dict[tuple, tuple[Issue, int]] = {}
     for p in points:
         try:
-            specs.append(load_experiment_with(experiment, p.params, source=source, sites=p.sites))
+            specs.append(load_experiment_with(experiment, p.params, source=source, sites=p.sites, root=root))
         except ConfigError as e:
             for i in e.issues:
                 # The same problem in many points (a cross-field check every point trips) is told once.
@@ -207,6 +210,17 @@ def _check_points_keys(cfg: SweepSection, marks: Marks) -> None:
                                           "give each parameter in one place", at_key=True))
     if issues:
         raise ConfigError(issues)
+
+
+def _check_point_count(cfg: SweepSection, marks: Marks) -> None:
+    """At most MAX_POINTS points, counted before the grid is expanded (a 1000^3 grid must not fill memory)."""
+    n = max(len(cfg.points), 1)
+    for values in cfg.grid.values():
+        n *= len(values)
+    if n > MAX_POINTS:
+        sizes = " x ".join(str(len(v)) for v in cfg.grid.values()) + (f" x {len(cfg.points)} points" if cfg.points else "")
+        raise ConfigError([marks.issue(("grid",) if cfg.grid else ("points",), f"this sweep has {sizes} = {n} points, more than "
+                                       f"the {MAX_POINTS} one sweep may run; split it into several sweeps")])
 
 
 def _check_metric_syntax(metrics: tuple[str, ...], marks: Marks) -> None:
