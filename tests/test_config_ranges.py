@@ -149,3 +149,17 @@ def test_experiment_bounds_at_their_line(tmp_path, capsys, old, new, expected):
     code, err = _run(capsys, "validate", exp)
     assert code == 2, err
     assert f"power_grasp.yaml:{line}:" in err and expected in err, err
+
+
+def test_sweep_points_are_counted_before_the_grid_expands(tmp_path, capsys):
+    """101 x 100 grid values: 10,100 points, refused before any is expanded or validated."""
+    cfg = _tree(tmp_path)
+    (cfg / "sweeps").mkdir()
+    sweep = cfg / "sweeps" / "big.yaml"
+    seeds = ", ".join(str(k) for k in range(101))
+    frictions = ", ".join(f"{0.01 * k:.2f}" for k in range(1, 101))
+    sweep.write_text(f"experiment: ../experiments/power_grasp.yaml\ngrid:\n  experiment.physics.seed: [{seeds}]\n"
+                     f"  experiment.scene.objects.can.friction: [{frictions}]\n")
+    code, err = _run(capsys, "validate", sweep)
+    assert code == 2
+    assert "big.yaml:2:1: grid: this sweep has 101 x 100 = 10100 points, more than the 10000 one sweep may run" in err
