@@ -10,6 +10,8 @@ hostile text and the models see hostile values.
 
 from __future__ import annotations
 
+import copy
+import functools
 import random
 from typing import Any, Callable
 
@@ -48,15 +50,25 @@ def _parent(data: Any, path: Path_) -> Any:
     return data
 
 
+# libyaml when PyYAML has it: the pure-Python dumper takes seconds for the mutants of one hand.
+_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+_DUMPER = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
+
+
+@functools.lru_cache(maxsize=32)
+def _parsed(text: str) -> Any:
+    return yaml.load(text, Loader=_LOADER)
+
+
 def _dump(data: Any) -> bytes:
-    return yaml.safe_dump(data, sort_keys=False, allow_unicode=True, width=1000).encode("utf-8")
+    return yaml.dump(data, Dumper=_DUMPER, sort_keys=False, allow_unicode=True, width=1000).encode("utf-8")
 
 
 def _with_data(fn: Callable[[random.Random, Any], str]) -> Callable[[random.Random, str], Mutant]:
     """A mutator of the parsed data, dumped again as YAML."""
 
     def mutate(rng: random.Random, text: str) -> Mutant:
-        data = yaml.safe_load(text)
+        data = copy.deepcopy(_parsed(text))
         what = fn(rng, data)
         return _dump(data), what
 

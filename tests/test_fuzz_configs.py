@@ -39,8 +39,10 @@ N_MUTANTS = int(os.environ.get("HANDPIPE_FUZZ_MUTANTS", "36"))
 SEED = os.environ.get("HANDPIPE_FUZZ_SEED", "0")
 #: Experiment mutants sent through build and simulate, and the duration they are cut to [s].
 N_SIMULATED = 4
-#: Mutants per config looked at for that sample (the first ones: every mutator once).
-N_CANDIDATES = 12
+#: Mutants per config looked at for that sample (the first ones: every mutator twice), and the mutators
+#: whose mutants can validate (the others break the YAML or the file's shape).
+N_CANDIDATES = 24
+VALUE_MUTATORS = ("delete_key", "change_type", "extreme_number", "every_number", "unicode_text")
 SIM_DURATION = 0.05
 
 
@@ -106,7 +108,7 @@ def _valid(tree: Path, kind: str, edit=None) -> list[tuple[Path, str]]:  # type:
     out = []
     for config in (c for c in SHIPPED if c.parts[0] == kind):
         for path, what in write_mutants(tree, config)[:N_CANDIDATES]:
-            if run(["validate", str(path)])[0] != 0:
+            if not what.startswith(VALUE_MUTATORS) or run(["validate", str(path)])[0] != 0:
                 continue
             if edit is not None:  # a mutant that validates is safe to read with PyYAML
                 data = yaml.safe_load(path.read_bytes())
@@ -125,11 +127,16 @@ def _spread(items: list, n: int) -> list:  # type: ignore[type-arg]
 
 
 def _short(data: dict) -> bool:  # type: ignore[type-arg]
-    """Cut an experiment to :data:`SIM_DURATION`, if its physics section is a mapping."""
-    physics = data.setdefault("physics", {})
-    if not isinstance(physics, dict):
+    """Cut an experiment to :data:`SIM_DURATION`: the keyframes after it and the hold window go."""
+    physics, drive = data.setdefault("physics", {}), data.get("drive")
+    if not isinstance(physics, dict) or not isinstance(drive, dict) or not isinstance(drive.get("keyframes"), list):
         return False
     physics["duration"] = SIM_DURATION
+    frames = drive["keyframes"]
+    drive["keyframes"] = [k for k in frames if not isinstance(k, dict) or not isinstance(k.get("t"), (int, float))
+                          or k["t"] <= SIM_DURATION] or frames[:1]
+    if isinstance(data.get("metrics"), dict):
+        data["metrics"].pop("hold_window", None)
     return True
 
 
