@@ -8,6 +8,7 @@ raise the other subclasses and exit with code 1.
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
@@ -60,7 +61,17 @@ class Issue:
             where += f":{self.line}"
             if self.column is not None:
                 where += f":{self.column}"
-        return f"{where}: {self.dotted_path}: {self.message}"
+        return _one_line(f"{where}: {self.dotted_path}: {self.message}")
+
+
+#: What would break an issue's line or reach the terminal as a command: line and paragraph
+#: separators, and every control character but the tab (a YAML "\e[31m" is an escape sequence).
+_NOT_PRINTED = re.compile("[\x00-\x08\x0a-\x1f\x7f-\x9f\u2028\u2029]")
+
+
+def _one_line(text: str) -> str:
+    """``text`` with every character of :data:`_NOT_PRINTED` written as its escape (``\\n``, ``\\u2028``)."""
+    return _NOT_PRINTED.sub(lambda m: repr(m.group())[1:-1], text)
 
 
 def issue_lines(issues: Sequence[Issue], more: int = 0, limit: int = MAX_PRINTED_ISSUES) -> list[str]:

@@ -124,7 +124,7 @@ def test_200k_item_list_within_the_size_limit_is_refused_at_the_value_over_the_l
 def test_dev_zero_a_fifo_and_a_folder_are_refused_without_reading(tmp_path: Path) -> None:
     fifo = tmp_path / "pipe.yaml"
     os.mkfifo(fifo)  # nobody writes to it: reading would block forever
-    for path, words in (("/dev/zero", "not a config file"), (fifo, "not a regular file (a named pipe)"),
+    for path, words in (("/dev/zero", "not a regular file (a character device)"), (fifo, "not a regular file (a named pipe)"),
                         (tmp_path, "is a folder")):
         [(line, field, message)] = refused(path)
         assert field == "<document>" and words in message, message
@@ -134,7 +134,7 @@ def test_proc_environ_is_refused_and_not_quoted(monkeypatch: pytest.MonkeyPatch)
     monkeypatch.setenv("HANDPIPE_TEST_SECRET", "s3cr3t-token-value")
     code, lines, out = validate("/proc/self/environ")
     assert code == 2 and len(lines) == 1
-    assert "not a config file" in lines[0]
+    assert "is a file of the kernel (/proc, /sys), not a config file" in lines[0]
     assert "s3cr3t" not in lines[0] + out
 
 
@@ -328,3 +328,12 @@ def test_two_documents_are_refused(tmp_path: Path) -> None:
     text = HAND + "---\n" + HAND
     [(line, field, message)] = refused(write(tmp_path, text))
     assert line == len(HAND.splitlines()) + 1 and "more than one YAML document" in message
+
+
+def test_line_breaks_and_terminal_escapes_are_printed_escaped(tree: Path) -> None:
+    # YAML's double-quoted escapes: \L is U+2028 (a line break to str.splitlines), \e is ESC.
+    path = tree / "experiments" / "pinch.yaml"
+    path.write_text(re.sub(r"(?m)^hand: .*$", lambda _: 'hand: "../hands/a\\Lb\\e[31m.yaml"', path.read_text()))
+    code, lines, out = validate(path)
+    assert code == 2 and len(lines) == 1 and lines[0].startswith(f"error: {path}:"), lines
+    assert "a\\u2028b\\x1b[31m.yaml" in lines[0] and "\x1b" not in lines[0]

@@ -123,8 +123,9 @@ def _read_text(path: Path) -> str:
     def refuse(message: str, line: int | None = None) -> ConfigError:
         return ConfigError([Issue((), message, file=path, line=line)])
 
-    if Path(os.path.realpath(path)).parts[1:2] in (("proc",), ("sys",), ("dev",)):
-        raise refuse("is a file of the operating system (/proc, /sys, /dev), not a config file")
+    if Path(os.path.realpath(path)).parts[1:2] in (("proc",), ("sys",)):
+        # The kernel's files pass for regular ones (size 0 or 4096, any content): never configs.
+        raise refuse("is a file of the kernel (/proc, /sys), not a config file")
     try:
         # O_NONBLOCK: opening a FIFO must not wait for a writer; it is refused below.
         fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
@@ -321,7 +322,8 @@ def _syntax_issue(e: yaml.MarkedYAMLError, file: Path | None, text: str = "") ->
             for _ in yaml.parse(text, Loader=yaml.SafeLoader):
                 pass
         except yaml.MarkedYAMLError as friendly:
-            e = friendly
+            if _line(friendly.problem_mark) == _line(e.problem_mark):  # the same problem, in other words
+                e = friendly
     problem, context = _cut_quotes(e.problem or "invalid YAML"), _cut_quotes(e.context or "")
     pmark, cmark = e.problem_mark, e.context_mark
     mark = pmark or cmark
@@ -350,6 +352,10 @@ def _syntax_issue(e: yaml.MarkedYAMLError, file: Path | None, text: str = "") ->
         line=mark.line + 1 if mark else None,
         column=mark.column + 1 if mark else None,
     )
+
+
+def _line(mark: Any) -> int | None:
+    return mark.line if mark is not None else None
 
 
 def _bracket_depth(text: str) -> int:
@@ -571,6 +577,8 @@ def _plain_message(err: Any) -> str:
         return f"expected at least {ctx.get('min_length')} item(s), got {len(value)}"
     if kind == "too_long" and isinstance(value, (list, tuple, dict)):
         return f"expected at most {ctx.get('max_length')} item(s), got {len(value)}"
+    if kind == "string_too_long":
+        return f"expected at most {ctx.get('max_length')} characters"
     msg = err["msg"]
     if msg.startswith("Value error, "):
         msg = msg[len("Value error, ") :]
