@@ -337,3 +337,16 @@ def test_line_breaks_and_terminal_escapes_are_printed_escaped(tree: Path) -> Non
     code, lines, out = validate(path)
     assert code == 2 and len(lines) == 1 and lines[0].startswith(f"error: {path}:"), lines
     assert "a\\u2028b\\x1b[31m.yaml" in lines[0] and "\x1b" not in lines[0]
+
+
+def test_exponents_without_a_dot_are_numbers_and_quoted_numbers_are_not(tmp_path: Path) -> None:
+    # YAML 1.1 (PyYAML) reads 1e-3 and 2.5e3 as text; YAML 1.2, and handpipe, as numbers.
+    text = HAND + "density: 1.1e3\npalm: {margin: 1e-1, thickness: 5E0}\n"
+    code, lines, out = validate(write(tmp_path, text))
+    assert code == 0, lines
+    from handpipe.config.hand import HandConfig
+
+    cfg, _ = load.load_model(HandConfig, tmp_path / "hand.yaml")
+    assert (cfg.density, cfg.palm.margin, cfg.palm.thickness) == (1100.0, 0.1, 5.0)
+    [(line, field, message)] = refused(write(tmp_path, HAND + "density: '1.1e3'\n"))
+    assert (field, message) == ("density", "expected a number, got '1.1e3'")

@@ -72,6 +72,8 @@ _SCALAR_TAGS = {
 }
 _WHAT_TAG = {_STR: "text", _INT: "a whole number", _FLOAT: "a number", _BOOL: "true or false", _NULL: "null"}
 _NON_PRINTABLE = yaml.reader.Reader.NON_PRINTABLE
+#: A float of YAML 1.2's core schema (exponent without a dot or sign), which YAML 1.1 reads as text.
+_FLOAT_1_2 = re.compile(r"[-+]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][-+]?[0-9]+)?\Z")
 
 
 class Marks:
@@ -307,8 +309,15 @@ def _scalar_tag(ev: yaml.ScalarEvent) -> str | None:
 
 
 def _resolve(node: yaml.ScalarNode) -> str:
-    """What YAML 1.1 reads a plain scalar as; dates and ``=`` are text here."""
+    """What YAML 1.1 reads a plain scalar as; dates and ``=`` are text here, and ``1e-3`` is a number.
+
+    YAML 1.1 wants a dot and a signed exponent (``1.0e-3``), so ``1e-3`` and
+    ``2.5e3`` are text to PyYAML; the lax models used to read such text as a
+    number, the strict ones would refuse it. YAML 1.2 reads it as a number: so do we.
+    """
     tag = _RESOLVER.resolve(yaml.ScalarNode, node.value, (True, False))
+    if tag == _STR and _FLOAT_1_2.match(node.value):
+        return _FLOAT
     return _STR if tag in _AS_TEXT else tag
 
 
