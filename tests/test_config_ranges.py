@@ -138,7 +138,9 @@ def test_gravity_is_bounded(tmp_path, capsys):
         ("mass: 0.12", "mass: 1.0e+6", "scene.objects[0].mass: 1e+06 is outside [1e-06, 1000] kg"),
         ("radius: 25", "radius: 1.0e-9", "scene.objects[0].radius: 1e-09 is outside [0.1, 10000] mm"),
         ("friction: 1.0, pose", "friction: 1.0e+9, pose", "scene.objects[0].friction: 1e+09 is outside [0, 10]"),
-        ("rate: 100", "rate: 1.0e+300", "outputs.rate: 1e+300 is outside (0, 1e+06] 1/s"),
+        ("rate: 100", "rate: 1.0e+300", "outputs.rate: 1e+300 is outside [0.01, 1e+06] 1/s"),
+        # 1 sample/s left one sample in the 1.2 s hold window: the CLI crashed on the undefined slip.
+        ("rate: 100", "rate: 1", "outputs.rate: 1 samples/s records every 1 s, fewer than two samples in the hold window [3.8, 5] s"),
         ("{t: 3.5,", "{t: 1.0e+300,", "drive.keyframes[3].t: 1e+300 is outside [0, 3600] s"),
         ("hand_xyz: [0, 0, 186]", "hand_xyz: [0, 0, 1.0e+12]", "drive.keyframes[3].hand_xyz[2]: 1e+12 is outside [-100000, 100000] mm"),
     ],

@@ -87,7 +87,7 @@ DURATION = Bound(0.0, 3600.0, "s", "a duration", lo_open=True)
 #: Integration step: 1 us to 1 s (and shorter than the duration, see MAX_STEPS).
 DT = Bound(1e-6, 1.0, "s", "a time step")
 #: Trajectory samples per second; at most one per step in practice (the engine records every step then).
-RATE = Bound(0.0, 1e6, "1/s", "a sample rate", lo_open=True)
+RATE = Bound(0.01, 1e6, "1/s", "a sample rate")
 #: Rendered frames per second of simulated time.
 FPS = Bound(0.0, 1000.0, "1/s", "a frame rate", lo_open=True)
 #: PD bandwidth and damping ratio.

@@ -233,7 +233,8 @@ class Outputs(Model):
     """What to record."""
 
     rate: Annotated[Positive, B.RATE] = 100.0
-    """Samples per second in the trajectory [1/s]; at most one sample per time step is recorded."""
+    """Samples per second in the trajectory [1/s]; at most one sample per time step is recorded,
+    and at least two must fall in the hold window."""
 
 
 class Metrics(Model):

@@ -97,6 +97,11 @@ class ExperimentSpec:
     def n_steps(self) -> int:
         return int(round(self.duration / self.dt))
 
+    @property
+    def record_every(self) -> int:
+        """Steps between two recorded samples: the output rate rounded to whole steps (at least 1)."""
+        return max(1, int(round(1.0 / (self.output_rate * self.dt))))
+
 
 def load_experiment(path: Path | str, *, root: Optional[ConfigRoot] = None) -> ExperimentSpec:
     """Read, validate and resolve an experiment file (and the hand it names).
@@ -272,6 +277,7 @@ def resolve_experiment(
     )
     _check_success(spec, marks)
     _check_stability(spec, marks)
+    _check_sampling(spec, marks)
     return spec
 
 
@@ -386,6 +392,16 @@ def _check_success(spec: ExperimentSpec, marks: Marks) -> None:
         issues.append(marks.issue(("success", "final_posture"), f"unknown posture {s.final_posture!r}; postures: {', '.join(spec.hand.postures)}"))
     if issues:
         raise ConfigError(issues)
+
+
+def _check_sampling(spec: ExperimentSpec, marks: Marks) -> None:
+    """Refuse an output rate that leaves fewer than two samples in the hold window (its slip would be undefined)."""
+    interval = spec.record_every * spec.dt
+    w0, w1 = spec.hold_window
+    if interval > (w1 - w0) / 2:
+        raise ConfigError([marks.issue(("outputs", "rate"), (
+            f"{spec.output_rate:g} samples/s records every {interval:g} s, fewer than two samples in the hold window "
+            f"[{w0:g}, {w1:g}] s; use a rate of at least {2.0 / (w1 - w0):.3g}"))])
 
 
 def _check_stability(spec: ExperimentSpec, marks: Marks) -> None:
