@@ -129,11 +129,10 @@ def test_out_of_limit_trajectory_is_refused_before_any_frame(paper_rig, tmp_path
 @pytest.mark.parametrize("fault", ["emcy", "freeze", "heartbeat", "interrupt"])
 def test_faults_end_in_a_controlled_stop(paper_rig, tmp_path, fault):
     hw, bus, host = paper_rig
-    t, targets = _ramp(hw, seconds=1.5)  # slow: only the injected fault may stop the run
     stop = threading.Event()
     node = hw.config.actuators[1].node_id
 
-    def inject():
+    def inject(_watch):
         if fault == "emcy":
             host[node].raise_emcy(0x3210)
         elif fault == "freeze":
@@ -143,36 +142,33 @@ def test_faults_end_in_a_controlled_stop(paper_rig, tmp_path, fault):
         else:
             stop.set()
 
-    injected = {}
-
-    def timed_inject():
-        injected["t"] = __import__("time").perf_counter()
-        inject()
-
-    timer = threading.Timer(0.5, timed_inject)
-    timer.start()
-    try:
-        res = replay(hw, t, targets, tmp_path, bus=bus, mode="clamp", stop=stop)
-    finally:
-        timer.cancel()
+    # Injected once every drive is enabled and 50 cycles (SYNCs) of the run went by, mid-move: a fixed
+    # timer fired during enabling on a loaded host, and then measured the enabling, not the reaction.
+    res, inj = _replay_with(hw, bus, tmp_path, inject, _all_enabled(hw, host), stop=stop, frames=50)
     expected = {"emcy": {"emcy", "fault"}, "freeze": {"following_error", "fault", "emcy"},
                 "heartbeat": {"heartbeat"}, "interrupt": {"interrupted"}}[fault]
     assert res.reason in expected, res.summary
-    # Ended soon after the fault, not at the trajectory's end: within two cycles of its detection
-    # window (the heartbeat timeout for a lost heartbeat, none for an EMCY or a stop request).
+    # A safety bound, kept as one: the loop reacts within two cycles of the fault's detection window (the
+    # heartbeat timeout for a lost heartbeat, the following-error build-up for a frozen drive, none for an
+    # EMCY or a stop request), plus 0.1 s for a busy host's scheduling (ten cycles: generous).
     period = 1.0 / hw.config.loop.rate_hz
     window = {"heartbeat": max(hw.config.loop.feedback_timeout_s, 2.5 * hw.config.loop.heartbeat_ms / 1000),
               "emcy": 0.0, "interrupt": 0.0, "freeze": 0.8}[fault]
-    reaction = res.summary["stopped_at_perf_counter_s"] - injected["t"]
-    assert 0 <= reaction <= window + 2 * period + 0.1, (fault, reaction)  # + scheduling slack of a busy host
+    reaction = res.summary["stopped_at_perf_counter_s"] - inj.at
+    assert 0 <= reaction <= window + 2 * period + 0.1, (fault, reaction)
     assert all(host[d.node_id].state.value != "OPERATION ENABLED" for d in hw.config.actuators)
     assert json.loads((tmp_path / "hil.json").read_text())["reason"] == res.reason
+    # A fault gets the drives' own quick stop; a stop request the host's ramp (or, for a drive slow enough
+    # to hold, just the disable), and no quick stop.
+    rpdos = {d.name: [cw for _, cw, _ in _rpdos(tmp_path / "bus.blf", d.node_id)] for d in hw.config.actuators}
+    if fault == "interrupt":
+        assert res.summary["stop"]["kind"] in ("ramp", "disable"), res.summary["stop"]
+        assert all(CW_QUICK_STOP not in cws and cws[-1] == CW_DISABLE_VOLTAGE for cws in rpdos.values()), rpdos
+    else:
+        assert res.summary["stop"]["kind"] == "quick_stop", res.summary["stop"]
+        assert all(cws[-2:] == [CW_QUICK_STOP, CW_DISABLE_VOLTAGE] for cws in rpdos.values()), rpdos
     # No setpoint outside the limits ever went on the bus.
-    for m in can.BLFReader(str(tmp_path / "bus.blf")):
-        for d in hw.config.actuators:
-            if m.arbitration_id == 0x200 + d.node_id and len(m.data) >= 6:
-                value = d.from_counts(int.from_bytes(m.data[2:6], "little", signed=True))
-                assert d.min - 1e-9 <= value <= d.max + 1e-9
+    _assert_no_setpoint_beyond_limits(hw, tmp_path / "bus.blf")
 
 
 def test_dry_run_writes_the_setpoint_frames_without_a_bus(tmp_path):
@@ -380,7 +376,7 @@ def test_dry_run_frames_equal_the_real_run_setpoints(paper_rig, tmp_path):
 
 
 def test_sigint_mid_run_is_a_controlled_stop(tmp_path):
-    """A real SIGINT to a running `handpipe hil` process: quick stop, disable, exit 1, hil.json says so."""
+    """A real SIGINT to a running `handpipe hil` process: the stop ramp (no quick stop), disable, exit 1, hil.json says so."""
     import signal
     import subprocess
     import sys
@@ -404,6 +400,8 @@ def test_sigint_mid_run_is_a_controlled_stop(tmp_path):
     summary = json.loads((tmp_path / "out" / "hil.json").read_text())
     assert summary["reason"] == "interrupted" and summary["all_disabled"]
     assert summary["cycles_sent"] < 400  # it did stop early
+    cws = [cw for _, cw, _ in _rpdos(tmp_path / "out" / "bus.blf", 1)]
+    assert CW_QUICK_STOP not in cws and cws[-1] == CW_DISABLE_VOLTAGE  # braked by the host's ramp, then disabled
 
 
 # --- bus trouble: error frames, bus states, failed sends ----------------------------------------
@@ -446,15 +444,15 @@ def _all_enabled(hw, host):
     return lambda: all(host[d.node_id].state.value == "OPERATION ENABLED" for d in hw.config.actuators)
 
 
-def _replay_with(hw, bus, out, action, ready, **kw):
+def _replay_with(hw, bus, out, action, ready, stop=None, **kw):
     """Replay a slow motion (only injected trouble may stop it) with ``action`` run mid-run from a
-    third endpoint on the bus's channel; (result, the injector)."""
+    third endpoint on the bus's channel (``stop``: the replay's stop Event); (result, the injector)."""
     t, targets = _ramp(hw, seconds=1.5)
     watch = can.Bus(interface="virtual", channel=bus.channel_id)
     inj = _Injector(watch, ready, lambda: action(watch), **kw)
     inj.start()
     try:
-        res = replay(hw, t, targets, out, bus=bus, mode="clamp")
+        res = replay(hw, t, targets, out, bus=bus, mode="clamp", stop=stop)
     finally:
         inj.join(5)
         watch.shutdown()

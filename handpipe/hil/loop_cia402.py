@@ -5,11 +5,14 @@ ENABLED (every drive configured before any is enabled; a drive that does not
 get there ends the run as "enable_failed", the others are disabled) -> each
 drive's position actual value (0x6064, by SDO) joined to the first setpoint
 (loop_common._plan_start: the limiter's move, or "start_mismatch") -> one
-cycle per period: watchdog checks (EMCY, heartbeat, feedback timeout, drive
-state, following error), then the RPDO setpoints and a SYNC -> the end (a
-hold for on_end "hold"; a move to rest is already in the setpoints), then
-disable; after a fault, a quick stop first. Every frame sent and received
-goes to the bus log.
+cycle per period (loop_common._run_cycles): watchdog checks (EMCY,
+heartbeat, feedback timeout, drive state, following error), then the RPDO
+setpoints and a SYNC -> the end (a hold for on_end "hold"; a move to rest is
+already in the setpoints), then disable voltage. A stop request (or the end
+reached while moving) first ramps every drive to rest through the limiter,
+on the same cycles; after a fault (and a bus error, where anything still
+gets out) the drives' own quick stop comes first: see loop_common for why
+each ending gets its stop. Every frame sent and received goes to the bus log.
 """
 
 from __future__ import annotations
@@ -22,7 +25,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from handpipe.hil.bus import SOCKETCAN_LAYOUT, BusMonitor
-from handpipe.hil.loop_common import NO_ANSWER, ReplayResult, _ChannelFreeLog, _classify, _EnableFailed, _finish, _open_own_bus, _plan_start, _summary, _urgent, _wait_for_cycle
+from handpipe.hil.loop_common import (NO_ANSWER, ReplayResult, _ChannelFreeLog, _classify, _EnableFailed, _finish, _open_own_bus,
+                                      _plan_start, _run_cycles, _stop_report, _summary, _urgent, came_to_rest)
 from handpipe.hil.protocols import cia402 as p402
 from handpipe.hil.simdrive import EDS_PATH
 
@@ -73,34 +77,28 @@ def _run(hw, pre, out_dir: Path, bus, log_path: Path, stop: threading.Event, ena
     measured = {d.name: [] for d in drives}
     starts: list[float] = []
     syncs: list[float] = []
-    k = 0
+    stream, end = None, None
     start: dict = {}
+    at_rest = False  # the drives were brought to rest by the commanded stream (no quick stop needed)
     try:
         _add_402_nodes(net, drives, nodes, watch, enable_timeout_s)
         _enable_402(net, drives, nodes, watch, period, enable_timeout_s, answered)
-        setpoints, counts, start = _plan_start(hw, pre, _actual_positions(drives, nodes), move_to_start)
-        t0, cycle = time.perf_counter(), 0  # cycle: the clock's count; k: the next sample to send
+        stream, start = _plan_start(hw, pre, _actual_positions(drives, nodes), move_to_start)
+        t0 = time.perf_counter()
         with watch.lock:  # a drive that has not beaten yet gets the timeout from now
             for d in drives:
                 watch.heartbeat.setdefault(d.node_id, t0)
-        n = len(counts[drives[0].name])
-        while k < n:
-            now = _wait_for_cycle(t0, cycle, period)
-            cycle += 1
-            monitor.poll(bus)
-            reason, detail = _urgent(stop, monitor)
-            if not reason and now is not None:
-                reason, detail = _check(watch, cfg, drives, commanded, syncs, now, timeout, hb_timeout)
-            if reason:
-                break
-            if now is None:  # late: drop this cycle rather than send it late (the checks above still ran);
-                continue     # the trajectory waits: the next cycle sends this sample, so no step is ever doubled
+
+        def check(now: float) -> tuple[str, str]:
+            return _check(watch, cfg, drives, commanded, syncs, now, timeout, hb_timeout)
+
+        def send_cycle(k: int, now: float) -> None:
             with watch.lock:  # the feedback to the previous SYNC, before this cycle's SYNC brings new
                 fbs = {d.name: watch.feedback.get(d.node_id) for d in drives}
             for d in drives:
                 node = nodes[d.name]
                 node.rpdo[1]["Controlword"].raw = p402.controlword(p402.Command.ENABLE_OPERATION)
-                node.rpdo[1]["Target position"].raw = int(counts[d.name][k])
+                node.rpdo[1]["Target position"].raw = int(stream.counts[d.name][k])
                 node.rpdo[1].transmit()
             syncs.append(time.perf_counter())  # before the SYNC: its answer can only come later
             net.sync.transmit()
@@ -108,27 +106,35 @@ def _run(hw, pre, out_dir: Path, bus, log_path: Path, stop: threading.Event, ena
             # whose sends failed part way was never applied.
             starts.append(now)
             for d in drives:
-                commanded[d.name].append(setpoints[d.name][k])
+                commanded[d.name].append(stream.setpoints[d.name][k])
                 measured[d.name].append(d.from_counts(fbs[d.name][2]) if fbs[d.name] else math.nan)
-            k += 1
-        else:
-            reason, detail = "completed", ""
+
+        end = _run_cycles(stream, t0, period, stop, monitor, bus, check, send_cycle)
+        reason, detail = end.reason, end.detail
+        at_rest = came_to_rest(reason)
         if reason == "completed" and cfg.loop.on_end == "hold":
-            reason, detail = _hold(net, nodes, drives, counts, period, 0.5, stop, monitor, bus)
+            reason, detail = _hold(net, nodes, drives, stream.counts, period, 0.5, stop, monitor, bus)
+            at_rest = came_to_rest(reason)  # a stop request during the hold: the drives hold, at rest
     except BaseException as e:  # noqa: BLE001 - classified, the stop below runs, then re-raised unless a bus error
         reason, detail, failure = _classify(e, monitor)
+        at_rest = False
     finally:
-        stopped_at = time.perf_counter()
-        ended = stopped_at - t_start
-        # Quick stop first unless the run ended as planned or nothing moved yet (enabling failed, a refused start).
-        stop_failures = _controlled_stop(net, nodes, period, quick=reason not in ("completed", "enable_failed", "start_mismatch"))
+        finished = time.perf_counter()
+        stopped_at = end.reacted_at if end is not None else finished
+        ended = finished - t_start
+        # Quick stop first unless the drives are at rest (a ramp brought them there) or nothing moved yet
+        # (enabling failed, a refused start); a ramp's disable goes out on the loop's clock, a cycle after its last setpoint.
+        quick = not (at_rest or reason in ("enable_failed", "start_mismatch"))
+        stop_failures = _controlled_stop(net, nodes, period, quick=quick, not_before=None if quick or end is None else end.next_due)
         final = _states_by_sdo(nodes, answered | _beating(watch, drives)) if reason == "enable_failed" else _states_by_tpdo(nodes)
         net.sync.stop()
         net.disconnect()  # its notifier stops (and closes) the bus log it was given
         if own_bus:
             bus.shutdown()
-    summary = _summary(reason, detail, ended, k, starts, period, commanded, measured, final, hw, monitor, t_start)
-    summary.update(stopped_at_perf_counter_s=stopped_at, stop_send_failures=stop_failures, start=start)  # when setpoints stopped
+    summary = _summary(reason, detail, ended, stream.k if stream else 0, starts, period, commanded, measured, final, hw, monitor, t_start)
+    # stopped_at: when the loop reacted to what ended the run (the trajectory's setpoints stopped; a stop ramp may follow).
+    summary.update(stopped_at_perf_counter_s=stopped_at, stop_send_failures=stop_failures, start=start,
+                   stop=_stop_report(stream, quick_stop=quick))
     return _finish(out_dir, hw, summary, starts, commanded, measured, failure)
 
 
@@ -263,9 +269,15 @@ def _hold(net, nodes, drives, counts, period: float, seconds: float, stop, monit
     return "completed", ""
 
 
-def _controlled_stop(net, nodes, period: float, quick: bool) -> int:  # type: ignore[no-untyped-def]
-    """Quick stop (after a fault), then disable every drive [period: s]; the number of sends that failed."""
+def _controlled_stop(net, nodes, period: float, quick: bool, not_before: float | None = None) -> int:  # type: ignore[no-untyped-def]
+    """Quick stop (after a fault), then disable every drive [period: s]; the number of sends that failed.
+
+    ``not_before`` [perf_counter s]: the first command waits until then (the next cycle after a stop
+    ramp: its last setpoint gets its cycle before the drives are disabled).
+    """
     failures = 0
+    if not_before is not None:
+        time.sleep(max(0.0, not_before - time.perf_counter()))
     for cmd in ((p402.Command.QUICK_STOP,) if quick else ()) + (p402.Command.DISABLE_VOLTAGE,):
         for node in nodes.values():
             try:

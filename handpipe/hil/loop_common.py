@@ -15,6 +15,32 @@ the run is refused ("start_mismatch": nothing moved, drives disabled, the
 distances in hil.json) unless the caller asked to move to the start.
 hil.json (and feedback.parquet) is written however a run that opened the bus
 ends.
+
+How each ending stops the drives (hil.json "stop"):
+
+* a stop request (Ctrl-C, the ``stop`` Event: "interrupted"), or a run that
+  ends as planned while still moving (a feasible trajectory never does; the
+  check is the pre-flight's rule for the last setpoint, safety.holds): a
+  **stop ramp** (:class:`_Stream`, safety.plan_stop), the same limiter as
+  every other setpoint from each drive's last commanded position and
+  velocity, the shortest stop within max_acceleration, one setpoint per cycle
+  on the loop's clock with the watchdog running, then the disable (CiA 402:
+  disable voltage; DBC: its disable frames). The bus and the drives are
+  fine, so the host's ramp brakes within the limits the run was checked
+  against, and its setpoints are in the commanded stream (hil.json
+  tracking, feedback.parquet, the bus log) like any other. A watchdog check
+  that trips during the ramp ends it as it would end the run: that reason,
+  and the fault's stop.
+* a fault (EMCY, following error, feedback timeout, heartbeat, a drive out of
+  OPERATION ENABLED or reporting a fault): **the drive's own quick stop**
+  (CiA 402; a DBC has none, its disable frames), then the disable. A drive
+  or a link that failed cannot be trusted to follow a host's ramp; braking is
+  the drive's job, at its own quick-stop deceleration.
+* a bus error: nothing can be relied on to get out; the quick stop and the
+  disable are tried all the same (hil.json counts the sends that failed).
+* an enable that failed, a refused start: nothing moved; disable only.
+* an exception out of the loop (a KeyboardInterrupt outside the CLI's handler,
+  a bug): quick stop, then disable; it is raised once hil.json is written.
 """
 
 from __future__ import annotations
@@ -24,7 +50,7 @@ import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Optional
+from typing import Callable, NamedTuple, Optional
 
 import numpy as np
 
@@ -34,7 +60,7 @@ from handpipe.hil.bus import BusMonitor
 from handpipe.config.hardware import INT32_RANGE
 from handpipe.hil.protocols import cia402 as p402
 from handpipe.hil.records import cycle_stats, tracking
-from handpipe.hil.safety import limits_from_config, plan_start, start_table
+from handpipe.hil.safety import holds, limits_from_config, plan_start, plan_stop, start_table
 
 
 HIL_JSON = "hil.json"
@@ -58,8 +84,8 @@ class _StartRefused(Exception):
         self.report = report
 
 
-def _plan_start(hw, pre, actual_counts: dict[str, int], move: bool) -> tuple[dict, dict, dict]:  # type: ignore[no-untyped-def]
-    """(setpoints [SI], counts, hil.json's "start") from each drive's actual position [counts].
+def _plan_start(hw, pre, actual_counts: dict[str, int], move: bool) -> tuple["_Stream", dict]:  # type: ignore[no-untyped-def]
+    """(the stream of setpoints to send, hil.json's "start") from each drive's actual position [counts].
 
     The setpoints get the limiter's move from where each drive is in front
     (nothing when every drive rests on its first sample). Raises _StartRefused
@@ -77,7 +103,68 @@ def _plan_start(hw, pre, actual_counts: dict[str, int], move: bool) -> tuple[dic
         raise _StartRefused("the drives are not where the trajectory starts; nothing was sent" + hint + ":\n"
                             + start_table(plan, tol), report)
     setpoints = dict(plan.setpoints)
-    return setpoints, counts_for(hw, setpoints), report
+    return _Stream(hw, setpoints, counts_for(hw, setpoints), actual), report
+
+
+class _Stream:
+    """The setpoints a loop sends, one sample per cycle: the start move, the trajectory and, once the run is to
+    end (a stop request, or the end reached while moving), the limiter's stop ramp in place of what is left.
+
+    Attributes:
+        setpoints: drive -> positions [SI]; counts: drive -> the same as encoder counts.
+        k: the next sample to send (the loop advances it once a sample went out).
+        before: drive -> its actual position before sample 0 [SI] (where the drive held when enabled).
+        stop: hil.json's "ramp" once a stop was planned (why, at which sample, its cycles, the velocities it
+            started from [SI/s]); empty before.
+    """
+
+    def __init__(self, hw, setpoints: dict[str, np.ndarray], counts: dict[str, np.ndarray], before: dict[str, float]):  # type: ignore[no-untyped-def]
+        self.hw, self.setpoints, self.counts, self.before = hw, setpoints, counts, before
+        self.stop: dict = {}
+        self.k = 0  # the next sample to send
+
+    @property
+    def n(self) -> int:
+        """Samples in the stream (the trajectory's, or up to the end of the stop ramp once planned)."""
+        return len(next(iter(self.counts.values())))
+
+    @property
+    def stopping(self) -> bool:
+        return bool(self.stop)
+
+    def state(self, k: int) -> dict[str, tuple[float, float]]:
+        """Each drive's last setpoint [SI] and its velocity [SI/s] once samples 0..k-1 went out (at rest before any)."""
+        dt = 1.0 / self.hw.config.loop.rate_hz
+        out = {}
+        for name, x in self.setpoints.items():
+            last = float(x[k - 1]) if k >= 1 else self.before[name]
+            previous = float(x[k - 2]) if k >= 2 else self.before[name]
+            out[name] = (last, (last - previous) / dt)
+        return out
+
+    def moving(self, k: int) -> bool:
+        """True if some drive may not hold its setpoint after samples 0..k-1 (safety.holds: the pre-flight's rule)."""
+        dt = 1.0 / self.hw.config.loop.rate_hz
+        state = self.state(k)
+        return any(not holds(state[d.name][1], d.max_acceleration, dt) for d in self.hw.config.actuators)
+
+    def begin_stop(self, k: int, why: str) -> int:
+        """Replace the samples from ``k`` on by the stop ramp from the state after sample k-1 (safety.plan_stop).
+
+        ``why``: the ending that asked for it ("interrupted", "completed"). Returns the ramp's cycles
+        (0: every drive may hold where it is, nothing more to send).
+        """
+        cfg = self.hw.config
+        state = self.state(k)
+        ramp = plan_stop(state, limits_from_config(cfg), cfg.loop.rate_hz)
+        cycles = len(next(iter(ramp.values())))
+        # Only the ramp is encoded: this runs inside a cycle, with the drives moving (the stream may be hours long).
+        ramp_counts = counts_for(self.hw, ramp)
+        self.setpoints = {name: np.concatenate([x[:k], ramp[name]]) for name, x in self.setpoints.items()}
+        self.counts = {name: np.concatenate([c[:k], ramp_counts[name]]) for name, c in self.counts.items()}
+        self.stop = {"from": why, "at_sample": k, "cycles": cycles,
+                     "velocities": {name: v for name, (_x, v) in state.items()}}
+        return cycles
 
 
 def counts_for(hw, setpoints) -> dict[str, np.ndarray]:  # type: ignore[no-untyped-def]
@@ -96,6 +183,87 @@ def counts_for(hw, setpoints) -> dict[str, np.ndarray]:  # type: ignore[no-untyp
             raise HardwareError(f"drive {d.name!r}: setpoint {bad[0]} counts is outside its range {lo}..{hi}; nothing was sent")
         out[d.name] = np.array(values, dtype=np.int64)
     return out
+
+
+class _Ending(NamedTuple):
+    """How :func:`_run_cycles` ended: why, and when [perf_counter s]."""
+
+    reason: str
+    detail: str
+    reacted_at: float
+    """When the loop reacted to what ended the run: the setpoints of the trajectory stopped (a stop ramp may follow)."""
+    next_due: float
+    """When the next cycle is due: a disable after a ramp goes out on the loop's clock, one cycle after the last setpoint."""
+
+
+def _run_cycles(
+    stream: _Stream,
+    t0: float,
+    period: float,
+    stop: threading.Event,
+    monitor: BusMonitor,
+    bus,  # type: ignore[no-untyped-def]
+    check: Callable[[float], tuple[str, str]],
+    send: Callable[[int, float], None],
+) -> _Ending:
+    """One cycle per ``period`` [s] from ``t0`` [perf_counter s] until the stream is sent or a check trips.
+
+    Every cycle: the urgent checks (a stop request, the bus), then, on time, ``check(now)`` (the protocol's
+    watchdog: a reason or ""), then ``send(k, now)``, which sends sample k of the stream and records it
+    once every frame went out. A stop request, or the end reached with a drive still moving, puts the
+    limiter's stop ramp in place of what is left (:meth:`_Stream.begin_stop`); the same cycles send it,
+    the watchdog still running and a further stop request ignored. An exception (a send that failed) goes
+    to the caller; ``stream.k`` is then the next sample that was not sent.
+    """
+    cycle, reacted = 0, None
+    detail = ""
+    while True:
+        if stream.k == stream.n:
+            if stream.stopping or not stream.moving(stream.k):
+                break
+            reacted = time.perf_counter()  # should not happen (the pre-flight checks the last setpoint): ramp down
+            detail = f"ended while moving: a stop ramp of {stream.begin_stop(stream.k, 'completed')} cycles"
+            continue
+        now = _wait_for_cycle(t0, cycle, period)
+        cycle += 1
+        monitor.poll(bus)
+        reason, why = _urgent(None if stream.stopping else stop, monitor)
+        if reason == "interrupted":  # ramp down from here, this very cycle
+            reacted, detail, reason = time.perf_counter(), why, ""
+            stream.begin_stop(stream.k, "interrupted")
+            if stream.k == stream.n:  # every drive holds where it is: nothing to ramp
+                break
+        if not reason and now is not None:
+            reason, why = check(now)
+        if reason:
+            if stream.stopping:  # the ramp ends here; the fault gets the fault's stop
+                stream.stop["ended_by"] = reason
+                why += f" (during the stop ramp after {stream.stop['from']})"
+            return _Ending(reason, why, time.perf_counter(), t0 + cycle * period)
+        if now is None:  # late: drop this cycle rather than send it late (the checks above still ran);
+            continue     # the stream waits: the next cycle sends this sample, so no step is ever doubled
+        send(stream.k, now)
+        stream.k += 1
+    end = time.perf_counter()
+    return _Ending(stream.stop.get("from", "completed"), detail, reacted or end, t0 + cycle * period)
+
+
+def came_to_rest(reason: str) -> bool:
+    """True for the endings after which the commanded stream itself left every drive at rest, so no quick stop
+    is needed: "completed" (the last setpoint holds, or the ramp after it), "interrupted" (the stop ramp's end)."""
+    return reason in ("completed", "interrupted")
+
+
+def _stop_report(stream: Optional[_Stream], quick_stop: bool) -> dict:
+    """hil.json's "stop": its kind (ramp, quick_stop, disable) and, once planned, the ramp (cycles planned and sent)."""
+    ramp = dict(stream.stop) if stream is not None and stream.stop else {}
+    if ramp:
+        ramp["sent"] = stream.k - ramp["at_sample"]  # type: ignore[union-attr]
+    ramped = ramp.get("cycles", 0) > 0 and "ended_by" not in ramp
+    report: dict = {"kind": "quick_stop" if quick_stop else "ramp" if ramped else "disable"}
+    if ramp:
+        report["ramp"] = ramp
+    return report
 
 
 class _EnableFailed(Exception):
@@ -122,9 +290,9 @@ def _wait_for_cycle(t0: float, k: int, period: float) -> Optional[float]:
     return None if now - due > period else now
 
 
-def _urgent(stop: threading.Event, monitor: BusMonitor) -> tuple[str, str]:
-    """The checks that run every cycle, on time or late: a stop request, a bus in trouble."""
-    if stop.is_set():
+def _urgent(stop: Optional[threading.Event], monitor: BusMonitor) -> tuple[str, str]:
+    """The checks that run every cycle, on time or late: a stop request (``stop``: None during the stop ramp), a bus in trouble."""
+    if stop is not None and stop.is_set():
         return "interrupted", "stop requested (Ctrl-C)"
     report = monitor.stop_report()
     if report is not None:

@@ -4,11 +4,14 @@ Order of a run: open the bus -> wait until every drive has sent feedback (one
 that does not ends the run as "enable_failed"; no drive is sent an enabled
 setpoint before all of them answer) -> each drive's fed back position joined
 to the first setpoint (loop_common._plan_start: the limiter's move, or
-"start_mismatch" before any enabled frame) -> one cycle per period: watchdog checks
-(feedback timeout, a fault, following error), then each drive's setpoint
-frame -> the end or a fault -> every drive told to disable, twice, a cycle
-apart (a DBC has no quick stop). Every frame sent and received goes to the
-bus log.
+"start_mismatch" before any enabled frame) -> one cycle per period
+(loop_common._run_cycles): watchdog checks (feedback timeout, a fault,
+following error), then each drive's setpoint frame -> the end, a stop
+request (first a stop ramp through the limiter, on the same cycles, to
+rest), or a fault (at once) -> every drive told to disable, twice, a cycle
+apart. A DBC has no quick stop: after a fault the disable is all there is
+(see loop_common for which ending gets which stop). Every frame sent and
+received goes to the bus log.
 """
 
 from __future__ import annotations
@@ -20,7 +23,8 @@ from typing import TYPE_CHECKING
 
 from handpipe.errors import HardwareError
 from handpipe.hil.bus import SOCKETCAN_LAYOUT, BusMonitor
-from handpipe.hil.loop_common import NO_ANSWER, ReplayResult, _ChannelFreeLog, _classify, _EnableFailed, _finish, _open_own_bus, _plan_start, _summary, _urgent, _wait_for_cycle
+from handpipe.hil.loop_common import (NO_ANSWER, ReplayResult, _ChannelFreeLog, _classify, _EnableFailed, _finish, _open_own_bus,
+                                      _plan_start, _run_cycles, _stop_report, _summary, came_to_rest)
 
 if TYPE_CHECKING:
     from handpipe.config.hardware import Hardware
@@ -74,53 +78,52 @@ def _run_dbc(hw, pre, out_dir: Path, bus, log_path: Path, stop: threading.Event,
     starts: list[float] = []
     reason, detail, failure = "completed", "", None
     t_start = time.perf_counter()
-    k = 0
-    counts: dict = {}
+    stream, end = None, None
     start: dict = {}
+    at_rest = False  # the drives were brought to rest by the commanded stream
     try:
         _await_dbc_feedback(drives, latest, lock, enable_timeout_s, stop)
         with lock:
             actual = {d.name: int(round(latest[d.name][1].position)) for d in drives}  # type: ignore[attr-defined]
-        setpoints, counts, start = _plan_start(hw, pre, actual, move_to_start)
-        t0, cycle = time.perf_counter(), 0  # cycle: the clock's count; k: the next sample to send
-        n = len(counts[drives[0].name])
-        while k < n:
-            now = _wait_for_cycle(t0, cycle, period)
-            cycle += 1
-            monitor.poll(bus)
-            reason, detail = _urgent(stop, monitor)
-            if not reason and now is not None:
-                with lock:
-                    snapshot = dict(latest)
-                reason, detail = _check_dbc(cfg, drives, snapshot, commanded, now, period)
-            if reason:
-                break
-            if now is None:  # late: drop this cycle rather than send it late (the checks above still ran);
-                continue     # the trajectory waits: the next cycle sends this sample, so no step is ever doubled
+        stream, start = _plan_start(hw, pre, actual, move_to_start)
+        snapshot: dict = {}
+
+        def check(now: float) -> tuple[str, str]:
+            with lock:
+                snapshot.clear()
+                snapshot.update(latest)  # the feedback this cycle records with its setpoint
+            return _check_dbc(cfg, drives, snapshot, commanded, now, period)
+
+        def send_cycle(k: int, now: float) -> None:
             for d in drives:
-                send(proto.encode_setpoint(d.name, int(counts[d.name][k]), enable=True, counter=k))
+                send(proto.encode_setpoint(d.name, int(stream.counts[d.name][k]), enable=True, counter=k))
             # Recorded once every frame of the cycle went out, so a send that fails leaves no partial cycle.
             starts.append(now)
             for d in drives:
-                commanded[d.name].append(setpoints[d.name][k])
+                commanded[d.name].append(stream.setpoints[d.name][k])
                 measured[d.name].append(d.from_counts(snapshot[d.name][1].position))  # type: ignore[attr-defined]
-            k += 1
-        else:
-            reason, detail = "completed", ""
+
+        end = _run_cycles(stream, time.perf_counter(), period, stop, monitor, bus, check, send_cycle)
+        reason, detail = end.reason, end.detail
+        at_rest = came_to_rest(reason)
     except BaseException as e:  # noqa: BLE001 - classified, the stop below runs, then re-raised unless a bus error
         reason, detail, failure = _classify(e, monitor)
     finally:
-        stopped_at = time.perf_counter()
-        ended = stopped_at - t_start
-        # The controlled stop: every drive told to disable, twice, a cycle apart (a DBC has no quick stop).
+        finished = time.perf_counter()
+        stopped_at = end.reacted_at if end is not None else finished
+        ended = finished - t_start
+        # The controlled stop: every drive told to disable, twice, a cycle apart (a DBC has no quick stop);
+        # after a stop ramp, on the loop's clock, a cycle after its last setpoint.
+        if at_rest and end is not None:
+            time.sleep(max(0.0, end.next_due - time.perf_counter()))
         stop_failures = 0
-        with lock:  # before a start plan, the disable frame carries where each drive is
+        with lock:  # before any setpoint, the disable frame carries where each drive is
             here = {d.name: int(round(latest[d.name][1].position)) if d.name in latest else 0 for d in drives}  # type: ignore[attr-defined]
         for _ in range(2):
             for d in drives:
-                last = int(counts[d.name][min(k, len(counts[d.name]) - 1)]) if counts else here[d.name]
+                last = int(stream.counts[d.name][stream.k - 1]) if stream is not None and stream.k else here[d.name]
                 try:
-                    send(proto.encode_setpoint(d.name, last, enable=False, counter=k))
+                    send(proto.encode_setpoint(d.name, last, enable=False, counter=stream.k if stream else 0))
                 except Exception:  # a dead bus: nothing more can be sent
                     stop_failures += 1
             time.sleep(2 * period)
@@ -129,8 +132,10 @@ def _run_dbc(hw, pre, out_dir: Path, bus, log_path: Path, stop: threading.Event,
         notifier.stop()  # stops (and closes) the bus log too
         if own_bus:
             bus.shutdown()
-    summary = _summary(reason, detail, ended, k, starts, period, commanded, measured, final, hw, monitor, t_start)
-    summary.update(stopped_at_perf_counter_s=stopped_at, stop_send_failures=stop_failures, start=start)
+    summary = _summary(reason, detail, ended, stream.k if stream else 0, starts, period, commanded, measured, final, hw, monitor, t_start)
+    # stopped_at: when the loop reacted to what ended the run (the trajectory's setpoints stopped; a stop ramp may follow).
+    summary.update(stopped_at_perf_counter_s=stopped_at, stop_send_failures=stop_failures, start=start,
+                   stop=_stop_report(stream, quick_stop=False))
     for d in drives:
         summary["drives"][d.name]["protocol"] = "dbc"
     return _finish(out_dir, hw, summary, starts, commanded, measured, failure)

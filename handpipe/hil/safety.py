@@ -11,7 +11,9 @@ per s^2; times in s, rates in Hz.
 * :func:`rate_limit` is one cycle of the same limiter, for the online loop;
   :func:`move_to` runs it until a drive rests at a goal (the move to the
   first sample, the stop ramp), :func:`plan_start` puts that move in front
-  of the setpoints once the drives' actual positions are known.
+  of the setpoints once the drives' actual positions are known, and
+  :func:`plan_stop` brings moving drives to rest (the shortest stop the
+  limiter allows) when a run ends early or, against its plan, while moving.
 * :func:`check_bounds` refuses a trajectory too long (``max_duration_s``) or
   a rate outside ``RATE_HZ_RANGE`` before anything is allocated.
 
@@ -168,6 +170,25 @@ def stopping_velocity(distance: float, max_acceleration: float, dt: float) -> fl
     return (n + min(max(f, 0.0), 1.0)) * step
 
 
+def stopping_distance(velocity: float, max_acceleration: float, dt: float) -> float:
+    """Distance [unit] a drive whose last step moved at ``velocity`` [unit/s] covers until rest, its speed
+    dropping by ``max_acceleration * dt`` [unit/s] every cycle of ``dt`` [s]: the shortest stop.
+
+    The inverse of :func:`stopping_velocity` (the same discrete profile): from ``stopping_distance(v)``
+    away the limiter's next speed is ``|v| - max_acceleration * dt``, so it brakes at the limit.
+    """
+    step = max_acceleration * dt
+    u = abs(velocity) / step
+    n = math.ceil(u) - 1  # cycles still moving after this one, at speeds (u - 1) ... (u - n) steps
+    return step * dt * (n * u - n * (n + 1) / 2) if n > 0 else 0.0
+
+
+def holds(velocity: float, max_acceleration: float, dt: float) -> bool:
+    """True if a drive whose last step moved at ``velocity`` [unit/s] may hold its setpoint from the next
+    cycle on: it stops within one cycle ``dt`` [s] inside ``max_acceleration`` [unit/s^2]."""
+    return abs(velocity) <= max_acceleration * dt * (1 + REL_TOL)
+
+
 def _signed_stop(d: float, a: float, dt: float) -> float:
     return math.copysign(stopping_velocity(abs(d), a, dt), d) if d != 0 else 0.0
 
@@ -296,7 +317,7 @@ def _first_violation(x: np.ndarray, lim: ActuatorLimits, dt: float) -> list[Opti
     vel_bad = np.abs(v) > lim.max_velocity * (1 + REL_TOL)
     acc_bad = np.abs(a) > lim.max_acceleration * (1 + REL_TOL)
     # After the last setpoint the drive holds: it must stop within one cycle.
-    if n and abs(v[-1]) / dt > lim.max_acceleration * (1 + REL_TOL):
+    if n and not holds(float(v[-1]), lim.max_acceleration, dt):
         acc_bad[-1] = True
     out: list[Optional[LimitKind]] = []
     for p, vb, ab in zip(pos_bad, vel_bad, acc_bad):
@@ -328,7 +349,7 @@ def _settle(
     out: list[float] = []
     for _ in range(max_cycles):
         # Done once on the goal and slow enough to stop within one cycle (the drive then holds).
-        if abs(pos - goal) <= CHANGE_TOL and abs(vel) <= amax * dt * (1 + REL_TOL):
+        if abs(pos - goal) <= CHANGE_TOL and holds(vel, amax, dt):
             break
         pos, vel, _b = _limit_step(pos, vel, goal, 0.0, vmax, amax, dt, lim.min, lim.max)
         out.append(pos)
@@ -341,28 +362,78 @@ def move_time(distance: float, max_velocity: float, max_acceleration: float) -> 
     return d / v + v / a if d > v * v / a else 2.0 * math.sqrt(d / a)
 
 
-def _move_limits(lim: ActuatorLimits, dt: float) -> tuple[float, float]:
+def _move_limits(lim: ActuatorLimits, dt: float, margin: bool = True) -> tuple[float, float]:
     """(vmax, amax) for a planned move: one count per cycle of margin, so rounded counts stay within the limits.
 
     Rounding moves each setpoint by at most half a count: a speed by one count per
     cycle, an acceleration by two counts per cycle squared. Never below half the limit.
+    Without ``margin``, the limits themselves (what the pre-flight checks, in SI).
     """
+    if not margin:
+        return lim.max_velocity, lim.max_acceleration
     q = lim.resolution
     return max(lim.max_velocity - q / dt, 0.5 * lim.max_velocity), max(lim.max_acceleration - 2 * q / dt**2, 0.5 * lim.max_acceleration)
 
 
-def move_to(start: float, goal: float, lim: ActuatorLimits, dt: float, start_velocity: float = 0.0) -> np.ndarray:
-    """Setpoints [unit] one cycle ``dt`` [s] apart from ``start`` (moving at ``start_velocity``) to rest on ``goal``.
+def move_to(
+    start: float, goal: float, lim: ActuatorLimits, dt: float, start_velocity: float = 0.0, margin: bool = True
+) -> np.ndarray:
+    """Setpoints [unit] one cycle ``dt`` [s] apart from ``start`` (moving at ``start_velocity`` [unit/s]) to rest on ``goal``.
 
-    The limiter of :func:`preflight` (with :func:`_move_limits`' margin): no step breaks
-    a limit, the last setpoint is ``goal`` and the drive can hold it. Both ends must lie
-    inside [min, max]. Empty when already at rest on the goal.
+    The limiter of :func:`preflight` (with :func:`_move_limits`' count margin unless ``margin`` is
+    False): no step breaks a limit, the last setpoint is ``goal`` and the drive can hold it. Both
+    ends must lie inside [min, max]. Empty when already at rest on the goal.
     """
     if not (lim.min <= start <= lim.max and lim.min <= goal <= lim.max):
         raise ValueError(f"a move from {start} to {goal} leaves [{lim.min}, {lim.max}]")
-    vmax, amax = _move_limits(lim, dt)
+    vmax, amax = _move_limits(lim, dt, margin)
     cycles = int(math.ceil((move_time(goal - start, vmax, amax) + 2 * vmax / amax) / dt)) + 10
     return np.asarray(_settle(float(start), float(start_velocity), float(goal), vmax, amax, dt, lim, cycles), dtype=float)
+
+
+def stop_ramp(position: float, velocity: float, lim: ActuatorLimits, dt: float) -> np.ndarray:
+    """Setpoints [unit] one cycle ``dt`` [s] apart that bring a drive from ``position`` [unit], whose last
+    step moved at ``velocity`` [unit/s], to rest: the shortest stop within the limits.
+
+    :func:`move_to` (the limiter, with its count margin) from the current state to where braking at the
+    acceleration limit ends (:func:`stopping_distance`), then that rest position once more, so that the
+    last step before a disable is still (velocity 0). Empty when the drive may hold where it is
+    (:func:`holds`, the pre-flight's rule for the last setpoint).
+
+    Setpoints braking towards a position limit at the acceleration limit itself (clamp mode's, or a
+    trajectory's) leave no room for the margin: then the ramp brakes at the limit, as they would have
+    (in counts, the trajectory's own rounding: README's count margin). A state the limiter allowed can
+    always stop inside [min, max] that way; the rest position is clipped there against round-off.
+    """
+    if holds(velocity, lim.max_acceleration, dt):
+        return np.empty(0)
+    # A setpoint a hair outside the limits (within their tolerance, on the start move) is where the ramp begins.
+    wide = replace(lim, min=min(lim.min, position), max=max(lim.max, position))
+    for margin in (True, False):
+        _vmax, amax = _move_limits(lim, dt, margin)
+        rest = position + math.copysign(stopping_distance(velocity, amax, dt), velocity)
+        if wide.min <= rest <= wide.max:
+            break
+    rest = min(max(rest, wide.min), wide.max)
+    ramp = move_to(position, rest, wide, dt, start_velocity=velocity, margin=margin)
+    return np.append(ramp, rest)
+
+
+def plan_stop(state: Mapping[str, tuple[float, float]], limits: Mapping[str, ActuatorLimits], rate_hz: float) -> dict[str, np.ndarray]:
+    """Every drive's :func:`stop_ramp` [unit], from ``state``: drive -> (last setpoint [unit], its velocity [unit/s]).
+
+    The ramps have one length: a drive at rest before the slowest holds its rest position. Empty
+    arrays when every drive may hold where it is. ``rate_hz``: cycle rate [Hz].
+    """
+    dt = 1.0 / rate_hz
+    ramps = {name: stop_ramp(x, v, limits[name], dt) for name, (x, v) in state.items()}
+    n = max((len(r) for r in ramps.values()), default=0)
+    out = {}
+    for name, r in ramps.items():
+        arr = np.concatenate([r, np.full(n - len(r), r[-1] if len(r) else state[name][0])])
+        arr.setflags(write=False)
+        out[name] = arr
+    return out
 
 
 @dataclass(frozen=True)
