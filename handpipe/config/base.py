@@ -45,8 +45,9 @@ def _make_strict(schema: Any) -> None:
         schema.clear()
         schema.update(core_schema.no_info_before_validator_function(_literal_guard(expected), inner))
         return
-    for value in schema.values():
-        _make_strict(value)
+    for key, value in schema.items():
+        if key not in ("default", "metadata"):  # data, not schemas: a default dict must stay as it is
+            _make_strict(value)
 
 
 def _literal_guard(expected: str) -> Any:
