@@ -6,8 +6,9 @@ see tests/fuzz_mutations.py) is written next to the shipped configs in a copy
 of configs/, so that its references (``hand: ../hands/gripper3.yaml``)
 resolve, and given to ``handpipe validate``. The rule for every mutant: no
 uncaught exception, exit 0 or 2, and on exit 2 every line of stderr is
-``error: <file>:...``. A sample of the experiment mutants that validate also
-runs ``build`` and a short ``simulate``: exit 0, 2 or 3, no traceback.
+``error: <file>:...``. A sample of the mutants that validate also runs: hands
+through ``build`` (exit 0 or 2), experiments cut to 0.1 s through
+``simulate`` (exit 0, 2 or 3); no traceback.
 
 ``HANDPIPE_FUZZ_MUTANTS`` (per config, default 36) and ``HANDPIPE_FUZZ_SEED``
 explore further locally; the failures list the mutant file and its mutation.
@@ -37,13 +38,13 @@ SHIPPED = sorted(
 )
 N_MUTANTS = int(os.environ.get("HANDPIPE_FUZZ_MUTANTS", "36"))
 SEED = os.environ.get("HANDPIPE_FUZZ_SEED", "0")
-#: Experiment mutants sent through build and simulate, and the duration they are cut to [s].
+#: Hand mutants sent through build and experiment mutants through simulate (each), cut to SIM_DURATION [s].
 N_SIMULATED = 4
 #: Mutants per config looked at for that sample (the first ones: every mutator twice), and the mutators
 #: whose mutants can validate (the others break the YAML or the file's shape).
 N_CANDIDATES = 24
 VALUE_MUTATORS = ("delete_key", "change_type", "extreme_number", "every_number", "unicode_text")
-SIM_DURATION = 0.05
+SIM_DURATION = 0.1
 
 
 @pytest.fixture(scope="module")
@@ -127,7 +128,7 @@ def _spread(items: list, n: int) -> list:  # type: ignore[type-arg]
 
 
 def _short(data: dict) -> bool:  # type: ignore[type-arg]
-    """Cut an experiment to :data:`SIM_DURATION`: the keyframes after it and the hold window go."""
+    """Cut an experiment to :data:`SIM_DURATION`: the keyframes after it go, the hold window is all of it."""
     physics, drive = data.setdefault("physics", {}), data.get("drive")
     if not isinstance(physics, dict) or not isinstance(drive, dict) or not isinstance(drive.get("keyframes"), list):
         return False
@@ -135,8 +136,10 @@ def _short(data: dict) -> bool:  # type: ignore[type-arg]
     frames = drive["keyframes"]
     drive["keyframes"] = [k for k in frames if not isinstance(k, dict) or not isinstance(k.get("t"), (int, float))
                           or k["t"] <= SIM_DURATION] or frames[:1]
-    if isinstance(data.get("metrics"), dict):
-        data["metrics"].pop("hold_window", None)
+    # The whole short run is the hold window, sampled at 1 kHz (enough samples in it for the metrics).
+    data["metrics"] = {**(data["metrics"] if isinstance(data.get("metrics"), dict) else {}),
+                       "hold_window": [0.0, SIM_DURATION]}
+    data["outputs"] = {**(data["outputs"] if isinstance(data.get("outputs"), dict) else {}), "rate": 1000}
     return True
 
 
