@@ -198,7 +198,16 @@ def hil(
     times, targets = targets_from_trajectory(traj, hw)
     out_dir = out if out is not None else Path("outputs") / "hil" / hardware.stem
     stop = threading.Event()
-    previous = signal.signal(signal.SIGINT, lambda *_: stop.set())  # Ctrl-C: a controlled stop, not a traceback
+
+    def on_sigint(*_: object) -> None:
+        # The first Ctrl-C asks for the stop ramp (the drives brake within their limits, then
+        # disable); a second one, while the ramp runs, raises into the loop: the drives' own quick stop.
+        if stop.is_set():
+            raise KeyboardInterrupt
+        stop.set()
+        typer.echo("stopping: braking the drives to rest within their limits (Ctrl-C again: quick stop)", err=True)
+
+    previous = signal.signal(signal.SIGINT, on_sigint)
     if hw.config.bus.interface == "virtual" and not dry_run:
         kind = "a simulated DBC device for" if all(d.protocol == "dbc" for d in hw.config.actuators) else "simulated CiA 402 drives on nodes"
         _echo(f"virtual bus {hw.config.bus.channel!r}: {kind} " + ", ".join(str(d.node_id) for d in hw.config.actuators))
@@ -232,6 +241,8 @@ def run_cmd(
     hardware: Optional[Path] = typer.Option(None, "--hardware", help="Hardware config: adds the hil stage."),
     force: bool = typer.Option(False, "--force", help="Rerun every stage, cached or not."),
     jobs: int = typer.Option(1, "-j", "--jobs", min=1, help="Processes for rendering frames."),
+    move_to_start: bool = typer.Option(False, "--move-to-start", help="hil stage: move drives not at the first sample "
+                                       "there at their limits first (default: refuse such a run)."),
 ) -> None:
     """The pipeline: build -> simulate -> render (-> hil) into outputs/<experiment>/<run-id>/, redoing only what changed.
 
@@ -250,6 +261,7 @@ def run_cmd(
         bar = _LazyBar(f"simulate {run_dir.parent.name}")
         try:
             res = run_pipeline(experiment, run_dir, stages=wanted, force=force, hardware=hardware, jobs=jobs,
+                               move_to_start=move_to_start,
                                on_stage=lambda st, action, sec: (bar.close(), _echo(f"  {st:<7} {action:<6} {sec:6.2f} s")),
                                progress=bar.update)
         finally:

@@ -327,3 +327,70 @@ def test_stop_ramps_are_the_shortest_stop_within_the_limits_in_counts():
     both = plan_stop({"a": (0.01, 0.04), "b": (0.02, 0.0)}, {"a": lim, "b": lim}, 100.0)
     assert len(both["a"]) == len(both["b"]) > 0 and set(both["b"]) == {0.02}
     assert all(len(r) == 0 for r in plan_stop({"a": (0.01, 0.001)}, {"a": lim}, 100.0).values())
+
+
+class _CtrlCTwice(threading.Thread):
+    """Plays a user at the terminal: Ctrl-C (SIGINT to this process) once the drive's feedback shows it moving
+    at ``at_least`` [unit/s], then again once ``frames_between`` more RPDOs of the stop ramp went out."""
+
+    def __init__(self, watch: can.BusABC, speed: Callable[[can.Message], Optional[float]], at_least: float,
+                 node_id: int, frames_between: int = 5, timeout: float = 30.0):
+        super().__init__(daemon=True)
+        self.watch, self.speed, self.at_least, self.node_id, self.between = watch, speed, at_least, node_id, frames_between
+        self.deadline = time.perf_counter() + timeout
+        self.sent = 0
+
+    def run(self) -> None:
+        import signal
+
+        running, after = 0, 0
+        while time.perf_counter() < self.deadline and self.sent < 2:
+            m = self.watch.recv(0.05)
+            if m is None or m.is_error_frame:
+                continue
+            if self.sent == 0:
+                s = self.speed(m)
+                running = running + 1 if s is not None and abs(s) >= self.at_least else 0 if s is not None else running
+                if running >= 2:
+                    os.kill(os.getpid(), signal.SIGINT)
+                    self.sent = 1
+            elif m.arbitration_id == 0x200 + self.node_id:
+                after += 1
+                if after >= self.between:
+                    os.kill(os.getpid(), signal.SIGINT)
+                    self.sent = 2
+
+
+def test_a_second_ctrl_c_during_the_stop_ramp_is_the_drives_quick_stop(tmp_path, capsys):
+    """handpipe hil: the first Ctrl-C starts the host's stop ramp, a second one while it runs hands the stop to the
+    drive (quick stop, then disable); exit 130, hil.json says interrupted with a quick stop, no traceback."""
+    from handpipe.cli import main
+    from handpipe.trajectory import build_trajectory, write_csv
+
+    channel = f"ctrlc-{uuid.uuid4().hex[:8]}"
+    text = (HW / "sim_gripper.yaml").read_text().replace("hand: ../hands/", f"hand: {HANDS}/")
+    # A gentle acceleration limit: the ramp from ~15 mm/s lasts ~0.7 s, time for a second Ctrl-C within it.
+    for old, new in [("channel: handpipe_sim", f"channel: {channel}"), ("following_error_max: 0.002", "following_error_max: 0.01"),
+                     ("max_acceleration: 1.2 ", "max_acceleration: 0.02 ")]:
+        assert old in text, old
+        text = text.replace(old, new)
+    (tmp_path / "rig.yaml").write_text(text)
+    hw = load_hardware(tmp_path / "rig.yaml")
+    d = hw.config.actuators[0]
+    write_csv(build_trajectory(np.array([0.0, 0.02, 6.0]), {"u": {"close": np.array([0.0, 0.030, 0.030])}}, {}),
+              tmp_path / "pull.csv")
+    watch = can.Bus(interface="virtual", channel=channel)
+    user = _CtrlCTwice(watch, _tpdo_speed(d.node_id, d.units_per_count, 1.0 / hw.config.loop.rate_hz), 0.012, d.node_id)
+    user.start()
+    try:
+        code = main(["hil", str(tmp_path / "rig.yaml"), str(tmp_path / "pull.csv"), "-o", str(tmp_path / "out"), "--clamp"])
+    finally:
+        user.join(5)
+        watch.shutdown()
+    err = capsys.readouterr().err
+    assert user.sent == 2, "the drive never reached speed, or the ramp ended before the second Ctrl-C"
+    assert code == 130 and "Traceback" not in err and "Ctrl-C again: quick stop" in err, err
+    s = __import__("json").loads((tmp_path / "out" / "hil.json").read_text())
+    assert s["reason"] == "interrupted" and s["stop"]["kind"] == "quick_stop" and s["all_disabled"], s["stop"]
+    cws = [cw for cw, _ in _rpdo1(tmp_path / "out" / "bus.blf", d.node_id)]
+    assert CW_QUICK_STOP in cws and cws[-1] == CW_DISABLE_VOLTAGE

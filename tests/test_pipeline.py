@@ -315,3 +315,37 @@ def test_a_folder_handpipe_did_not_make_is_never_overwritten(workspace):
     assert sorted(p.name for p in sim.iterdir()) == ["notes.txt"] and (sim / "notes.txt").read_text() == "mine\n"
     # Refused before anything ran: no manifest written, no stage built.
     assert sorted(p.name for p in sim.parent.iterdir()) == [".lock", "sim"]
+
+
+def test_hil_stage_refuses_a_start_away_from_the_drives_unless_the_experiment_moves_there(workspace):
+    """The simulated drive rests at 5 mm of pull-in (zero_offset -5000 counts), the trajectory starts at 0: refused by
+    default (nothing moved), and with ``hil: {move_to_start: true}`` the stage moves there at the drive's limits first."""
+    import numpy as np
+
+    from handpipe.errors import HandpipeError
+    from handpipe.trajectory import read_parquet
+
+    hardware = workspace / "hw.yaml"
+    text = (ROOT / "configs" / "hardware" / "sim_gripper.yaml").read_text()
+    hardware.write_text(text.replace("../hands/gripper3.yaml", str(workspace / "hand.yaml")).replace("zero_offset: 0\n", "zero_offset: -5000\n"))
+    assert "zero_offset: -5000" in hardware.read_text()
+    _edit(workspace / "exp.yaml", "render:\n", f"hil: {{hardware: {hardware}}}\nrender:\n")
+    run_dir = workspace / "out"
+    with pytest.raises(HandpipeError, match="not where the trajectory starts"):
+        run_pipeline(workspace / "exp.yaml", run_dir, stages=("simulate", "hil"))
+    hil = json.loads((run_dir / "hil" / "hil.json").read_text())
+    assert hil["reason"] == "start_mismatch" and hil["all_disabled"]
+    assert hil["start"]["drives"]["close"]["distance"] == pytest.approx(-0.005, abs=1e-6)
+    assert "hil" not in json.loads((run_dir / "manifest.json").read_text())["stages"]
+
+    _edit(workspace / "exp.yaml", f"hil: {{hardware: {hardware}}}", f"hil: {{hardware: {hardware}, move_to_start: true}}")
+    res = run_pipeline(workspace / "exp.yaml", run_dir, stages=("simulate", "hil"))
+    assert res.stages == {"build": "cached", "sim": "cached", "hil": "ran"}  # the hil section is not the simulation's
+    hil = json.loads((run_dir / "hil" / "hil.json").read_text())
+    assert hil["reason"] == "completed" and hil["start"]["cycles_added"] > 0
+    # The commanded stream starts where the drive was and obeys the drive's limits all along.
+    u = np.asarray(read_parquet(run_dir / "hil" / "feedback.parquet").columns["u_ref/close"])
+    dt = 1.0 / 100.0
+    v = np.diff(u) / dt
+    assert u[0] == pytest.approx(0.005, abs=2e-4) and np.max(np.abs(v)) <= 0.06 * (1 + 1e-6)
+    assert np.max(np.abs(np.diff(v) / dt)) <= 1.2 * (1 + 1e-6)

@@ -299,6 +299,9 @@ class HilRequest(Model):
     """Hardware config file, relative to this file (``configs/hardware/*.yaml``)."""
     clamp: bool = False
     """Clamp out-of-limit setpoints (with a report) instead of refusing the trajectory."""
+    move_to_start: bool = False
+    """Drives not resting at the trajectory's first sample are moved there first, at their
+    velocity and acceleration limits (else such a run is refused: handpipe hil --move-to-start)."""
 
 
 class ExperimentConfig(Model):

@@ -18,7 +18,7 @@ import time
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Iterator, Mapping, Optional, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Iterator, Mapping, Optional, Sequence
 
 from handpipe import atomic
 from handpipe.atomic import check_replaceable
@@ -26,6 +26,9 @@ from handpipe.errors import ConfigError, HandpipeError, HardwareError, Issue
 from handpipe.pipeline import manifest as mf
 from handpipe.pipeline.hashing import code_version, digest, library_versions, sha256_file, tree_hashes
 from handpipe.pipeline.stages import ALIASES, ORDER, Context, key, marker, run_stage
+
+if TYPE_CHECKING:  # pragma: no cover
+    from handpipe.config.paths import ConfigRoot
 
 LOCK = ".lock"
 DEFAULT_STAGES = ("build", "simulate", "render")
@@ -69,6 +72,8 @@ def run_pipeline(
     force: bool = False,
     hardware: Optional[Path] = None,
     jobs: int = 1,
+    move_to_start: bool = False,
+    config_root: Optional[ConfigRoot] = None,
     on_stage: Optional[Callable[[str, str, float], None]] = None,
     progress: Optional[Callable[[int, int], None]] = None,
 ) -> RunResult:
@@ -78,7 +83,11 @@ def run_pipeline(
     None: build, simulate, render, and hil when ``hardware`` is given or the
     experiment's ``hil:`` section names one. "hil" needs a hardware config. ``force`` reruns them all. ``on_stage(stage,
     action, seconds)`` is told of each stage as it finishes; ``progress(step,
-    steps)`` of the simulation's progress.
+    steps)`` of the simulation's progress. ``move_to_start`` (or the ``hil:``
+    section's): the hil stage moves drives that are not at the first sample there
+    first, at their limits, instead of refusing the run. ``config_root``: the
+    folders the experiment's file references must stay in (default: the
+    experiment file's own root, :func:`handpipe.config.paths.config_root`).
 
     ``run_dir``'s last part is the run id: a name by :data:`RUN_ID_RULE`.
 
@@ -92,10 +101,11 @@ def run_pipeline(
     t0 = time.perf_counter()
     run_dir = Path(run_dir)
     check_run_id(run_dir.name, "run_dir")
-    exp = _load(Path(experiment), overrides)
+    exp = _load(Path(experiment), overrides, config_root)
     clamp = False
     if exp.config.hil is not None:  # the experiment asks for the hil stage
         clamp = exp.config.hil.clamp
+        move_to_start = move_to_start or exp.config.hil.move_to_start
         if hardware is None:
             hardware = (Path(experiment).parent / exp.config.hil.hardware).resolve()
     if stages is None:
@@ -117,7 +127,8 @@ def run_pipeline(
         doc.update(_header(Path(experiment), exp, overrides, hardware))
         invocation = mf.start(doc, wanted)
         mf.save(run_dir, doc)
-        ctx = Context(run_dir, exp, hardware=hardware, clamp=clamp, jobs=jobs, progress=progress)
+        ctx = Context(run_dir, exp, hardware=hardware, clamp=clamp, move_to_start=move_to_start, jobs=jobs,
+                      progress=progress)
         done: dict[str, str] = {}
         stage = ""
         try:
@@ -161,14 +172,14 @@ def _wanted(stages: Sequence[str], hardware: Optional[Path]) -> list[str]:
     return [s for s in ORDER[: last + 1] if s in ("build", "sim") or s in names]
 
 
-def _load(experiment: Path, overrides: Optional[Mapping[str, Any]]):  # type: ignore[no-untyped-def]
+def _load(experiment: Path, overrides: Optional[Mapping[str, Any]], root: Optional[ConfigRoot]):  # type: ignore[no-untyped-def]
     if overrides:
         from handpipe.overrides import load_experiment_with
 
-        return load_experiment_with(experiment, overrides)
+        return load_experiment_with(experiment, overrides, root=root)
     from handpipe.simulate.experiment import load_experiment
 
-    return load_experiment(experiment)
+    return load_experiment(experiment, root=root)
 
 
 def _header(experiment: Path, exp, overrides, hardware) -> dict[str, Any]:  # type: ignore[no-untyped-def]

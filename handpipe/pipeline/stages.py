@@ -32,6 +32,7 @@ class Context:
     exp: Any  # ExperimentSpec
     hardware: Optional[Path] = None
     clamp: bool = False
+    move_to_start: bool = False
     jobs: int = 1
     progress: Optional[Callable[[int, int], None]] = None
     upstream: dict[str, str] = field(default_factory=dict)  # stage -> digest of its outputs
@@ -64,7 +65,7 @@ def key(stage: str, ctx: Context) -> dict[str, Any]:
         files = {str(ctx.hardware): sha256_file(Path(ctx.hardware))}
         if hw.dbc_path is not None:
             files[str(hw.dbc_path)] = sha256_file(hw.dbc_path)
-        return {"code": code, "hardware": files, "clamp": ctx.clamp, "trajectory": sha256_file(ctx.stage_dir("sim") / "trajectory.parquet")}
+        return {"code": code, "hardware": files, "clamp": ctx.clamp, "move_to_start": ctx.move_to_start, "trajectory": sha256_file(ctx.stage_dir("sim") / "trajectory.parquet")}
     raise ValueError(f"unknown stage {stage!r}")
 
 
@@ -126,5 +127,6 @@ def run_stage(stage: str, ctx: Context, previous: Optional[Path]) -> dict[str, A
     if stage == "hil":
         from handpipe.pipeline.hil_stage import replay_run
 
-        return replay_run(Path(ctx.hardware), ctx.stage_dir("sim"), out, mode="clamp" if ctx.clamp else "refuse")
+        return replay_run(Path(ctx.hardware), ctx.stage_dir("sim"), out, mode="clamp" if ctx.clamp else "refuse",
+                          move_to_start=ctx.move_to_start)
     raise ValueError(f"unknown stage {stage!r}")
