@@ -280,7 +280,7 @@ def test_sigterm_of_the_sweep_is_a_clean_exit(tmp_path):
     assert not any(m.exists() for m in marks)  # cleaned on the way out
 
 
-def dies_once_runner(experiment, run_dir, *, overrides, stages, force):  # type: ignore[no-untyped-def]
+def dies_once_runner(experiment, run_dir, *, overrides, stages, force, config_root=None):  # type: ignore[no-untyped-def]
     """A pipeline whose worker dies (as in a segfault) on seed 2 the first time, and on seed 1 always,
     but only after seed 2 died (so that which points were running when a worker died is known)."""
     seed = overrides.get("experiment.physics.seed")

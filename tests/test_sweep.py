@@ -251,7 +251,7 @@ def test_unreachable_scheduler_is_a_clear_error(tmp_path, monkeypatch):
         run_sweep(f, tmp_path / "out", scheduler="tcp://127.0.0.1:9")
 
 
-def crashing_runner(experiment, run_dir, *, overrides, stages, force):  # type: ignore[no-untyped-def]
+def crashing_runner(experiment, run_dir, *, overrides, stages, force, config_root=None):  # type: ignore[no-untyped-def]
     """A pipeline whose worker dies (as a backend's segfault would) on the point with seed 2."""
     from handpipe.pipeline import run_pipeline
 
@@ -319,3 +319,29 @@ def test_an_experiment_may_declare_its_own_sweep(tmp_path):
     assert (tmp_path / "typo.yaml").read_text().splitlines()[issue.line - 1].strip().startswith("experiment.physics.dtt")
     with pytest.raises(ConfigError, match="declares no sweep"):
         load_sweep(exp)
+
+
+def test_points_run_against_the_sweep_files_config_root(tmp_path):
+    """The sweep file's root (the parent of its folder) is wider than its experiment's: a point's hand
+    that only the sweep's root holds passes validation and runs in the worker too (checked against the same root)."""
+    import shutil
+
+    work = tmp_path / "work"
+    (work / "configs" / "experiments").mkdir(parents=True)
+    (work / "configs" / "hands").mkdir()
+    (work / "other_hands").mkdir()
+    shutil.copy(POWER, work / "configs" / "experiments" / "exp.yaml")
+    shutil.copy(ROOT / "configs" / "hands" / "gripper3.yaml", work / "configs" / "hands" / "gripper3.yaml")
+    shutil.copy(ROOT / "configs" / "hands" / "gripper3.yaml", work / "other_hands" / "g.yaml")
+    sweep = work / "s.yaml"
+    sweep.write_text(SHORT.format(exp="configs/experiments/exp.yaml")
+                     + "points:\n  - {experiment.hand: ../../other_hands/g.yaml}\n")
+    # Outside the experiment file's own root (work/configs), inside the sweep file's (tmp_path).
+    with pytest.raises(ConfigError, match="outside the config root"):
+        from handpipe.overrides import load_experiment_with
+
+        load_experiment_with(work / "configs" / "experiments" / "exp.yaml", {"experiment.hand": "../../other_hands/g.yaml"})
+    res = run_sweep(sweep, tmp_path / "out", jobs=1, progress=False)
+    assert res.exit_code == 0, res.summary_lines()
+    manifest = json.loads(next((tmp_path / "out").rglob("manifest.json")).read_text())
+    assert manifest["inputs"]["hand_file"] == str((work / "other_hands" / "g.yaml").resolve())

@@ -145,7 +145,8 @@ def run_sweep(
     plan = load_sweep(Path(sweep_path), render=render)
     out_dir = Path(out_root) / plan.name
     points_dir = out_dir / POINTS_DIR
-    tasks = [make_task(p.id, p.params, plan.experiment, points_dir / p.id, plan.stages, force, plan.metrics)
+    tasks = [make_task(p.id, p.params, plan.experiment, points_dir / p.id, plan.stages, force, plan.metrics,
+                       plan.root.folders)
              for p in plan.points]
     records = {r["point"]: r for r in execute(tasks, jobs=jobs, scheduler=scheduler, runner=runner,
                                                progress=progress, label=plan.name)}

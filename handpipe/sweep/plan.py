@@ -48,6 +48,8 @@ class SweepPlan:
         points: in expansion order (grid in file order, last parameter fastest, then points).
         metrics: dotted paths into metrics.json, one column each.
         stages: the pipeline stages each point runs.
+        root: the config root the points were validated against (the sweep file's);
+            every point runs against the same one.
     """
 
     name: str
@@ -58,6 +60,7 @@ class SweepPlan:
     points: tuple[Point, ...]
     metrics: tuple[str, ...]
     stages: tuple[str, ...]
+    root: ConfigRoot
 
 
 def point_id(params: Mapping[str, Any]) -> str:
@@ -140,7 +143,7 @@ def load_sweep(path: Path, *, render: Optional[bool] = None, check_values: bool 
     _check_metric_syntax(metrics, marks)
     do_render = cfg.render if render is None else render
     stages = ("build", "simulate", "render") if do_render else ("build", "simulate")
-    return SweepPlan(name, path, experiment, cfg, tuple(params_order), tuple(points), tuple(metrics), stages)
+    return SweepPlan(name, path, experiment, cfg, tuple(params_order), tuple(points), tuple(metrics), stages, root)
 
 
 def _own_sweep(path: Path, data: Any, marks: Marks) -> tuple[SweepSection, Path, str]:

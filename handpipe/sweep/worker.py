@@ -25,7 +25,8 @@ def run_point(task: dict[str, Any], runner: Optional[Runner] = None) -> dict[str
 
     Args:
         task: ``point`` (id), ``params``, ``experiment`` and ``run_dir`` (absolute
-            paths), ``stages``, ``force``, ``metrics`` (dotted paths to pick).
+            paths), ``stages``, ``force``, ``metrics`` (dotted paths to pick),
+            ``config_root`` (folders; empty: the experiment file's own root).
         runner: the pipeline function; default :func:`handpipe.pipeline.run_pipeline`.
 
     Returns:
@@ -42,9 +43,12 @@ def run_point(task: dict[str, Any], runner: Optional[Runner] = None) -> dict[str
     try:
         if runner is None:
             from handpipe.pipeline import run_pipeline as runner
+        from handpipe.config.paths import ConfigRoot
+
+        folders = tuple(Path(f) for f in task.get("config_root", ()))
         res = runner(
             Path(task["experiment"]), Path(task["run_dir"]), overrides=task["params"],
-            stages=tuple(task["stages"]), force=bool(task["force"]),
+            stages=tuple(task["stages"]), force=bool(task["force"]), config_root=ConfigRoot(folders) if folders else None,
         )
         record["outcome"] = res.outcome
         record["stages"] = dict(res.stages)
@@ -80,9 +84,15 @@ def has(metrics: Any, path: str) -> bool:
 
 
 def make_task(point: str, params: dict[str, Any], experiment: Path, run_dir: Path, stages: Sequence[str],
-              force: bool, metrics: Sequence[str]) -> dict[str, Any]:
-    """A task for :func:`run_point`, with absolute paths (a worker may run in another folder)."""
+              force: bool, metrics: Sequence[str], root_folders: Sequence[Path] = ()) -> dict[str, Any]:
+    """A task for :func:`run_point`, with absolute paths (a worker may run in another folder).
+
+    ``root_folders``: the config root the sweep validated the point against; the
+    worker checks the point's references against the same one (not the
+    experiment file's own, which may be narrower).
+    """
     return {
         "point": point, "params": dict(params), "experiment": str(Path(experiment).resolve()),
         "run_dir": str(Path(run_dir).resolve()), "stages": list(stages), "force": bool(force), "metrics": list(metrics),
+        "config_root": [str(f) for f in root_folders],
     }
