@@ -160,16 +160,17 @@ def link_mesh(finger: "FingerSpec", k: int, entry: "Optional[StyleEntry]") -> "t
     return mesh
 
 
-def palm_mesh(hand: "HandSpec") -> "trimesh.Trimesh":
-    """The palm: a prism over the convex hull of the finger base footprints.
+#: Smallest area of the palm's outline [m^2] (1 mm^2): below it the prism is flat and has no hull.
+MIN_PALM_AREA_M2 = 1e-6
 
-    Outline in the palm plate's x-z plane (the hand's, unless ``palm.rpy``
-    turns it): every finger's base cross-section (width x height, grown by
-    the margin), plus the same outline carried ``palm.length`` below the
-    lowest base, toward the wrist; thickness along the plate's y.
+
+def palm_outline(hand: "HandSpec") -> np.ndarray:
+    """(N, 2) points [m] in the palm plate's x-z plane whose convex hull is the palm's outline.
+
+    Every finger's base cross-section (width x height, grown by the margin),
+    plus the same outline carried ``palm.length`` below the lowest base,
+    toward the wrist. The plate is the hand's x-z plane unless ``palm.rpy`` turns it.
     """
-    import trimesh
-
     R = hand.palm.rotation
     m = hand.palm.margin
     pts2 = []
@@ -185,6 +186,35 @@ def palm_mesh(hand: "HandSpec") -> "trimesh.Trimesh":
         z_wrist = outline[:, 1].min() - hand.palm.length
         wrist = np.array([[outline[:, 0].min(), z_wrist], [outline[:, 0].max(), z_wrist]])
         outline = np.vstack([outline, wrist])
+    return outline
+
+
+def palm_problem(hand: "HandSpec") -> str:
+    """Why the palm cannot be made ("" if it can): its outline encloses (almost) no area.
+
+    Checked when a hand is resolved, so that a hand that validates also builds:
+    fingers whose bases all lie in a line across the plate (e.g. side by side
+    on a plate left unturned) with ``palm.length: 0`` give a flat prism.
+    """
+    from scipy.spatial import ConvexHull, QhullError
+
+    try:
+        area = float(ConvexHull(palm_outline(hand)).volume)  # a 2-D hull's "volume" is its area
+    except QhullError:  # every point on one line
+        area = 0.0
+    if area >= MIN_PALM_AREA_M2:
+        return ""
+    return (f"the palm's outline in its plate (the x-z plane turned by palm.rpy) is flat ({area * 1e6:.3g} mm^2 "
+            "across the finger bases): give palm.length > 0, or turn the plate with palm.rpy so that the finger "
+            "bases span it")
+
+
+def palm_mesh(hand: "HandSpec") -> "trimesh.Trimesh":
+    """The palm: a prism over the convex hull of :func:`palm_outline`, thickness along the plate's y."""
+    import trimesh
+
+    R = hand.palm.rotation
+    outline = palm_outline(hand)
     t = hand.palm.thickness / 2
     prism = np.array([[x, y, z] for x, z in outline for y in (-t, t)])
     try:

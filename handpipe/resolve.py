@@ -23,6 +23,7 @@ from handpipe.config.tendon import Actuator, JointProps
 from handpipe.config.load import Marks, load_model
 from handpipe.errors import ConfigError, Issue
 from handpipe.resolve_tendons import TendonSet, TendonSpec, resolve_tendons
+from handpipe.geometry import palm_problem
 from handpipe.kinematics import finger_link_frames, pose_matrix, rpy_to_matrix, snap
 from handpipe.templates import (
     ANGLE_SCALE,
@@ -284,7 +285,7 @@ def resolve_hand(
         rotation=rpy_to_matrix(np.asarray(cfg.palm.rpy) * ang),
     )
     used = {f.style for f in fingers}
-    return HandSpec(
+    spec = HandSpec(
         name=cfg.name,
         density=cfg.density,
         world_T_hand=pose_to_matrix(cfg.frame, ls, ang),
@@ -296,6 +297,11 @@ def resolve_hand(
         config=cfg,
         source=source,
     )
+    problem = palm_problem(spec)  # the build makes the palm from this same outline
+    if problem:
+        sink.add(("palm",), problem)
+    sink.raise_if_any()
+    return spec
 
 
 def _style_file(style: str, base_dir: Path, root: ConfigRoot, sink: _Sink, field: str, value: str) -> Optional[Path]:

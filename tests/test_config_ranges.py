@@ -165,3 +165,20 @@ def test_sweep_points_are_counted_before_the_grid_expands(tmp_path, capsys):
     code, err = _run(capsys, "validate", sweep)
     assert code == 2
     assert "big.yaml:2:1: grid: this sweep has 101 x 100 = 10100 points, more than the 10000 one sweep may run" in err
+
+
+def test_a_flat_palm_is_refused_at_validate_not_at_build(tmp_path, capsys):
+    """gripper3 without its plate turn: its finger bases lie on one line of the unturned plate and palm.length
+    is 0, so the palm has no hull. validate passed and build failed (exit 1, inside trimesh); now exit 2 at `palm`."""
+    hand = _tree(tmp_path) / "hands" / "gripper3.yaml"
+    _edit(hand, "  rpy: [90, 0, 0]\n", "")
+    line = (hand.read_text().split("\n").index("palm:")) + 1
+    for command in ("validate", "build"):
+        code, err = _run(capsys, command, hand)
+        assert code == 2, err
+        assert f"gripper3.yaml:{line}:" in err and "palm: the palm's outline" in err and "is flat (0 mm^2" in err, err
+        assert "Traceback" not in err and "networkx" not in err
+    # The same hand with a palm length below the bases has an outline again, and builds.
+    _edit(hand, "  length: 0\n", "  length: 30\n")
+    code, err = _run(capsys, "build", hand, "-o", tmp_path / "out")
+    assert code == 0, err

@@ -211,7 +211,7 @@ def _check_tendon_parameters(hand, mj):
         else:
             assert m.tendon_stiffness[tid] == t.stiffness and not m.tendon_limited[tid]
         assert m.tendon_actfrclimited[tid]
-        np.testing.assert_array_equal(m.tendon_actfrcrange[tid], [-t.tension_limits[1], -t.tension_limits[0]])
+        np.testing.assert_array_equal(m.tendon_actfrcrange[tid], [-t.tension_limits[1], 0.0])  # the lowest tension is no clamp
 
 
 def _check_passive_forces(hand, mj, postures=None):
@@ -373,3 +373,16 @@ def test_exported_hand_has_no_self_contact_at_rest(tmp_path):
             data.qpos[model.jnt_qposadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, j)]] = v
         mujoco.mj_forward(model, data)
         assert data.ncon == 0, (name, data.ncon)
+
+
+def test_a_lowest_tension_above_zero_builds_and_leaves_mujocos_force_range_holding_zero(tmp_path):
+    """tension_limits [5, 60] N (a tendon kept taut by statics): MuJoCo refuses a force range without 0
+    ('invalid actuatorfrcrange'), so the export clamps to (-60, 0) and the hand builds (fuzz finding, issue 11)."""
+    text = (HANDS_DIR / "gripper3.yaml").read_text()
+    assert text.count("tension_limits: [0, 60]") == 3
+    (tmp_path / "g.yaml").write_text(text.replace("tension_limits: [0, 60]", "tension_limits: [5, 60]"))
+    hand = load_hand(tmp_path / "g.yaml")
+    assert all(t.tension_limits == (5.0, 60.0) for t in hand.tendons)
+    m = mujoco.MjModel.from_xml_path(str(build(hand, tmp_path / "out").out_dir / MJCF_NAME))
+    tid = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_TENDON, t.name) for t in hand.tendons]
+    np.testing.assert_array_equal(m.tendon_actfrcrange[tid], [[-60.0, 0.0]] * 3)

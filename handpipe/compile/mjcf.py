@@ -32,9 +32,13 @@ say, and ``MjSpec.to_xml`` writes it out:
 * inextensible tendons: no spring (the same dead band, stiffness 0); a length
   limit ``range = (floor, rest_length)``, the longest length an inextensible
   tendon allows at zero pull-in (as in :mod:`handpipe.statics`).
-* tension limits (min, max) [N]: ``actfrcrange = (-max, -min)``, which clamps
+* tension limits (min, max) [N]: ``actfrcrange = (-max, 0)``, which clamps
   the force of actuators that a later stage puts on the tendon (a MuJoCo
   tendon force is positive when it lengthens the tendon, a tension pulls).
+  The lowest tension is not a clamp: MuJoCo requires a force range that holds
+  0 (an idle actuator), and handpipe's dynamics do not enforce it either
+  (:func:`handpipe.tendons.tension`); it bounds the tensions that statics
+  may choose.
 * tendon damping [N s/m] goes into ``damping``.
 
 What MuJoCo does differently from :func:`handpipe.tendons.tension`: its
@@ -225,10 +229,10 @@ def mjcf_spec(hand: "HandSpec", urdf_path_or_text: Union[str, Path], mesh_dir: M
             tendon.limited = mujoco.mjtLimited.mjLIMITED_TRUE
             tendon.range = [floor + shift, t.rest_length + shift]
         tendon.damping = [float(t.damping), 0.0, 0.0]
-        lo, hi = t.tension_limits
+        hi = t.tension_limits[1]
         if np.isfinite(hi):
             tendon.actfrclimited = mujoco.mjtLimited.mjLIMITED_TRUE
-            tendon.actfrcrange = [-float(hi), 0.0 - float(lo)]  # 0.0 - 0.0 is 0, not -0
+            tendon.actfrcrange = [-float(hi), 0.0]
     try:
         spec.compile()
     except ValueError as e:
