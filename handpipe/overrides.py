@@ -365,7 +365,7 @@ class _blame:
     def __exit__(self, kind, err, tb) -> bool:  # type: ignore[no-untyped-def]
         if not isinstance(err, ConfigError) or not self.all:
             return False
-        raise ConfigError([self._issue(i) for i in err.issues]) from None
+        raise ConfigError([self._issue(i) for i in err.issues], more=err.more) from None
 
     def _issue(self, issue: Issue) -> Issue:
         if issue.file is None or Path(issue.file).resolve() != self.file:
