@@ -13,7 +13,7 @@ from typing import List, Optional
 
 import typer
 
-from handpipe.errors import EXIT_CRITERIA, EXIT_STAGE_ERROR, EXIT_USER_ERROR, ConfigError, HandpipeError, HardwareError, Issue
+from handpipe.errors import EXIT_CRITERIA, EXIT_STAGE_ERROR, EXIT_USER_ERROR, ConfigError, HandpipeError, HardwareError, Issue, Terminated
 
 app = typer.Typer(
     name="handpipe",
@@ -522,13 +522,38 @@ def list_hands() -> None:
         _echo(str(path))
 
 
+#: Exit code after SIGTERM (128 + 15, as a shell reports a process it terminated).
+EXIT_TERMINATED = 143
+
+
+def _on_sigterm(signum: int, frame: object) -> None:
+    raise Terminated()
+
+
 def main(argv: Optional[list[str]] = None) -> int:
     """Run the CLI in-process and return its exit code (testable entry point)."""
+    import signal
+    import threading
+
+    previous = None
+    if threading.current_thread() is threading.main_thread():  # handlers can only be set there
+        previous = signal.signal(signal.SIGTERM, _on_sigterm)
+    try:
+        return _main(argv)
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _main(argv: Optional[list[str]]) -> int:
     try:
         # Standalone mode: usage errors print and raise SystemExit(2); our errors propagate.
         app(args=argv, prog_name="handpipe")
     except SystemExit as e:
         return e.code if isinstance(e.code, int) else (0 if e.code is None else EXIT_USER_ERROR)
+    except Terminated:
+        typer.echo("terminated (SIGTERM)", err=True)
+        return EXIT_TERMINATED
     except KeyboardInterrupt:
         typer.echo("interrupted", err=True)
         return 130

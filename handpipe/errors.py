@@ -95,6 +95,13 @@ def issue_lines(issues: Sequence[Issue], more: int = 0, limit: int = MAX_PRINTED
     return lines
 
 
+class Terminated(BaseException):
+    """SIGTERM (a cancelled CI job, a batch scheduler's kill), raised by the CLI's handler so that every
+    clean-up on the way out runs: a HIL run's controlled stop, the manifest's "interrupted", ffmpeg and
+    temporaries removed. A BaseException, like KeyboardInterrupt, so that no ``except Exception`` takes it;
+    not a KeyboardInterrupt, which the CLI framework turns into a silent exit 130."""
+
+
 class HandpipeError(Exception):
     """Base class of every error handpipe raises on purpose."""
 

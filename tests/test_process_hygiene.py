@@ -57,6 +57,25 @@ def _wait_for(condition, what: str, deadline: float = DEADLINE_S, period: float 
     raise AssertionError(f"not within {deadline} s: {what}")
 
 
+def _encoding(p: "psutil.Process") -> bool:
+    """``p`` is the ffmpeg that encodes the video (not the ``ffmpeg -version`` imageio-ffmpeg may run first)."""
+    try:
+        return "ffmpeg" in p.name() and "libx264" in p.cmdline()
+    except psutil.NoSuchProcess:
+        return False
+
+
+def _wait_for_encoder(proc: subprocess.Popen, command: str) -> list:
+    """The encoding ffmpeg children of ``proc`` (a running ``handpipe COMMAND``), once there is one."""
+    def encoders():  # type: ignore[no-untyped-def]
+        try:
+            return [c for c in psutil.Process(proc.pid).children(recursive=True) if _encoding(c)]
+        except psutil.NoSuchProcess:
+            raise AssertionError(f"handpipe {command} ended before encoding: {proc.communicate()}") from None
+
+    return _wait_for(encoders, f"an ffmpeg child of handpipe {command}", period=0.002)
+
+
 def _gone(pid: int) -> bool:
     """The process no longer runs (a zombie waiting for a reaper counts as gone)."""
     try:
@@ -331,13 +350,7 @@ def test_sigkill_mid_encode_leaves_no_ffmpeg_and_the_next_render_cleans_up(done_
     cmd = [HANDPIPE, "render", str(run_dir / "sim")]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     try:
-        def ffmpeg():
-            try:
-                return [c for c in psutil.Process(proc.pid).children(recursive=True) if "ffmpeg" in c.name()]
-            except psutil.NoSuchProcess:
-                raise AssertionError(f"handpipe render ended before encoding: {proc.stderr.read()}") from None
-
-        encoders = _wait_for(ffmpeg, "an ffmpeg child of handpipe render", period=0.002)
+        encoders = _wait_for_encoder(proc, "render")
         proc.send_signal(signal.SIGKILL)
         proc.wait()
     finally:
@@ -354,3 +367,48 @@ def test_sigkill_mid_encode_leaves_no_ffmpeg_and_the_next_render_cleans_up(done_
 
     video = iio.imread(run_dir / "render" / "video.mp4", plugin="FFMPEG", index=None)  # it plays back every frame
     assert video.shape == (json.loads((run_dir / "render" / "render.json").read_text())["frames"], 180, 240, 3)
+
+
+def test_sigterm_mid_encode_removes_ffmpeg_and_the_temporary_at_once(done_run, tmp_path):
+    """SIGTERM (a CI job cancelled, a batch scheduler's kill) is a clean exit: exit 143, no traceback, the ffmpeg
+    child stopped and the temporary gone before handpipe ends, not only at the next start; no output looks complete."""
+    run_dir = _copy_run(done_run, tmp_path)
+    proc = subprocess.Popen([HANDPIPE, "render", str(run_dir / "sim")], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            text=True)
+    try:
+        encoders = _wait_for_encoder(proc, "render")
+        proc.send_signal(signal.SIGTERM)
+        err = proc.communicate(timeout=60)[1]
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 143 and "terminated (SIGTERM)" in err and "Traceback" not in err, err
+    assert all(_gone(e.pid) for e in encoders)  # stopped by handpipe itself, already when it exited
+    assert not [p for p in run_dir.iterdir() if p.name.startswith(".video.mp4.")]
+    assert not (run_dir / "render").exists()  # the stage folder appears only complete
+
+
+def test_sigterm_of_handpipe_run_mid_render_records_interrupted(done_run, tmp_path):
+    """SIGTERM to `handpipe run` while its render stage encodes: exit 143, the manifest says interrupted (not
+    failed, never in progress), build and sim stay done, render is not recorded, nothing of it left behind."""
+    run_dir = tmp_path / "out" / "tiny" / "default"
+    run_dir.parent.mkdir(parents=True)
+    shutil.copytree(done_run / "done", run_dir, symlinks=True)
+    proc = subprocess.Popen([HANDPIPE, "run", str(done_run / "tiny.yaml"), "-o", str(tmp_path / "out")],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        encoders = _wait_for_encoder(proc, "run")
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 143 and "terminated (SIGTERM)" in err and "Traceback" not in err, (out, err)
+    assert "cached" in out  # build and sim were up to date: the signal came in the render stage
+    assert all(_gone(e.pid) for e in encoders)
+    doc = json.loads((run_dir / "manifest.json").read_text())
+    assert doc["outcome"] == "interrupted" and doc["history"][-1]["outcome"] == "interrupted" and "in_progress" not in doc
+    assert set(doc["stages"]) == {"build", "sim"} and not (run_dir / "render").exists()
+    assert not [p for p in run_dir.iterdir() if p.name.startswith(".") and p.name != ".lock"]

@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING, Any, Callable, Iterator, Mapping, Optional, Se
 
 from handpipe import atomic
 from handpipe.atomic import check_replaceable
-from handpipe.errors import ConfigError, HandpipeError, HardwareError, Issue
+from handpipe.errors import ConfigError, HandpipeError, HardwareError, Issue, Terminated
 from handpipe.pipeline import manifest as mf
 from handpipe.pipeline.hashing import code_version, digest, library_versions, sha256_file, tree_hashes
 from handpipe.pipeline.stages import ALIASES, ORDER, Context, key, marker, run_stage
@@ -142,7 +142,8 @@ def run_pipeline(
         except BaseException as e:
             error = f"{type(e).__name__}: {e}"
             invocation["events"].append({"stage": stage, "action": "failed", "error": error})
-            mf.finish(doc, "failed" if not isinstance(e, KeyboardInterrupt) else "interrupted", time.perf_counter() - t0, error)
+            interrupted = isinstance(e, (KeyboardInterrupt, Terminated))
+            mf.finish(doc, "interrupted" if interrupted else "failed", time.perf_counter() - t0, error)
             try:
                 mf.save(run_dir, doc)
             except OSError:  # a full disk: the manifest on disk stays the last complete one, marked in progress

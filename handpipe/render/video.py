@@ -39,10 +39,11 @@ def encode_mp4(frames: Sequence[np.ndarray], fps: float, near: Path) -> bytes:
     from handpipe.lifetime import child_preexec
 
     h, w = frames[0].shape[:2]
+    exe = imageio_ffmpeg.get_ffmpeg_exe()  # may run `ffmpeg -version`: before the temporary, outside its try
     tmp = atomic.temp_dir(near, "video.mp4")
     out = tmp / "video.mp4"
     cmd = [
-        imageio_ffmpeg.get_ffmpeg_exe(), "-y", "-f", "rawvideo", "-vcodec", "rawvideo", "-s", f"{w}x{h}",
+        exe, "-y", "-f", "rawvideo", "-vcodec", "rawvideo", "-s", f"{w}x{h}",
         "-pix_fmt", "rgb24", "-r", str(Fraction(fps).limit_denominator()), "-i", "-", "-an",
         "-vcodec", "libx264", "-pix_fmt", "yuv420p", "-crf", str(CRF), "-v", "error", str(out),
     ]
