@@ -269,7 +269,7 @@ def _run(exp: ExperimentSpec, world: _World, progress) -> SimResult:  # type: ig
 
     steps = exp.n_steps
     dt = exp.dt
-    every = max(1, int(round(1.0 / (exp.output_rate * dt))))
+    every = exp.record_every
     rec: dict[str, list] = {k: [] for k in ("time", "q", "qd", "q_ref", "tau", "tension", "length", "u", "u_ref")}
     rec_obj: dict[str, list] = {o: [] for o in world.objects}
     contact_links = [l for f in hand.fingers for l in (*f.link_names, f.tip_name)] + [hand.palm_link]
