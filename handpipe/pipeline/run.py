@@ -107,7 +107,9 @@ def run_pipeline(
         clamp = exp.config.hil.clamp
         move_to_start = move_to_start or exp.config.hil.move_to_start
         if hardware is None:
-            hardware = (Path(experiment).parent / exp.config.hil.hardware).resolve()
+            from handpipe.config.paths import locate
+
+            hardware = locate(Path(experiment).parent, exp.config.hil.hardware)  # checked against the root at load
     if stages is None:
         stages = DEFAULT_STAGES + (("hil",) if hardware is not None else ())
     wanted = _wanted(stages, hardware)
