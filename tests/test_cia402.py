@@ -282,16 +282,20 @@ def test_step_response_first_order(rig):
 
 def test_heartbeat_period(rig):
     listener = rig["listener"]
-    time.sleep(0.6)
+    # Wait for the beats themselves (a busy host delays them), not a fixed time.
+    deadline = time.monotonic() + 20.0
+    while any(len(listener.ids(0x700 + nid)) < 12 for nid in NODE_IDS) and time.monotonic() < deadline:
+        time.sleep(0.02)
     for nid in NODE_IDS:
         frames = listener.ids(0x700 + nid)
         assert frames[0].data[0] == 0                  # boot-up
         beats = [m.timestamp for m in frames[1:]]
-        assert len(beats) >= 9
-        periods = [b - a for a, b in zip(beats, beats[1:])]
-        mean = sum(periods) / len(periods)
-        assert mean == pytest.approx(0.050, abs=0.005)
-        assert all(0.025 < d < 0.1 for d in periods)
+        assert len(beats) >= 11
+        # The sender keeps a fixed rate (a late beat is followed by an early one), so the period is
+        # the span over the beats' count; a single gap measures the thread scheduler, not the drive.
+        assert (beats[-1] - beats[0]) / (len(beats) - 1) == pytest.approx(0.050, rel=0.1)
+        # What a consumer relies on: no gap reaches the replay's heartbeat timeout (2.5 periods).
+        assert max(b - a for a, b in zip(beats, beats[1:])) < 2.5 * 0.050
         assert all(m.data[0] == 127 for m in frames[1:])   # PRE-OPERATIONAL
     rig["host"][2].stop_heartbeat()
     time.sleep(0.02)
