@@ -281,21 +281,28 @@ def test_step_response_first_order(rig):
 
 
 def test_heartbeat_period(rig):
+    from handpipe.hil.replay import _no_long_gc_pauses
+
     listener = rig["listener"]
-    # Wait for the beats themselves (a busy host delays them), not a fixed time.
-    deadline = time.monotonic() + 20.0
-    while any(len(listener.ids(0x700 + nid)) < 12 for nid in NODE_IDS) and time.monotonic() < deadline:
-        time.sleep(0.02)
+    # The simulated drives run in this process: a full garbage-collector pass over the test session's
+    # heap holds the GIL for 100-200 ms and stalls their heartbeat thread (seen in CI: a 188 ms gap).
+    # A real drive has no such pauses, and the replay keeps them out the same way; only beats sent
+    # with them kept out count. Then wait for the beats themselves, not a fixed time.
+    with _no_long_gc_pauses():
+        since = {nid: len(listener.ids(0x700 + nid)) for nid in NODE_IDS}
+        deadline = time.monotonic() + 20.0
+        while any(len(listener.ids(0x700 + nid)) < since[nid] + 14 for nid in NODE_IDS) and time.monotonic() < deadline:
+            time.sleep(0.02)
     for nid in NODE_IDS:
         frames = listener.ids(0x700 + nid)
         assert frames[0].data[0] == 0                  # boot-up
-        beats = [m.timestamp for m in frames[1:]]
+        # The first two may still be a catch-up after a pause that ended just before (the sender keeps a fixed rate).
+        beats = [m.timestamp for m in frames[max(1, since[nid]) + 2:]]
         assert len(beats) >= 11
-        # The sender keeps a fixed rate (a late beat is followed by an early one), so the period is
-        # the span over the beats' count; a single gap measures the thread scheduler, not the drive.
-        assert (beats[-1] - beats[0]) / (len(beats) - 1) == pytest.approx(0.050, rel=0.1)
+        gaps = sorted(b - a for a, b in zip(beats, beats[1:]))
+        assert gaps[len(gaps) // 2] == pytest.approx(0.050, rel=0.1)  # the median: the period, not the scheduler
         # What a consumer relies on: no gap reaches the replay's heartbeat timeout (2.5 periods).
-        assert max(b - a for a, b in zip(beats, beats[1:])) < 2.5 * 0.050
+        assert gaps[-1] < 2.5 * 0.050
         assert all(m.data[0] == 127 for m in frames[1:])   # PRE-OPERATIONAL
     rig["host"][2].stop_heartbeat()
     time.sleep(0.02)
