@@ -19,6 +19,10 @@ Cases, all on the human hand's URDF (20 joints, 26 links), PyBullet DIRECT, dt =
   (d) as (c) with physics.substeps = 8: the tendons and the controller run at 1 kHz, PyBullet
       integrates at 8 kHz with the torques held (control decimation); counted in physics steps
   (a8) raw stepping of handpipe's world with the same 8 substeps (the baseline of (d))
+  (c0) as (c) without the physics health (simulate(health=False)): what the health costs
+  (e) the shipped power grasp (gripper, a can on a table, contacts from 0.14 s on), its first
+      2 s, with the physics health; (e0) the same without it
+Health cost = 1 - (c)/(c0) and 1 - (e)/(e0): the share of the step rate the health takes (target <= 10 %).
 Ratio = physics steps/s of the case over those of its raw baseline. The target is >= 0.5: the
 tendon work costs no more than the stepping itself.
 """
@@ -110,11 +114,18 @@ def main(argv: list[str] | None = None) -> int:
         world.close()
         return (a.steps // substeps) * substeps / dt
 
-    def ours(e=exp, substeps: int = 1) -> float:  # type: ignore[no-untyped-def]
-        res = simulate(e, urdf)
+    def ours(e=exp, substeps: int = 1, health: bool = True, model=urdf) -> float:  # type: ignore[no-untyped-def]
+        res = simulate(e, model, health=health)
         return res.steps * substeps / res.wall_s
 
+    import dataclasses
+
+    grasp = load_experiment(C.ROOT / "configs" / "experiments" / "power_grasp.yaml")
+    grasp = dataclasses.replace(grasp, duration=min(2.0, a.steps / 1000.0 * 2 / 3))
+    grasp_urdf = build(grasp.hand, tmp / "grasp_build").urdf
+
     r_world, r_world8, r_raw, r_raw_g, r_pd, r_ours, r_ours8 = [], [], [], [], [], [], []
+    r_ours0, r_grasp, r_grasp0 = [], [], []
     for _ in range(a.repeats):  # interleaved, so machine noise hits all cases alike
         r_world.append(raw_world())
         r_world8.append(raw_world(exp8, 8))
@@ -123,6 +134,9 @@ def main(argv: list[str] | None = None) -> int:
         r_pd.append(raw(True))
         r_ours.append(ours())
         r_ours8.append(ours(exp8, 8))
+        r_ours0.append(ours(health=False))
+        r_grasp.append(ours(grasp, model=grasp_urdf))
+        r_grasp0.append(ours(grasp, model=grasp_urdf, health=False))
     base = C.median(r_world)
     base8 = C.median(r_world8)
     rows = [
@@ -133,11 +147,17 @@ def main(argv: list[str] | None = None) -> int:
         ["(c) handpipe tendon drive, 25 tendons, recording", C.median(r_ours), C.median(r_ours) / base],
         ["(a8) raw stepping of handpipe's world, 8 substeps per step", base8, 1.0],
         ["(d) handpipe tendon drive, control 1 kHz, physics 8 kHz", C.median(r_ours8), C.median(r_ours8) / base8],
+        ["(c0) as (c) without the physics health", C.median(r_ours0), C.median(r_ours0) / base],
+        ["(e0) power grasp (contacts), without the physics health", C.median(r_grasp0), 1.0],
+        ["(e) power grasp (contacts), with the physics health", C.median(r_grasp), C.median(r_grasp) / C.median(r_grasp0)],
     ]
     env = C.environment()
     print(C.format_environment(env))
     print(f"{a.steps} steps x {a.repeats} repeats (interleaved); medians of steps/s\n")
     print(C.table(["case", "physics steps/s", "ratio vs raw"], [[r[0], f"{r[1]:.0f}", f"{r[2]:.2f}"] for r in rows], align="lrr"))
+    cost_c = 1 - C.median(r_ours) / C.median(r_ours0)
+    cost_e = 1 - C.median(r_grasp) / C.median(r_grasp0)
+    print(f"\nphysics health cost: {100 * cost_c:.1f} % of the step rate on (c), {100 * cost_e:.1f} % on the power grasp (e)")
     C.write_json(a.json, {"environment": env, "rows": [dict(zip(["case", "steps_per_s", "ratio"], r)) for r in rows]})
     return 0
 

@@ -104,6 +104,8 @@ def simulate(
     finally:
         if bar is not None:
             bar.close()
+    from handpipe.simulate.physics_checks import check_lines
+
     m = art.metrics
     _echo(f"simulated {exp.name!r} ({exp.mode} drive, hand {exp.hand.name!r}): {exp.duration:g} s in {m['wall_s']:.2f} s, "
           f"{m['steps']} steps, {m['steps_per_s']:.0f} steps/s, real-time factor {m['real_time_factor']:.2f}")
@@ -120,7 +122,13 @@ def simulate(
         extra = f", epsilon {gq['epsilon']:.3g}" if gq else ""
         _echo(f"  {name:<9} lifted {o['lift_m'] * 1e3:.1f} mm, slip over hold {o['slip_over_hold_m'] * 1e3:.2f} mm{extra}")
     for name, cr in m["success"]["criteria"].items():
-        _echo(f"  {'PASS' if cr['passed'] else 'FAIL'}  {name}: {cr['value']} (threshold {cr['threshold']})")
+        if not name.startswith("physics_"):  # listed with the physics checks below
+            _echo(f"  {'PASS' if cr['passed'] else 'FAIL'}  {name}: {cr['value']} (threshold {cr['threshold']})")
+    _echo("  physics checks (every step):")
+    for line in check_lines(m["physics"]):
+        _echo(f"    {line}")
+    if m["physics"]["failed"]:
+        _echo(f"  FAIL  the run broke its own model: {', '.join(m['physics']['failed'])} (thresholds: physics_checks)")
     _echo(f"  trajectory {art.trajectory}")
     _echo(f"  metrics    {art.metrics_path}")
     if not art.passed:
@@ -267,6 +275,9 @@ def run_cmd(
         finally:
             bar.close()
         verdict = "PASS" if res.outcome == "passed" else "FAIL (a success criterion missed)"
+        if res.outcome != "passed" and res.metrics:
+            missed = [n for n, c in res.metrics["success"]["criteria"].items() if not c["passed"]]
+            verdict = f"FAIL: {', '.join(missed)}"
         _echo(f"  {verdict}; manifest {run_dir / 'manifest.json'} ({res.seconds:.2f} s)")
         failed |= res.outcome != "passed"
     if failed:

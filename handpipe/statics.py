@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Mapping, Optional, Sequence
 import numpy as np
 
 from handpipe.errors import HandpipeError
+from handpipe.tension_law import TensionLaw
 from handpipe.tendons import TendonKinematics, tendon_pull_ins
 
 if TYPE_CHECKING:
@@ -177,10 +178,11 @@ class Statics:
         if unknown:
             raise StaticsError(f"unknown tendon(s) {', '.join(sorted(unknown))}; tendons: {', '.join(hand.tendon_names)}")
         active = np.array([t.name not in set(slack) for t in tendons], dtype=bool)
-        elastic = np.array([t.stiffness is not None for t in tendons], dtype=bool)
-        kt = np.array([t.stiffness or 0.0 for t in tendons]) * active
-        slack = np.array([t.slack_length for t in tendons]) - u  # elastic: zero-tension length
-        limit_len = np.array([t.rest_length for t in tendons]) - u  # inextensible: longest length
+        # The tension law with slack tendons (and inextensible ones: constraints here) at zero stiffness.
+        law = TensionLaw(tendons)
+        elastic = law.elastic_mask
+        law.k = law.k * active
+        limit_len = law.slack_length(u)  # inextensible: their longest length
         lo, hi = hand.joint_limits[:, 0], hand.joint_limits[:, 1]
         ind = self.independent
         followers = np.array([j for j in range(hand.n_joints) if j not in set(ind)], dtype=int)
@@ -188,9 +190,8 @@ class Statics:
         def energy(z: np.ndarray) -> tuple[float, np.ndarray]:
             q = self.full_q(z)
             L, R = kin.evaluate(q)
-            stretch = np.where(elastic, np.maximum(0.0, L - slack), 0.0)
-            f = kt * stretch
-            e = 0.5 * float(self.k @ (q - self.rest) ** 2) + 0.5 * float(kt @ stretch**2)
+            f = law.k * law.stretch(L, u)
+            e = 0.5 * float(self.k @ (q - self.rest) ** 2) + law.energy(L, u)
             grad_q = self.k * (q - self.rest) - R.T @ f  # dl/dq = -R
             if gravity:
                 e += kin.pin.potential_energy(q)
@@ -220,8 +221,7 @@ class Statics:
         z = np.clip(res.x, lo[ind], hi[ind])
         q = self.full_q(z)
         L, R = kin.evaluate(q)
-        stretch = np.where(elastic, np.maximum(0.0, L - slack), 0.0)
-        f = kt * stretch
+        f = law.k * law.stretch(L, u)
         # Constraint forces of taut inextensible tendons balance what the springs, gravity
         # and elastic tendons leave unbalanced on the joints that are not on a limit.
         hold = self.k * (q - self.rest)
@@ -234,7 +234,7 @@ class Statics:
             f[taut], _ = nnls(A, (self.C.T @ (hold - R.T @ f))[free])
         residual_vec = (self.C.T @ (R.T @ f - hold))[free]
         residual = float(np.abs(residual_vec).max()) if free.any() else 0.0
-        e = 0.5 * float(self.k @ (q - self.rest) ** 2) + 0.5 * float(kt @ stretch**2)
+        e = 0.5 * float(self.k @ (q - self.rest) ** 2) + law.energy(L, u)
         if gravity:
             e += kin.pin.potential_energy(q)
         names = hand.joint_names
@@ -309,10 +309,7 @@ class Statics:
             return InverseStatics(False, None, _frozen(tau), np.inf, None, self._why_infeasible(A, b, names, res.message))
         f = np.clip(res.x, [lo for lo, _ in bounds], [hi for _, hi in bounds])
         residual = float(np.abs(A @ f - b).max()) if len(b) else 0.0
-        u = np.array([
-            t.rest_length - L[i] + ((f[i] - t.pretension) / t.stiffness if t.stiffness else 0.0)
-            for i, t in enumerate(hand.tendons)
-        ])
+        u = TensionLaw(hand.tendons).pull_in_for(f, L)
         return InverseStatics(True, _frozen(f), _frozen(tau), residual, _frozen(u), "ok")
 
     def _why_infeasible(self, A: np.ndarray, b: np.ndarray, names: list[str], solver: str) -> str:

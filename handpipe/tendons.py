@@ -127,18 +127,18 @@ class TendonKinematics:
 
 
 def tension(t: "TendonSpec", length: float, velocity: float, pull_in: float) -> float:
-    """Tension [N] of an elastic tendon: pull only, clipped to its upper limit.
+    """Tension [N] of an elastic tendon by :mod:`handpipe.tension_law`: pull only, clipped to its upper limit.
 
-    ``f = max(0, pretension + k (l - (rest_length - pull_in)) + c dl/dt)``, with
-    ``pull_in`` the tendon's own pull-in [m] (actuator pull-in times gain).
+    ``pull_in`` is the tendon's own pull-in [m] (actuator pull-in times gain).
 
     Raises:
         ValueError: the tendon is inextensible (its tension comes from a constraint).
     """
     if t.stiffness is None:
         raise ValueError(f"tendon {t.name!r} is inextensible: its tension is a constraint force, not a law")
-    f = t.pretension + t.stiffness * (length - (t.rest_length - pull_in)) + t.damping * velocity
-    return float(min(max(f, 0.0), t.tension_limits[1]))
+    from handpipe.tension_law import TensionLaw
+
+    return float(TensionLaw([t]).tension(np.array([length]), np.array([pull_in]), np.array([velocity]))[0])
 
 
 def tendon_pull_ins(hand: "HandSpec", actuator_pull: dict[str, float] | Sequence[float]) -> np.ndarray:

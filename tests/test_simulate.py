@@ -213,7 +213,6 @@ BAD = [
     ("drive:\n  mode: tendon\n  keyframes:\n    - {t: 0, pull: {nomotor: 1}}\n", "drive.keyframes[0].pull.nomotor", "unknown actuator 'nomotor'"),
     ("drive:\n  mode: joint\n  keyframes:\n    - {t: 0, q: {f1_j9: 10}}\n", "drive.keyframes[0].q.f1_j9", "unknown joint 'f1_j9'"),
     ("success: {lifted: cup}\n", "success.lifted", "unknown object 'cup'"),
-    ("drive:\n  mode: tendon\n  keyframes:\n    - {t: 0, pull: {f3_motor: 1}}\n", "physics.inextensible_stiffness", "inextensible"),
 ]
 
 

@@ -19,7 +19,10 @@ drive:
   interpolation: min_jerk
   gains: {bandwidth: 100}
   keyframes:
-    - {t: 0.0, posture: open, hand_xyz: [0, 0, 0]}
+    # The thumb starts swung aside (abducted 30 deg, pad already turned as in the pinch):
+    # in the open posture its pad overlapped the held sphere by 15 mm, which the physics
+    # checks report (the sphere was pushed out of it with 30 N at the first step).
+    - {t: 0.0, posture: open, q: {thumb_j1: 30, thumb_j3: -10, thumb_j4: -10}, hand_xyz: [0, 0, 0]}
     - {t: 1.0, posture: pinch}
     - {t: 1.6, posture: pinch, hand_xyz: [0, 0, 0]}
     - {t: 2.6, posture: pinch, hand_xyz: [0, 0, 40]}

@@ -74,6 +74,8 @@ JOINT_DAMPING = Bound(0.0, 1e3, "N m s/rad", "a joint damping")
 TENDON_STIFFNESS = Bound(0.0, 1e8, "N/m", "a tendon stiffness", lo_open=True)
 TENDON_DAMPING = Bound(0.0, 1e6, "N s/m", "a tendon damping")
 #: 100 kN (10 t): no hand's tendon or motor comes near.
+CONTACT_STIFFNESS = Bound(1.0, 1e9, "N/m", "a contact stiffness")
+CONTACT_DAMPING = Bound(0.0, 1e6, "N s/m", "a contact damping", lo_open=True)
 FORCE = Bound(0.0, 1e5, "N", "a force")
 #: A shared motor's pulley ratio.
 GAIN = Bound(1e-3, 1e3, "", "a gain", lo_open=False)

@@ -7,7 +7,7 @@ kg, force in N. The hand is a path to a hand config, relative to this file.
 from __future__ import annotations
 
 import math
-from typing import Annotated, Literal, Optional
+from typing import Annotated, Literal, Optional, Union
 
 from pydantic import Field, field_validator, model_validator
 
@@ -37,8 +37,14 @@ class Physics(Model):
     seed: int = 0
     """Seed of every random choice (recorded with the trajectory)."""
     inextensible_stiffness: Optional[Annotated[Positive, B.TENDON_STIFFNESS]] = None
-    """Stiffness [N/m] given to inextensible tendons in tendon-space dynamics; without it,
-    such tendons are an error there (dynamics needs a finite stiffness)."""
+    """Stiffness [N/m] given to inextensible tendons in dynamics; default: each one's
+    largest tension (its limit, or its motor's force limit if lower) over 0.01 mm, so that
+    it stretches at most 0.01 mm (handpipe.tension_law)."""
+    contact_stiffness: Annotated[Positive, B.CONTACT_STIFFNESS] = 1e5
+    """Normal stiffness of every contact [N/m] (hand links, objects, table): 0.6 mm of
+    overlap carries 60 N. Bullet integrates it implicitly (as its ERP and CFM)."""
+    contact_damping: Annotated[Positive, B.CONTACT_DAMPING] = 60.0
+    """Normal damping of every contact [N s/m]."""
 
     @field_validator("gravity")
     @classmethod
@@ -197,6 +203,40 @@ class Success(Model):
     """[rad], per joint."""
 
 
+Check = Optional[Union[NonNeg, Literal["off"]]]
+
+
+class PhysicsChecks(Model):
+    """Thresholds of the physics health every run measures (``metrics.json`` ``physics``).
+
+    A run beyond one is not a pass (``handpipe simulate`` exits with code 3 and
+    names the check). Unset: the default (in brackets, SI); ``off``: measured
+    and reported, not checked.
+    """
+
+    max_limit_overshoot: Check = None
+    """Furthest any joint may go past its limits [angle unit] (1 deg)."""
+    max_coupling_error: Check = None
+    """Largest |q_follower - (ratio q_leader + offset)| of any coupling [angle unit] (0.5 deg)."""
+    max_penetration: Check = None
+    """Deepest overlap of any two bodies [length unit] (1 mm)."""
+    max_contact_force_ratio: Check = None
+    """Largest total contact force on an object over its weight (50)."""
+    max_hand_contact_force: Check = None
+    """Largest total contact force on the hand [N] (off)."""
+    max_energy_gain: Check = None
+    """Most energy the hand may gain beyond the work of its joint torques in free motion,
+    fixed-base hands only [J] (1e-4 J)."""
+    max_inextensible_stretch: Check = None
+    """Most an inextensible tendon may stretch under its tension in dynamics [length unit] (0.1 mm)."""
+    max_contact_force_step: Check = None
+    """Largest one-step change of the hand's total contact force [N] (off)."""
+    max_tension_step: Check = None
+    """Largest one-step change of a tendon's tension [N] (off)."""
+    max_velocity_step: Check = None
+    """Largest one-step change of a joint velocity [angle unit/s] (off)."""
+
+
 class CameraConfig(Model):
     """A camera: a preset (front, side, top, iso) or a free camera with a position."""
 
@@ -322,6 +362,8 @@ class ExperimentConfig(Model):
     outputs: Outputs = Outputs()
     metrics: Metrics = Metrics()
     success: Success = Success()
+    physics_checks: PhysicsChecks = PhysicsChecks()
+    """Thresholds of the physics health (limits, couplings, contacts, energy): a run beyond one fails."""
     render: RenderConfig = RenderConfig()
     regression: Regression = Regression()
     """Tolerances of ``handpipe check`` against a baseline."""

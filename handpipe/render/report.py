@@ -141,6 +141,34 @@ def _criteria(m: Mapping[str, Any]) -> list[str]:
     return out + _table(["criterion", "value", "threshold", "result"], rows) + [""]
 
 
+def _physics_alarm(m: Mapping[str, Any]) -> list[str]:
+    """A warning at the top when the run broke its own model: its numbers are not results."""
+    ph = m.get("physics") or {}
+    if not ph.get("failed"):
+        return []
+    names = ", ".join(f"`{n}`" for n in ph["failed"])
+    return [f"> **The simulation broke its own model** ({names}): a joint past its limit, a coupling off, "
+            "bodies overlapping or forces no physics explains. Its other numbers are not results; "
+            "see *Physics health* below.", ""]
+
+
+def _physics(m: Mapping[str, Any]) -> list[str]:
+    """The physics health table: every check, its worst case, when and where it happened."""
+    from handpipe.simulate.physics_checks import shown
+
+    ph = m.get("physics") or {}
+    if not ph.get("checks"):
+        return []
+    rows = []
+    for name, c in ph["checks"].items():
+        result = "off" if c.get("threshold") is None else ("PASS" if c.get("passed") else "FAIL")
+        when = _scaled(c.get("time_s"), 1.0, "s") if c.get("time_s") is not None else "n/a"
+        rows.append([c.get("what", name), shown(c["quantity"], c.get("value")), shown(c["quantity"], c.get("threshold")),
+                     when, c.get("where") or "n/a", result])
+    head = ["## Physics health", "", "Measured at every step (thresholds: `physics_checks` in the experiment).", ""]
+    return head + _table(["check", "worst", "threshold", "at", "where", "result"], rows) + [""]
+
+
 def _tracking(m: Mapping[str, Any]) -> list[str]:
     tr = m.get("tracking") or {}
     if not tr:
@@ -257,8 +285,10 @@ def report_markdown(run_dir: Path, metrics: Mapping[str, Any], images: Optional[
         raise FileNotFoundError(f"report.md would link files that do not exist: {', '.join(missing)}")
     m = metrics
     lines = [f"# Run report: {m.get('experiment', 'run')} (hand {m.get('hand', 'n/a')})", ""]
+    lines += _physics_alarm(m)
     lines += _summary(m) + [""]
     lines += _criteria(m)
+    lines += _physics(m)
     lines += _tracking(m) + _tendons(m) + _contacts(m) + _objects(m)
     lines += _files("Plots", [(Path(p).stem, Path(p)) for p in plots], run_dir)
     lines += _files("Images and video", [(str(k), Path(p)) for k, p in images.items()], run_dir)

@@ -22,11 +22,15 @@ from scipy.linalg.lapack import dposv
 
 from handpipe.errors import SimulationError
 from handpipe.simulate.experiment import ExperimentSpec
+from handpipe.simulate.health import HealthRecorder, PhysicsHealth
 from handpipe.tendons import TendonKinematics
+from handpipe.tension_law import TensionLaw
 from handpipe.trajectory import Trajectory, build_trajectory
 
 #: Largest force [N] the base-holding and gear constraints may use.
 CONSTRAINT_FORCE_N = 1e4
+#: Position feedback of the coupling (gear) constraints, a factor on the solver's ERP.
+GEAR_ERP = 1.0
 
 
 @dataclass(frozen=True)
@@ -49,6 +53,7 @@ class SimResult:
     steps: int
     wall_s: float
     object_friction: dict[str, float]
+    health: Optional[PhysicsHealth]  # None only when simulate(health=False)
 
 
 class _World:
@@ -94,8 +99,15 @@ class _World:
             gear = p.createConstraint(
                 self.body, leader, self.body, follower, p.JOINT_GEAR, [0, 0, 1], [0, 0, 0], [0, 0, 0], physicsClientId=c
             )
-            # JOINT_GEAR keeps dq_parent + r dq_child = 0; q_f = ratio q_l needs r = -1/ratio.
-            p.changeConstraint(gear, gearRatio=-1.0 / cpl.ratio, maxForce=CONSTRAINT_FORCE_N, physicsClientId=c)
+            # JOINT_GEAR keeps dq_l + r dq_f = 0; q_f = ratio q_l + offset needs r = -1/ratio and
+            # q_l + r q_f = -offset/ratio. Bullet's gear is a velocity constraint with no position
+            # feedback unless given an erp: without it the error of every step that did not
+            # converge stays (0.73 deg on a coupled ring finger holding a box, 14.8 deg when its
+            # knuckle sat on its limit). erp = 1 removes the solver's ERP share of it each step.
+            p.changeConstraint(
+                gear, gearRatio=-1.0 / cpl.ratio, maxForce=CONSTRAINT_FORCE_N, erp=GEAR_ERP,
+                relativePositionTarget=-cpl.offset / cpl.ratio, physicsClientId=c,
+            )
         self.base_constraint = None
         inertial_pos, inertial_orn = p.getDynamicsInfo(self.body, -1, physicsClientId=c)[3:5]
         # Bullet's base pose is its inertial frame; the palm link frame sits at this offset from it.
@@ -128,6 +140,15 @@ class _World:
                 self.holds.append((o.held_until, hold))
         for link in self.link_index.values():
             p.changeDynamics(self.body, link, lateralFriction=1.0, physicsClientId=c)
+        # Compliant contacts on every body. Rigid contacts let a finger pinned on its joint limit
+        # and pressed on an object standing on the table jam: the solver's warm-started impulses
+        # in that closed loop grew 40 % every 10 ms to 1450 N on a 0.12 kg can (power grasp,
+        # t = 0.41 s). A stiffness makes the force a function of the overlap again.
+        kc, dc = exp.contact_stiffness, exp.contact_damping
+        for link in self.link_index.values():
+            p.changeDynamics(self.body, link, contactStiffness=kc, contactDamping=dc, physicsClientId=c)
+        for b in list(self.objects.values()) + ([self.table] if self.table is not None else []):
+            p.changeDynamics(b, -1, contactStiffness=kc, contactDamping=dc, physicsClientId=c)
 
     def _object(self, o) -> int:  # type: ignore[no-untyped-def]
         p, c = self.p, self.cid
@@ -152,6 +173,29 @@ class _World:
     def state(self) -> tuple[np.ndarray, np.ndarray]:
         states = self.p.getJointStates(self.body, self.joints, physicsClientId=self.cid)
         return np.array([s[0] for s in states]), np.array([s[1] for s in states])
+
+    def body_name(self, body: int, link: int) -> str:
+        """A readable name for a body (and link) in contact: a hand link, an object, the table."""
+        if body == self.body:
+            return self.link_name.get(link, f"link {link}")
+        for name, b in self.objects.items():
+            if b == body:
+                return name
+        return "table" if body == self.table else f"body {body}"
+
+    def recorder(self, exp: ExperimentSpec, law: TensionLaw) -> HealthRecorder:
+        """A health recorder for this world's hand, objects, couplings and tendons (``law``: as simulated)."""
+        hand = exp.hand
+        names = hand.joint_names
+        couplings = [
+            (names[c.follower], c.leader, c.follower, c.ratio, c.offset) for c in hand.tendon_set.couplings
+        ]
+        return HealthRecorder(
+            steps=exp.n_steps, dt=exp.dt, joint_names=names, limits=hand.joint_limits, couplings=couplings,
+            tendon_names=hand.tendon_names, object_ids=list(self.objects.values()), object_names=list(self.objects),
+            object_masses=[o.mass for o in exp.objects], hand_body=self.body, body_name=self.body_name,
+            energy=not self.floating, inextensible_k=np.where(law.elastic_mask, np.nan, law.k),
+        )
 
     def close(self) -> None:
         self.p.disconnect(self.cid)
@@ -225,16 +269,22 @@ class _Actuators:
         return self.u
 
 
-def simulate(exp: ExperimentSpec, urdf: Path, progress: Optional[Callable[[int, int], None]] = None) -> SimResult:
-    """Run ``exp`` with the hand built at ``urdf``; returns the trajectory sampled at the output rate."""
+def simulate(
+    exp: ExperimentSpec, urdf: Path, progress: Optional[Callable[[int, int], None]] = None, *, health: bool = True
+) -> SimResult:
+    """Run ``exp`` with the hand built at ``urdf``; returns the trajectory sampled at the output rate.
+
+    ``health=False`` skips the physics health (``SimResult.health`` is then None): only for
+    measuring what the health costs (benchmarks/bench_simulate.py); every run keeps it.
+    """
     world = _World(exp, urdf)
     try:
-        return _run(exp, world, progress)
+        return _run(exp, world, progress, health)
     finally:
         world.close()
 
 
-def _run(exp: ExperimentSpec, world: _World, progress) -> SimResult:  # type: ignore[no-untyped-def]
+def _run(exp: ExperimentSpec, world: _World, progress, measure: bool = True) -> SimResult:  # type: ignore[no-untyped-def]
     p, c = world.p, world.cid
     hand = exp.hand
     n = hand.n_joints
@@ -244,16 +294,13 @@ def _run(exp: ExperimentSpec, world: _World, progress) -> SimResult:  # type: ig
     kin = TendonKinematics(hand) if hand.tendons else None
     tendons = hand.tendons
     m = len(tendons)
-    k_t = np.array([t.stiffness if t.stiffness is not None else (exp.inextensible_stiffness or 0.0) for t in tendons])
-    c_t = np.array([t.damping for t in tendons])
-    f0 = np.array([t.pretension for t in tendons])
-    rest_len = np.array([t.rest_length for t in tendons])
-    f_max = np.array([t.tension_limits[1] for t in tendons])
+    law = TensionLaw.for_dynamics(hand, exp.inextensible_stiffness)
     gain = np.array([t.gain for t in tendons])
     act_names = hand.actuator_names
     act_of = np.array([act_names.index(t.actuator) for t in tendons], dtype=int)
     actuators = _Actuators(exp)
-    force_tendons = list(exp.force_tendons)
+    forced = np.zeros(m, dtype=bool)
+    forced[list(exp.force_tendons)] = True
 
     pin = kin.pin if kin is not None else None
     if pin is None:
@@ -290,9 +337,15 @@ def _run(exp: ExperimentSpec, world: _World, progress) -> SimResult:  # type: ig
     u_cmd = np.zeros(len(act_names))
     K_joint, C_joint = np.diag(k_spring), np.diag(c_damp)
     zero_n = np.zeros(n)
+    health = world.recorder(exp, law)
+    hand_id = world.body
+    prev: Optional[tuple[np.ndarray, np.ndarray, float, bool]] = None  # q, tau, energy, free of the last step
     for k in range(steps + 1):
         t = times[k]
         q, qd = world.state()
+        if measure:
+            contacts = p.getContactPoints(physicsClientId=c)
+            health.observe(k, q, qd, contacts)
         for release, hold in [h for h in world.holds if h[0] <= t]:
             p.removeConstraint(hold, physicsClientId=c)
             world.holds.remove((release, hold))
@@ -309,24 +362,14 @@ def _run(exp: ExperimentSpec, world: _World, progress) -> SimResult:  # type: ig
         if tendon_mode:
             u_cmd, u = cmd_x[k], u_all[k]  # type: ignore[index]
             L, R = kin.evaluate(q)  # type: ignore[union-attr]
-            ldot = -R @ qd
-            f_el = f0 + k_t * (L - (rest_len - gain * u[act_of]))
-            f = np.clip(f_el + c_t * ldot, 0.0, f_max)
-            linear = (f > 0.0) & (f < f_max)
-            if force_tendons:
+            f_forced = np.zeros(m)
+            if forced.any():
                 # Force-controlled tendons pull with their commanded tension, whatever their length.
-                f[force_tendons] = np.clip(tension_x[k], 0.0, f_max[force_tendons])  # type: ignore[index]
-                linear[force_tendons] = False
-            # A motor that cannot hold the sum of its tendons' tensions lets them all give.
-            totals = np.bincount(act_of, weights=f, minlength=len(act_names))
-            give = (totals > actuators.force)[act_of]
-            if give.any():
-                f = np.where(give, f * (actuators.force / np.maximum(totals, 1e-300))[act_of], f)
-                linear &= ~give
-            Rl = R[linear]
-            tau_e = tau_e + R[~linear].T @ f[~linear] + Rl.T @ f_el[linear]
-            K = K + Rl.T @ (k_t[linear, None] * Rl)
-            C = C + Rl.T @ (c_t[linear, None] * Rl)
+                f_forced[forced] = np.clip(tension_x[k], 0.0, law.f_max[forced])  # type: ignore[index]
+            qd_next, f = _tendon_step(
+                M, M @ qd + dt * (tau_e - h), dt, K, C, R, law, law.unclipped(L, gain * u[act_of]), -R @ qd,
+                forced, f_forced, act_of, actuators.force,
+            )
         else:
             q_ref, qd_ref, qdd_ref = cmd_x[k], cmd_v[k], cmd_a[k]
             # Computed-torque PD: the bandwidth w is the same on every joint whatever its inertia.
@@ -337,9 +380,17 @@ def _run(exp: ExperimentSpec, world: _World, progress) -> SimResult:  # type: ig
             tau_e = tau_e + M @ acc
             if kin is not None:
                 L = kin.lengths(q)
-        A = M + dt * C + dt * dt * K
-        qd_next = _solve_spd(A, M @ qd + dt * (tau_e - h))
+            qd_next = _solve_spd(M + dt * C + dt * dt * K, M @ qd + dt * (tau_e - h))
         tau = h + M @ (qd_next - qd) / dt
+        if measure:
+            health.tensions(k, f)
+        if measure and health.energy:
+            # Free motion: no contact on the hand (its base is fixed: the recorder keeps energy only then).
+            free = not any(cp[1] == hand_id or cp[2] == hand_id for cp in contacts)
+            energy = 0.5 * float(qd @ M @ qd) + pin.potential_energy(q)
+            if prev is not None:
+                health.mechanics(k - 1, prev[2], float(prev[1] @ (q - prev[0])), prev[3])
+            prev = (q, tau, energy, free)
         if k % every == 0:
             rec["time"].append(t)
             rec["q"].append(q)
@@ -369,11 +420,66 @@ def _run(exp: ExperimentSpec, world: _World, progress) -> SimResult:  # type: ig
             progress(k, steps)
     if progress is not None:
         progress(steps, steps)
+    if prev is not None:
+        health.mechanics(steps, prev[2], 0.0, prev[3])
     wall = _time.perf_counter() - t0
     final = _final_contacts(world)
     traj = _trajectory(exp, rec, rec_obj, rec_contact, rec_tip, rec_base)
     friction = {o.name: o.friction for o in exp.objects}
-    return SimResult(trajectory=traj, final_contacts=final, steps=steps, wall_s=wall, object_friction=friction)
+    return SimResult(
+        trajectory=traj, final_contacts=final, steps=steps, wall_s=wall, object_friction=friction,
+        health=health.health() if measure else None,
+    )
+
+
+def _tendon_step(
+    M: np.ndarray, b0: np.ndarray, dt: float, K: np.ndarray, C: np.ndarray, R: np.ndarray, law: TensionLaw,
+    f_el: np.ndarray, ldot: np.ndarray, forced: np.ndarray, f_forced: np.ndarray, act_of: np.ndarray,
+    act_force: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """One implicit step with the tendons: the next joint velocities [rad/s] and the tensions [N]
+    that act over the step.
+
+    ``b0 = M qd + dt (tau - h)`` is the step without tendons, ``K``, ``C`` the joint springs
+    and damping integrated implicitly, ``f_el`` the law's tension at the step's start (no rate
+    term), ``ldot`` the tendons' length rates there. A taut tendon below its limit is *linear*:
+    its stiffness and damping enter the implicit matrices and it pulls with
+    ``f_el + (k dt + c) dl/dt'`` at the step's end velocities, the tension that acts. Any other
+    is *held*: slack at 0, at its upper limit, at its commanded tension (force-controlled), or
+    sharing its motor's force limit in proportion. The set starts from the tensions at the
+    step's start and is updated until the tensions it predicts agree with it: one solve in a
+    steady pull, a few when a tendon goes slack or taut.
+    """
+    m = len(f_el)
+    kc = law.k * dt + law.c
+    guess = f_el + law.c * ldot
+    held = np.where(forced, f_forced, np.where(guess <= 0.0, 0.0, np.where(guess >= law.f_max, law.f_max, np.nan)))
+    motor_held = np.zeros(m, dtype=bool)
+    for _ in range(m + 3):
+        lin = np.isnan(held)
+        Rl = R[lin]
+        A = M + dt * (C + Rl.T @ (law.c[lin, None] * Rl)) + dt * dt * (K + Rl.T @ (law.k[lin, None] * Rl))
+        b = b0 + dt * (R[~lin].T @ held[~lin] + Rl.T @ f_el[lin])
+        qd_next = _solve_spd(A, b)
+        pred = f_el - kc * (R @ qd_next)  # dl/dt' = -R qd'
+        f = np.where(lin, pred, held)
+        new = held.copy()
+        new[lin & (pred < 0.0)] = 0.0
+        new[lin & (pred > law.f_max)] = law.f_max[lin & (pred > law.f_max)]
+        free_to_move = ~lin & ~forced & ~motor_held & (pred > 0.0) & (pred < law.f_max)
+        new[free_to_move] = np.nan  # a held tendon the motion would make taut (or take off its limit)
+        # A motor that cannot hold the sum of its tendons' tensions lets them all give.
+        totals = np.bincount(act_of, weights=np.where(np.isnan(new), pred, new), minlength=len(act_force))
+        over = (totals > act_force * (1 + 1e-12))[act_of] & ~forced & ~motor_held
+        if over.any():
+            share = (act_force / np.maximum(totals, 1e-300))[act_of]
+            new[over] = np.where(np.isnan(new), pred, new)[over] * share[over]
+            motor_held |= over
+        same = np.array_equal(np.isnan(new), lin) and np.allclose(np.nan_to_num(new), np.nan_to_num(held), rtol=0, atol=0)
+        if same:
+            return qd_next, f
+        held = new
+    return qd_next, f
 
 
 def _solve_spd(A: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -20,6 +20,7 @@ from handpipe.config.load import Marks, load_model
 from handpipe.errors import ConfigError, Issue
 from handpipe.resolve import HandSpec, load_hand, pose_to_matrix
 from handpipe.simulate.drive import Schedule
+from handpipe.simulate.physics_checks import thresholds
 from handpipe.templates import ANGLE_SCALE, LENGTH_SCALE
 
 #: Largest w dt accepted (explicit integration of a stiff joint goes unstable near 1).
@@ -77,6 +78,8 @@ class ExperimentSpec:
     substeps: int
     seed: int
     inextensible_stiffness: Optional[float]
+    contact_stiffness: float
+    contact_damping: float
     world_T_hand: np.ndarray
     table: Optional[TableSpec]
     objects: tuple[ObjectSpec, ...]
@@ -92,6 +95,7 @@ class ExperimentSpec:
     output_rate: float
     hold_window: tuple[float, float]
     length_scale: float
+    physics_checks: dict[str, Optional[float]]
 
     @property
     def n_steps(self) -> int:
@@ -248,13 +252,6 @@ def resolve_experiment(
         force_tendons, tension_rows = _tension_rows(hand, drive.keyframes, add)
     else:
         mode, times, rows, base_rows = _file_targets(hand, base_dir, drive.file or "", root, add)
-    if mode == "tendon":
-        for i, t in enumerate(hand.tendons):
-            if t.stiffness is None and ph.inextensible_stiffness is None and i not in force_tendons:
-                add(("physics", "inextensible_stiffness"),
-                    f"tendon {t.name!r} is inextensible; tendon-space dynamics needs a finite stiffness: "
-                    "set physics.inextensible_stiffness [N/m] or the tendon's stiffness in the hand")
-                break
 
     if issues:
         raise ConfigError(issues)
@@ -268,12 +265,14 @@ def resolve_experiment(
         name=cfg.name, config=cfg, source=source, hand=hand, hand_path=hand_path, dt=ph.dt, duration=ph.duration,
         gravity=np.asarray(ph.gravity, dtype=float), solver_iterations=ph.solver_iterations, substeps=ph.substeps,
         seed=ph.seed,
-        inextensible_stiffness=ph.inextensible_stiffness, world_T_hand=world_T_hand, table=table,
+        inextensible_stiffness=ph.inextensible_stiffness, contact_stiffness=ph.contact_stiffness,
+        contact_damping=ph.contact_damping, world_T_hand=world_T_hand, table=table,
         objects=tuple(objects), mode=mode, targets=targets, base=base,
         force_tendons=force_tendons, tensions=tensions,
         keyframe_times=np.asarray(times, dtype=float), bandwidth=drive.gains.bandwidth,
         damping_ratio=drive.gains.damping_ratio, feedforward=drive.gains.feedforward,
         output_rate=cfg.outputs.rate, hold_window=(float(window[0]), float(window[1])), length_scale=ls,
+        physics_checks=thresholds(cfg.physics_checks, ls, ang),
     )
     _check_success(spec, marks)
     _check_stability(spec, marks)

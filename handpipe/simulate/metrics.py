@@ -1,7 +1,9 @@
 """Metrics of a run (metrics.json) and its success criteria.
 
 All values SI. ``success.criteria`` lists every stated criterion with its
-value, threshold and verdict; ``success.passed`` is their conjunction.
+value, threshold and verdict, and every physics check that is on
+(``physics_<quantity>``, from the ``physics`` section);
+``success.passed`` is their conjunction.
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ import numpy as np
 
 from handpipe.simulate.engine import SimResult
 from handpipe.simulate.experiment import ExperimentSpec
+from handpipe.simulate.physics_checks import evaluate
 
 #: A tendon within this of its upper limit [N] counts as at the limit.
 LIMIT_TOL_N = 1e-9
@@ -93,6 +96,7 @@ def compute_metrics(exp: ExperimentSpec, result: SimResult) -> dict[str, Any]:
         total = sum(tr.matrix("contact", [f"{l}/force" for l in tr.contact_links()]).T)
         out["contacts"]["max_total_normal_force_n"] = float(np.max(total))
     out["objects"] = _objects(exp, result)
+    out["physics"] = evaluate(result.health, exp.physics_checks)
     out["success"] = _success(exp, out, result)
     return _f(out)
 
@@ -161,4 +165,8 @@ def _success(exp: ExperimentSpec, m: dict[str, Any], result: SimResult) -> dict[
         q_end = result.trajectory.matrix("q")[-1]
         dev = float(np.abs(q_end - exp.hand.postures[s.final_posture]).max())
         check(f"final_posture_{s.final_posture}_rad", dev, s.final_posture_tol, dev <= s.final_posture_tol)
+    # The physics checks are criteria too: a run that broke its own model has not passed.
+    for c in m["physics"]["checks"].values():
+        if c["threshold"] is not None:
+            check(f"physics_{c['quantity']}", c["value"], c["threshold"], c["passed"])
     return {"passed": all(c["passed"] for c in crit.values()), "criteria": crit}

@@ -9,7 +9,10 @@ description: "Five-finger hand, one motor, six tendons: close on a box and lift 
 hand: five_finger_hand.yaml
 units: mm
 angles: deg
-physics: {dt: 0.001, duration: 3.0, gravity: [0, 0, -9.81], solver_iterations: 80, seed: 0}
+# Two physics substeps (Bullet at 0.5 ms, tendons at 1 ms): at one, a stick-slip of the
+# thumb pad on the box pushed thumb_j4 2.2 deg past its limit in one step during the lift
+# (the physics checks fail the run); at two it stays within 0.6 deg.
+physics: {dt: 0.001, duration: 3.0, gravity: [0, 0, -9.81], solver_iterations: 80, substeps: 2, seed: 0}
 scene:
   hand_pose: {xyz: [0, 0, 104], rpy: [180, 0, 0]}
   table: {height: 0, size: [400, 400], friction: 1.0}
