@@ -37,7 +37,9 @@ pytestmark = pytest.mark.usefixtures("shipped_configs_root")
 #: The loose tolerances of the 'loose' run's regression section.
 LOOSE = {
     "metrics": {"tendons.*.left_flexor": {"rel": 0.05}, "fingertips_at_keyframes_m.*": {"abs": 0.005}},
-    "trajectory": {"q": {"abs": 0.05}, "tension": {"rel": 0.05}},
+    # 1 uN absolute: at t = 0 the left flexor, just taut, carries k times a rounding-level
+    # stretch (6e-35 N), which scales with the stiffness changed here.
+    "trajectory": {"q": {"abs": 0.05}, "tension": {"abs": 1e-6, "rel": 0.05}},
 }
 
 
@@ -173,7 +175,7 @@ def test_stiffness_change_fails_and_names_the_metric(runs, baseline):
     table = format_table(report)
     lines = table.splitlines()
     assert lines[0].split() == ["STATUS", "NAME", "BASELINE", "RUN", "DIFF", "TOLERANCE"]
-    assert len(lines) == 1 + len(report.failures) + 1  # header, what moved, summary
+    assert len(lines) == 1 + sum(r.status != "ok" for r in report.rows) + 1  # header, what moved, summary
     peak = next(l for l in lines if "tendons.peak_n.left_flexor" in l)
     assert peak.split()[0] == "regression" and f"{s - b:+.3g}" in peak
     assert "FAILED" in lines[-1]

@@ -145,6 +145,11 @@ def test_shipped_experiment_passes_its_criteria(shipped_runs, name):
     failed = {k: v for k, v in metrics["success"]["criteria"].items() if not v["passed"]}
     assert rc == 0 and metrics["success"]["passed"], failed
     assert metrics["success"]["criteria"], "an experiment must state success criteria"
+    # Every shipped experiment meets the physics checks at their defaults: none is loosened.
+    assert not load_experiment(EXPERIMENTS / f"{name}.yaml").config.physics_checks.model_fields_set
+    assert metrics["physics"]["passed"] and all(
+        c["threshold"] is None or c["value"] <= c["threshold"] for c in metrics["physics"]["checks"].values()
+    )
     tr = read_parquet(out / "trajectory.parquet")
     if tr.tendon_names():
         f = tr.matrix("tension")
@@ -162,6 +167,9 @@ def test_grasp_object_is_held_not_just_touched(shipped_runs):
     m = json.loads((out / "metrics.json").read_text())
     can = m["objects"]["can"]
     assert can["lift_m"] > 0.04 and can["slip_over_hold_m"] < 0.003
+    # First touch without an impulse no physics explains: the whole grasp stays below 50 can
+    # weights (it was 1308 N, 1100 weights, at 0.41 s with rigid contacts).
+    assert m["contacts"]["max_total_normal_force_n"] < 50 * 0.12 * 9.80665
     tr = read_parquet(out / "trajectory.parquet")
     z_can, z_tip = tr.matrix("object/can", ["z"])[:, 0], tr.matrix("tip/left", ["z"])[:, 0]
     held = tr.time >= 3.8

@@ -236,6 +236,14 @@ class PhysicsChecks(Model):
     max_velocity_step: Check = None
     """Largest one-step change of a joint velocity [angle unit/s] (off)."""
 
+    @field_validator("*", mode="before")
+    @classmethod
+    def _number_or_off(cls, v: object) -> object:
+        # One message for the two forms, instead of one per member of the union.
+        if v is None or v == "off" or (isinstance(v, (int, float)) and not isinstance(v, bool) and v >= 0):
+            return v
+        raise ValueError(f"expected a number >= 0 (in the file's units) or 'off', got {v!r}")
+
 
 class CameraConfig(Model):
     """A camera: a preset (front, side, top, iso) or a free camera with a position."""

@@ -58,7 +58,21 @@ EXCLUDED: Mapping[str, str] = {
     # it, so item-by-item comparison would only report noise. Its sums are compared:
     # contacts.final_points, contacts.final_count, contacts.final_normal_force_n.
     "contacts.points": "unordered contact points; compared through contacts.final_* instead",
+    # Every run checks its physics health against its own thresholds (a run beyond one fails
+    # with exit 3); what a healthy run measures there is the engine's numerical noise (an
+    # energy gain of 1e-72 J, an overshoot of 4e-7 rad), which any change of the hand moves:
+    # a baseline keeps only the verdicts (success.criteria.physics_*.passed).
+    "physics": "the physics health: checked against its thresholds in every run; its verdicts are kept",
+    "success.criteria.physics_*.value": "a physics check's value (numerical noise in a healthy run); its verdict is kept",
+    "success.criteria.physics_*.threshold": "a physics check's threshold (the experiment's physics_checks)",
 }
+
+
+def _excluded(path: str) -> bool:
+    """Whether a metrics.json path lies in a part :data:`EXCLUDED` names (a key, its subtree, or a pattern)."""
+    import fnmatch
+
+    return any(path == k or path.startswith(k + ".") or ("*" in k and fnmatch.fnmatchcase(path, k)) for k in EXCLUDED)
 
 #: Column groups sampled at the keyframes (the config's TrajectoryGroup): the hand's joints, actuators and tendon
 #: tensions, and what it does to the objects. Velocities, torques and contact forces are
@@ -120,7 +134,7 @@ def flatten_metrics(metrics: Mapping[str, Any]) -> dict[str, Any]:
     out: dict[str, Any] = {}
 
     def walk(x: Any, path: str) -> None:
-        if path in EXCLUDED:
+        if _excluded(path):
             return
         if isinstance(x, Mapping):
             for k, v in x.items():
