@@ -276,3 +276,34 @@ def test_five_finger_box_grasp_keeps_coupling_limits_and_forces(tmp_path):
     assert j2.max() > math.radians(2)  # the coupled PIP flexed (3.3 deg: the box face stops the ring tip early)
     weight = 0.08 * 9.80665
     assert m["contacts"]["max_total_normal_force_n"] <= 50 * weight
+
+
+def test_recorder_reduces_designed_rows_to_their_worst_cases():
+    """Rows whose worst cases are known by construction: a joint 0.02 rad past its upper limit
+    at step 3, a coupling 0.01 rad off at step 5, an overlap of 2 mm between the hand and an
+    object at step 2, and an energy that rises by 0.3 J without work over a free stretch."""
+    from handpipe.simulate.health import HealthRecorder
+
+    rec = HealthRecorder(
+        steps=7, dt=0.01, joint_names=["a", "b"], limits=np.array([[0.0, 1.0], [-1.0, 1.0]]),
+        couplings=[("b", 0, 1, 0.5, 0.1)], tendon_names=["t"], object_ids=[7], object_names=["cube"],
+        object_masses=[0.1], hand_body=1, body_name=lambda b, l: {1: "hand_link", 7: "cube"}[b], energy=True,
+        inextensible_k=[np.nan],
+    )
+    qa = [0.5, 0.6, 0.7, 1.02, 0.9, 0.8, 0.7, 0.6]
+    for k, a in enumerate(qa):
+        b = 0.5 * a + 0.1 + (0.01 if k == 5 else 0.0)
+        contacts = [(0, 1, 7, 2, -1, 0, 0, 0, -0.002 if k == 2 else -0.0005, 3.0 if k == 2 else 0.5)]
+        rec.observe(k, np.array([a, b]), np.array([0.0, 0.0]), contacts)
+        rec.tensions(k, np.array([float(k)]))
+        # Energy 1 J, rising 0.1 J per step over steps 4-7 without work; step 2 is in contact.
+        rec.mechanics(k, 1.0 + 0.1 * max(0, k - 4), 0.0, free=k != 2)
+    h = rec.health()
+    assert (h.limit_overshoot_rad.value, h.limit_overshoot_rad.time, h.limit_overshoot_rad.where) == pytest.approx((0.02, 0.03, "a"))
+    assert h.coupling_error_rad.value == pytest.approx(0.01) and h.coupling_error_rad.time == pytest.approx(0.05)
+    assert h.penetration_m.value == pytest.approx(0.002) and h.penetration_m.where == "hand_link / cube"
+    assert h.object_force_ratio.value == pytest.approx(3.0 / (0.1 * 9.80665))
+    assert h.contact_force_step_n.value == pytest.approx(2.5)
+    assert h.tension_step_n.value == pytest.approx(1.0)
+    assert h.energy_gain_j.value == pytest.approx(0.3) and h.energy_gain_j.time == pytest.approx(0.07)
+    assert h.free_motion_s == pytest.approx(0.05)  # steps 0-1 and 3-7 are free on both ends: 5 steps
