@@ -25,21 +25,33 @@ class CheckRule:
     default: Optional[float]
     unit: str
     what: str
+    hint: str = ""
 
 
 #: Every check, in the order reports list them.
 RULES: tuple[CheckRule, ...] = (
-    CheckRule("max_limit_overshoot", "limit_overshoot_rad", math.radians(1.0), "angle", "joint past its limit"),
-    CheckRule("max_coupling_error", "coupling_error_rad", math.radians(0.5), "angle", "coupling off its ratio"),
-    CheckRule("max_penetration", "penetration_m", 1e-3, "length", "bodies overlapping"),
-    CheckRule("max_contact_force_ratio", "object_force_ratio", 50.0, "", "contact force on an object over its weight"),
+    CheckRule("max_limit_overshoot", "limit_overshoot_rad", math.radians(1.0), "angle", "joint past its limit",
+              "a light link pushed onto its stop gets past it in one step (Bullet adds a limit constraint only "
+              "once a joint is on its limit): raise physics.substeps (e.g. 2)"),
+    CheckRule("max_coupling_error", "coupling_error_rad", math.radians(0.5), "angle", "coupling off its ratio",
+              "a coupled joint held by a limit or a contact: raise physics.substeps or physics.solver_iterations"),
+    CheckRule("max_penetration", "penetration_m", 1e-3, "length", "bodies overlapping",
+              "at t = 0: an object placed inside a link; later: a grip pressing harder than "
+              "physics.contact_stiffness carries"),
+    CheckRule("max_contact_force_ratio", "object_force_ratio", 50.0, "", "contact force on an object over its weight",
+              "an object overlapping a link at the start, a fast approach, or a squeeze that the drive forces"),
     CheckRule("max_hand_contact_force", "hand_contact_force_n", None, "", "total contact force on the hand"),
-    CheckRule("max_energy_gain", "energy_gain_j", 1e-4, "", "energy gained in free motion without work"),
+    CheckRule("max_energy_gain", "energy_gain_j", 1e-4, "", "energy gained in free motion without work",
+              "the engine made energy: a smaller physics.dt or more substeps"),
     CheckRule("max_inextensible_stretch", "inextensible_stretch_m", 1e-4, "length", "inextensible tendon stretched"),
     CheckRule("max_contact_force_step", "contact_force_step_n", None, "", "one-step change of the hand's contact force"),
     CheckRule("max_tension_step", "tension_step_n", None, "", "one-step change of a tension"),
     CheckRule("max_velocity_step", "velocity_step_rad_s", None, "angle", "one-step change of a joint velocity"),
 )
+
+
+#: What usually makes a check fail, by check name (printed under a failed check).
+HINTS: dict[str, str] = {r.field: r.hint for r in RULES}
 
 
 def thresholds(cfg: PhysicsChecks, length_scale: float, angle_scale: float) -> dict[str, Optional[float]]:
@@ -108,4 +120,7 @@ def check_lines(physics: dict[str, Any]) -> list[str]:
         at = f" at {c['time_s']:.3f} s ({c['where']})" if c.get("time_s") is not None else ""
         out.append(f"{verdict}  {c['what']}: {shown(c['quantity'], c['value'])}"
                    f" (max {shown(c['quantity'], c['threshold'])}){at}  [{name}]")
+        hint = HINTS.get(name, "")
+        if not c["passed"] and hint:
+            out.append(f"      likely: {hint}")
     return out
