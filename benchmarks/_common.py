@@ -18,6 +18,10 @@ from typing import Any, Iterator, Sequence
 ROOT = Path(__file__).resolve().parent.parent
 CONFIGS = ROOT / "configs" / "hands"
 
+# The benchmarks write experiments into temporary folders that name the shipped hands by
+# absolute path: allow configs/ as a config root, as a user would with --config-root.
+os.environ.setdefault("HANDPIPE_CONFIG_ROOT", str(ROOT / "configs"))
+
 
 def environment() -> dict[str, Any]:
     """Date, CPU count, versions and the git state of the checkout being measured."""

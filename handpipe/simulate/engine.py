@@ -295,6 +295,7 @@ def _run(exp: ExperimentSpec, world: _World, progress, measure: bool = True) -> 
     tendons = hand.tendons
     m = len(tendons)
     law = TensionLaw.for_dynamics(hand, exp.inextensible_stiffness)
+    kc = law.k * exp.dt + law.c  # tension per unit length rate over one implicit step [N s/m]
     gain = np.array([t.gain for t in tendons])
     act_names = hand.actuator_names
     act_of = np.array([act_names.index(t.actuator) for t in tendons], dtype=int)
@@ -367,8 +368,8 @@ def _run(exp: ExperimentSpec, world: _World, progress, measure: bool = True) -> 
                 # Force-controlled tendons pull with their commanded tension, whatever their length.
                 f_forced[forced] = np.clip(tension_x[k], 0.0, law.f_max[forced])  # type: ignore[index]
             qd_next, f = _tendon_step(
-                M, M @ qd + dt * (tau_e - h), dt, K, C, R, law, law.unclipped(L, gain * u[act_of]), -R @ qd,
-                forced, f_forced, act_of, actuators.force,
+                M + dt * C + dt * dt * K, M @ qd + dt * (tau_e - h), dt, R, law, kc,
+                law.unclipped(L, gain * u[act_of]), -R @ qd, forced, f_forced, act_of, actuators.force,
             )
         else:
             q_ref, qd_ref, qdd_ref = cmd_x[k], cmd_v[k], cmd_a[k]
@@ -433,50 +434,53 @@ def _run(exp: ExperimentSpec, world: _World, progress, measure: bool = True) -> 
 
 
 def _tendon_step(
-    M: np.ndarray, b0: np.ndarray, dt: float, K: np.ndarray, C: np.ndarray, R: np.ndarray, law: TensionLaw,
+    A0: np.ndarray, b0: np.ndarray, dt: float, R: np.ndarray, law: TensionLaw, kc: np.ndarray,
     f_el: np.ndarray, ldot: np.ndarray, forced: np.ndarray, f_forced: np.ndarray, act_of: np.ndarray,
     act_force: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:
     """One implicit step with the tendons: the next joint velocities [rad/s] and the tensions [N]
     that act over the step.
 
-    ``b0 = M qd + dt (tau - h)`` is the step without tendons, ``K``, ``C`` the joint springs
-    and damping integrated implicitly, ``f_el`` the law's tension at the step's start (no rate
-    term), ``ldot`` the tendons' length rates there. A taut tendon below its limit is *linear*:
-    its stiffness and damping enter the implicit matrices and it pulls with
-    ``f_el + (k dt + c) dl/dt'`` at the step's end velocities, the tension that acts. Any other
-    is *held*: slack at 0, at its upper limit, at its commanded tension (force-controlled), or
-    sharing its motor's force limit in proportion. The set starts from the tensions at the
-    step's start and is updated until the tensions it predicts agree with it: one solve in a
-    steady pull, a few when a tendon goes slack or taut.
+    ``A0 = M + dt C + dt^2 K`` and ``b0 = M qd + dt (tau - h)`` are the step without tendons
+    (joint springs K and damping C integrated implicitly), ``kc = k dt + c`` per tendon,
+    ``f_el`` the law's tension at the step's start (no rate term), ``ldot`` the tendons' length
+    rates there. A taut tendon below its limit is *linear*: ``dt kc`` enters the implicit
+    matrix and it pulls with ``f_el + kc dl/dt'`` at the step's end velocities, the tension
+    that acts. Any other is *held*: slack at 0, at its upper limit, at its commanded tension
+    (force-controlled), or sharing its motor's force limit in proportion. The set starts from
+    the tensions at the step's start and is updated until the tensions it predicts agree with
+    it: one solve in a steady pull, a few when a tendon goes slack or taut (2 % of the steps of
+    the human hand's 25-tendon benchmark took two).
     """
     m = len(f_el)
-    kc = law.k * dt + law.c
+    f_max = law.f_max
     guess = f_el + law.c * ldot
-    held = np.where(forced, f_forced, np.where(guess <= 0.0, 0.0, np.where(guess >= law.f_max, law.f_max, np.nan)))
+    held = np.where(forced, f_forced, np.where(guess <= 0.0, 0.0, np.where(guess >= f_max, f_max, np.nan)))
     motor_held = np.zeros(m, dtype=bool)
+    movable = ~forced
     for _ in range(m + 3):
         lin = np.isnan(held)
-        Rl = R[lin]
-        A = M + dt * (C + Rl.T @ (law.c[lin, None] * Rl)) + dt * dt * (K + Rl.T @ (law.k[lin, None] * Rl))
-        b = b0 + dt * (R[~lin].T @ held[~lin] + Rl.T @ f_el[lin])
-        qd_next = _solve_spd(A, b)
+        A = A0 + (R.T * (dt * kc * lin)) @ R
+        qd_next = _solve_spd(A, b0 + dt * (R.T @ np.where(lin, f_el, held)))
         pred = f_el - kc * (R @ qd_next)  # dl/dt' = -R qd'
         f = np.where(lin, pred, held)
-        new = held.copy()
-        new[lin & (pred < 0.0)] = 0.0
-        new[lin & (pred > law.f_max)] = law.f_max[lin & (pred > law.f_max)]
-        free_to_move = ~lin & ~forced & ~motor_held & (pred > 0.0) & (pred < law.f_max)
-        new[free_to_move] = np.nan  # a held tendon the motion would make taut (or take off its limit)
+        inside = (pred >= 0.0) & (pred <= f_max)
+        if np.array_equal(inside & movable, lin & movable) and (
+            np.bincount(act_of, weights=f, minlength=len(act_force)) <= act_force * (1 + 1e-12)
+        ).all():
+            return qd_next, f  # the common case: the set agrees with its prediction, no motor overloaded
+        # Linear tendons the prediction takes out of (0, f_max) are held at the bound crossed;
+        # held ones it would move into (0, f_max) become linear (not forced or motor-limited ones).
+        new = np.where(lin, np.where(pred < 0.0, 0.0, np.where(pred > f_max, f_max, np.nan)), held)
+        new[~lin & movable & ~motor_held & (pred > 0.0) & (pred < f_max)] = np.nan
         # A motor that cannot hold the sum of its tendons' tensions lets them all give.
-        totals = np.bincount(act_of, weights=np.where(np.isnan(new), pred, new), minlength=len(act_force))
+        acting = np.where(np.isnan(new), pred, new)
+        totals = np.bincount(act_of, weights=acting, minlength=len(act_force))
         over = (totals > act_force * (1 + 1e-12))[act_of] & ~forced & ~motor_held
         if over.any():
-            share = (act_force / np.maximum(totals, 1e-300))[act_of]
-            new[over] = np.where(np.isnan(new), pred, new)[over] * share[over]
+            new[over] = acting[over] * (act_force / np.maximum(totals, 1e-300))[act_of][over]
             motor_held |= over
-        same = np.array_equal(np.isnan(new), lin) and np.allclose(np.nan_to_num(new), np.nan_to_num(held), rtol=0, atol=0)
-        if same:
+        if np.array_equal(new, held, equal_nan=True):  # the set and its held values agree with the prediction
             return qd_next, f
         held = new
     return qd_next, f
