@@ -4,6 +4,8 @@
 
 * a summary table: experiment, hand, drive mode, simulated duration (dt, steps),
   wall time, steps/s, real-time factor and the overall verdict;
+* a warning at the top when a physics check failed (the run broke its own model),
+  and a *Physics health* table: every check's worst value, threshold, time and place;
 * the success criteria of ``metrics["success"]["criteria"]`` as a table, one row
   per criterion in their metrics order: value, threshold, ``PASS`` or ``FAIL``
   (the criterion's own ``passed``);

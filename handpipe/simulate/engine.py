@@ -1,12 +1,16 @@
 """One experiment in PyBullet (DIRECT): the hand, its tendons, a table, objects.
 
 Each step: read q, qd; compute the drive's joint torques (joint PD with
-inverse-dynamics feedforward, or tendon tensions through R(q)^T f), add the
-passive joint springs and damping, apply them with TORQUE_CONTROL (default
-motors disabled first), step. Mimic couplings are JOINT_GEAR constraints.
+inverse-dynamics feedforward, or tendon tensions through R(q)^T f, the
+tensions by :mod:`handpipe.tension_law` at the end of the implicit step:
+:func:`_tendon_step`), add the passive joint springs and damping, apply them
+with TORQUE_CONTROL (default motors disabled first), step. Mimic couplings
+are JOINT_GEAR constraints with position feedback; contacts are compliant.
 A driven base is a floating base held by a JOINT_FIXED constraint whose
-target moves. Nothing here writes files: the result is a Trajectory and the
-final contacts; :mod:`handpipe.simulate.stage` writes them.
+target moves. Every step feeds the physics health
+(:mod:`handpipe.simulate.health`). Nothing here writes files: the result is
+a Trajectory, the final contacts and the health;
+:mod:`handpipe.simulate.stage` writes them.
 """
 
 from __future__ import annotations
