@@ -149,8 +149,11 @@ def test_overrides_change_the_simulated_result_the_expected_way(tmp_path):
 
     short = {"experiment.physics.duration": 2.6, "experiment.metrics.hold_window": [2.5, 2.6]}
     lift = {}
-    for name, extra in {"base": {}, "heavy": {"experiment.scene.objects.can.mass": 1.5},
-                        "slippery": {"experiment.scene.objects.can.friction": 0.1}}.items():
+    # 3 kg: its 29 N weight exceeds what the grip's friction holds (a 20-27 N squeeze at friction
+    # 1.0); a 1.5 kg can is held (17 mm at 2.6 s). Friction 0.02: the squeeze (about 40 N) holds
+    # less than the can's 1.2 N weight and it slips out; at 0.05 it would still be held.
+    for name, extra in {"base": {}, "heavy": {"experiment.scene.objects.can.mass": 3.0},
+                        "slippery": {"experiment.scene.objects.can.friction": 0.02}}.items():
         exp = load_experiment_with(POWER, {**short, **extra})
         lift[name] = run_simulation(exp, tmp_path / name).metrics["objects"]["can"]["lift_m"]
     # The hand rose 24 mm by 2.6 s; the can, in compliant contacts and series-elastic tendons,

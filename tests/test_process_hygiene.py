@@ -32,9 +32,12 @@ from test_pipeline import EXPERIMENT as PIPELINE_EXPERIMENT
 HANDPIPE = str(Path(sys.executable).parent / "handpipe")
 
 def _tiny(text: str) -> str:
-    """test_pipeline's experiment, shorter (about 2 s of build + simulate) and with a video long enough to see ffmpeg."""
+    """test_pipeline's experiment, shorter (about 2 s of build + simulate) and with a video long enough to see ffmpeg.
+
+    40 solver iterations, not fewer: at 20 the squeeze on the can had not converged (57.9 can
+    weights against 12 at 40), which the physics checks fail."""
     for old, new in (("name: short_grasp", "name: tiny"), ("dt: 0.001, duration: 0.8, solver_iterations: 40",
-                      "dt: 0.002, duration: 0.3, solver_iterations: 20"), ("t: 0.6, pull: {close: 12}", "t: 0.3, pull: {close: 6}"),
+                      "dt: 0.002, duration: 0.3, solver_iterations: 40"), ("t: 0.6, pull: {close: 12}", "t: 0.3, pull: {close: 6}"),
                      ("width: 96", "width: 240"), ("height: 72", "height: 180"), ("fps: 10", "fps: 30")):
         assert text.count(old) == 1, old
         text = text.replace(old, new)
