@@ -104,9 +104,9 @@ def main(argv: list[str] | None = None) -> int:
         return a.steps / dt
 
     def raw_world(e=exp, substeps: int = 1) -> float:  # type: ignore[no-untyped-def]
-        from handpipe.simulate.engine import _World
+        from handpipe.simulate.pybullet_world import PybulletWorld
 
-        world = _World(e, urdf)
+        world = PybulletWorld(e, urdf)
         t0 = C.now_ns()
         for _ in range(a.steps // substeps):
             world.p.stepSimulation(physicsClientId=world.cid)

@@ -32,6 +32,17 @@ def _echo(msg: str) -> None:
     typer.echo(msg)
 
 
+#: The physics engines (``physics.engine``, ``--engine``).
+ENGINES = ("pybullet", "mujoco")
+
+
+def _engine(name: str) -> str:
+    """An ``--engine`` value, checked (a bad one is a user error naming the valid ones)."""
+    if name not in ENGINES:
+        raise ConfigError([Issue(("--engine",), f"unknown engine {name!r}; engines: {', '.join(ENGINES)}")])
+    return name
+
+
 @app.callback()
 def _global_options(
     config_root: Optional[Path] = typer.Option(
@@ -88,15 +99,21 @@ def simulate(
     experiment: Path = typer.Argument(..., help="Experiment config (YAML)."),
     out: Optional[Path] = typer.Option(None, "-o", "--out", help="Output folder. Default: outputs/<experiment>/sim."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Progress bar on long runs (terminals only)."),
+    engine: Optional[str] = typer.Option(None, "--engine", help="pybullet or mujoco (default: the experiment's physics.engine)."),
 ) -> None:
-    """Run an experiment in PyBullet; write build/, trajectory.parquet and metrics.json.
+    """Run an experiment in PyBullet or MuJoCo; write build/, trajectory.parquet and metrics.json.
 
-    Exit code 3 when a success criterion of the experiment fails.
+    Exit code 3 when a success criterion or a physics check of the experiment fails.
     """
     from handpipe.simulate.experiment import load_experiment
     from handpipe.simulate.stage import run_simulation
 
-    exp = load_experiment(experiment)
+    if engine is not None:
+        from handpipe.overrides import load_experiment_with
+
+        exp = load_experiment_with(experiment, {"experiment.physics.engine": _engine(engine)})
+    else:
+        exp = load_experiment(experiment)
     out_dir = out if out is not None else Path("outputs") / exp.name / "sim"
     bar = _progress_bar(exp.n_steps, f"simulate {exp.name}") if progress else None
     try:
@@ -107,7 +124,7 @@ def simulate(
     from handpipe.simulate.physics_checks import check_lines
 
     m = art.metrics
-    _echo(f"simulated {exp.name!r} ({exp.mode} drive, hand {exp.hand.name!r}): {exp.duration:g} s in {m['wall_s']:.2f} s, "
+    _echo(f"simulated {exp.name!r} in {exp.engine} ({exp.mode} drive, hand {exp.hand.name!r}): {exp.duration:g} s in {m['wall_s']:.2f} s, "
           f"{m['steps']} steps, {m['steps_per_s']:.0f} steps/s, real-time factor {m['real_time_factor']:.2f}")
     if "rms_rad" in m["tracking"]:
         _echo(f"  tracking  rms {m['tracking']['rms_rad']:.4f} rad, max {m['tracking']['max_rad']:.4f} rad")
@@ -251,6 +268,8 @@ def run_cmd(
     jobs: int = typer.Option(1, "-j", "--jobs", min=1, help="Processes for rendering frames."),
     move_to_start: bool = typer.Option(False, "--move-to-start", help="hil stage: move drives not at the first sample "
                                        "there at their limits first (default: refuse such a run)."),
+    engine: Optional[str] = typer.Option(None, "--engine", help="pybullet or mujoco (default: the experiment's "
+                                         "physics.engine); part of the simulate stage's cache key."),
 ) -> None:
     """The pipeline: build -> simulate -> render (-> hil) into outputs/<experiment>/<run-id>/, redoing only what changed.
 
@@ -262,6 +281,7 @@ def run_cmd(
 
     check_run_id(run_id)  # a name, not a path: <out>/<experiment>/../../X would write outside <out>
     wanted = [s.strip() for s in stages.split(",") if s.strip()] if stages is not None else None
+    overrides = {"experiment.physics.engine": _engine(engine)} if engine is not None else None
     failed = False
     for experiment in experiments:
         run_dir = out / load_experiment(experiment).name / run_id
@@ -269,7 +289,7 @@ def run_cmd(
         bar = _LazyBar(f"simulate {run_dir.parent.name}")
         try:
             res = run_pipeline(experiment, run_dir, stages=wanted, force=force, hardware=hardware, jobs=jobs,
-                               move_to_start=move_to_start,
+                               move_to_start=move_to_start, overrides=overrides,
                                on_stage=lambda st, action, sec: (bar.close(), _echo(f"  {st:<7} {action:<6} {sec:6.2f} s")),
                                progress=bar.update)
         finally:
@@ -353,6 +373,33 @@ def baseline(
     for run_dir in runs:
         path = write_baseline(run_dir, _baseline_for(run_dir, out), trajectory=trajectory)
         _echo(f"baseline {run_dir} -> {path}")
+
+
+@app.command()
+def compare(
+    run_a: Path = typer.Argument(..., help="The reference run (a handpipe run or simulate folder)."),
+    run_b: Path = typer.Argument(..., help="The run compared with it, of the same experiment."),
+    out: Optional[Path] = typer.Option(None, "-o", "--out", help="Output folder. Default: <RUN_A>/compare_<name of RUN_B's folder>."),
+    tol: List[str] = typer.Option([], "--tol", help="A tolerance, overriding the experiment's compare: section: GROUP.rms=V or "
+                                  "GROUP.max=V (q, tip, object, tension, contact; in the experiment's units), metrics.PATTERN=V (SI)."),
+) -> None:
+    """Compare two runs of one experiment (B - A): q, tips, objects, tensions, contacts, metrics; exit 3 past a tolerance."""
+    from handpipe.compare import compare_runs, default_out_dir, parse_tolerances, summary_lines, write_outputs
+
+    from handpipe.atomic import check_replaceable
+
+    overrides = parse_tolerances(tol)  # before anything is read
+    out_dir = out if out is not None else default_out_dir(run_a, run_b)
+    check_replaceable(out_dir, "compare.json")  # a folder of something else: refused before the work
+    comparison = compare_runs(run_a, run_b, overrides)
+    files = write_outputs(comparison, out_dir)
+    for line in summary_lines(comparison):
+        _echo(line)
+    _echo(f"  compare.json, report.md, {sum(f.suffix == '.png' for f in files)} plots in {out_dir}")
+    _echo("PASS: every stated tolerance holds" if comparison.passed and comparison.stated else
+          "FAIL: a tolerance is exceeded" if not comparison.passed else "no tolerance stated: report only")
+    if not comparison.passed:
+        raise typer.Exit(EXIT_CRITERIA)
 
 
 @app.command("hil-sim")

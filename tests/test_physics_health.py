@@ -283,17 +283,18 @@ def test_recorder_reduces_designed_rows_to_their_worst_cases():
     at step 3, a coupling 0.01 rad off at step 5, an overlap of 2 mm between the hand and an
     object at step 2, and an energy that rises by 0.3 J without work over a free stretch."""
     from handpipe.simulate.health import HealthRecorder
+    from handpipe.simulate.world import ContactSummary
 
     rec = HealthRecorder(
         steps=7, dt=0.01, joint_names=["a", "b"], limits=np.array([[0.0, 1.0], [-1.0, 1.0]]),
-        couplings=[("b", 0, 1, 0.5, 0.1)], tendon_names=["t"], object_ids=[7], object_names=["cube"],
-        object_masses=[0.1], hand_body=1, body_name=lambda b, l: {1: "hand_link", 7: "cube"}[b], energy=True,
-        inextensible_k=[np.nan],
+        couplings=[("b", 0, 1, 0.5, 0.1)], tendon_names=["t"], object_names=["cube"], object_masses=[0.1],
+        energy=True, inextensible_k=[np.nan],
     )
     qa = [0.5, 0.6, 0.7, 1.02, 0.9, 0.8, 0.7, 0.6]
     for k, a in enumerate(qa):
         b = 0.5 * a + 0.1 + (0.01 if k == 5 else 0.0)
-        contacts = [(0, 1, 7, 2, -1, 0, 0, 0, -0.002 if k == 2 else -0.0005, 3.0 if k == 2 else 0.5)]
+        force = 3.0 if k == 2 else 0.5
+        contacts = ContactSummary(force, np.array([force]), 0.002 if k == 2 else 0.0005, ("hand_link", "cube"), True)
         rec.observe(k, np.array([a, b]), np.array([0.0, 0.0]), contacts)
         rec.tensions(k, np.array([float(k)]))
         # Energy 1 J, rising 0.1 J per step over steps 4-7 without work; step 2 is in contact.

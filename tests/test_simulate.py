@@ -178,6 +178,71 @@ def test_grasp_object_is_held_not_just_touched(shipped_runs):
     assert can["grasp_quality"]["force_closure"] and can["grasp_quality"]["epsilon"] > 0
 
 
+# ------------------------------------------------------------ a second engine
+@pytest.fixture(scope="module")
+def mujoco_runs(tmp_path_factory):
+    runs = {}
+    for name in SHIPPED_EXPERIMENTS:
+        out = tmp_path_factory.mktemp(f"{name}_mujoco") / "sim"
+        rc = main(["simulate", str(EXPERIMENTS / f"{name}.yaml"), "-o", str(out), "--no-progress", "--engine", "mujoco"])
+        runs[name] = (rc, out)
+    return runs
+
+
+@pytest.mark.parametrize("name", SHIPPED_EXPERIMENTS)
+def test_shipped_experiment_passes_in_mujoco_too(mujoco_runs, name):
+    rc, out = mujoco_runs[name]
+    m = json.loads((out / "metrics.json").read_text())
+    failed = {k: v for k, v in m["success"]["criteria"].items() if not v["passed"]}
+    assert rc == 0 and m["success"]["passed"], failed
+    assert m["physics"]["passed"]
+    assert read_parquet(out / "trajectory.parquet").meta["engine"] == "mujoco"
+
+
+def test_engines_agree_on_the_free_posture_sequence(shipped_runs, mujoco_runs):
+    """Figure 8 (joint drive, no contact): the same computed-torque law in both engines;
+    what differs is each engine's integration of the same equations."""
+    a = read_parquet(shipped_runs["figure8_postures"][1] / "trajectory.parquet")
+    b = read_parquet(mujoco_runs["figure8_postures"][1] / "trajectory.parquet")
+    np.testing.assert_array_equal(a.time, b.time)
+    rms = float(np.sqrt(np.mean((a.matrix("q") - b.matrix("q")) ** 2)))
+    assert rms < 0.01, rms
+
+
+def test_both_engines_end_the_slow_pull_at_forward_statics(shipped_runs, mujoco_runs):
+    from handpipe.statics import Statics
+    from handpipe.tendons import TendonKinematics
+
+    exp = load_experiment(EXPERIMENTS / "tendon_sweep.yaml")
+    pull = exp.targets(exp.duration)[0]
+    statics = Statics(TendonKinematics(exp.hand), gravity=exp.gravity, world_T_hand=exp.world_T_hand)
+    expected = statics.forward(dict(zip(exp.hand.actuator_names, pull)), gravity=True).q
+    for runs in (shipped_runs, mujoco_runs):
+        q_end = read_parquet(runs["tendon_sweep"][1] / "trajectory.parquet").matrix("q")[-1]
+        assert np.abs(q_end - expected).max() < 0.02
+
+
+@pytest.mark.parametrize("name, obj", [("power_grasp", "can"), ("pinch", "ball")])
+def test_engines_agree_on_the_grasps(shipped_runs, mujoco_runs, name, obj):
+    a = json.loads((shipped_runs[name][1] / "metrics.json").read_text())
+    b = json.loads((mujoco_runs[name][1] / "metrics.json").read_text())
+    lift_a, lift_b = a["objects"][obj]["lift_m"], b["objects"][obj]["lift_m"]
+    assert abs(lift_a - lift_b) < 0.010, (lift_a, lift_b)
+    assert a["contacts"]["final_links"] == b["contacts"]["final_links"]
+
+
+def test_engine_option_is_checked_and_recorded(tmp_path, capsys):
+    assert main(["simulate", str(EXPERIMENTS / "figure8_postures.yaml"), "-o", str(tmp_path / "x"), "--engine", "ode"]) == 2
+    err = capsys.readouterr().err
+    assert "--engine: unknown engine 'ode'; engines: pybullet, mujoco" in err and not (tmp_path / "x").exists()
+    doc = yaml.safe_load((EXPERIMENTS / "figure8_postures.yaml").read_text())
+    doc["physics"]["engine"] = "bullet"
+    doc["hand"] = str(HANDS_DIR / "paper_hand.yaml")
+    (tmp_path / "e.yaml").write_text(yaml.safe_dump(doc, sort_keys=False))
+    assert main(["validate", str(tmp_path / "e.yaml")]) == 2
+    assert "physics.engine" in capsys.readouterr().err
+
+
 def test_same_experiment_gives_byte_identical_trajectory(tmp_path):
     digests = []
     for k in range(2):

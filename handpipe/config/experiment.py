@@ -23,6 +23,9 @@ NonNeg = Annotated[float, Field(ge=0)]
 class Physics(Model):
     """Integration settings."""
 
+    engine: Literal["pybullet", "mujoco"] = "pybullet"
+    """Physics engine: PyBullet (the default) or MuJoCo, from the build's URDF or MJCF
+    (``handpipe simulate --engine`` overrides it)."""
     dt: Annotated[Positive, B.DT] = 0.001
     """Time step [s]; shorter than the duration."""
     duration: Annotated[Positive, B.DURATION] = 2.0

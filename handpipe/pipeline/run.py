@@ -193,6 +193,7 @@ def _header(experiment: Path, exp, overrides, hardware) -> dict[str, Any]:  # ty
     experiment_doc = config_to_plain(exp.config)
     return {
         "experiment": exp.name,
+        "engine": exp.engine,  # also in configs.experiment.physics and in the sim stage's key
         "inputs": {
             "experiment_file": str(experiment.resolve()),
             "experiment_file_sha256": sha256_file(experiment),

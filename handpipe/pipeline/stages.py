@@ -21,7 +21,7 @@ ORDER = ("build", "sim", "render", "hil")
 #: What users call the stages on the command line.
 ALIASES = {"build": "build", "simulate": "sim", "sim": "sim", "render": "render", "hil": "hil"}
 #: Experiment sections that do not change a simulation (render has its own stage).
-NOT_SIMULATED = ("render", "regression", "sweep", "description", "hand", "hil")
+NOT_SIMULATED = ("render", "regression", "compare", "sweep", "description", "hand", "hil")
 
 
 @dataclass
@@ -55,7 +55,8 @@ def key(stage: str, ctx: Context) -> dict[str, Any]:
         doc = config_to_plain(exp.config)
         for section in NOT_SIMULATED:
             doc.pop(section, None)
-        return {"code": code, "experiment": digest(doc), "files": _external_files(exp), "build": ctx.upstream["build"]}
+        return {"code": code, "engine": exp.engine, "experiment": digest(doc), "files": _external_files(exp),
+                "build": ctx.upstream["build"]}
     if stage == "render":
         return {"code": code, "render": digest(config_to_plain(exp.config.render)), "sim": ctx.upstream["sim"]}
     if stage == "hil":

@@ -71,6 +71,7 @@ class ExperimentSpec:
     source: Optional[Path]
     hand: HandSpec
     hand_path: Path
+    engine: str
     dt: float
     duration: float
     gravity: np.ndarray
@@ -262,7 +263,8 @@ def resolve_experiment(
     if not (0 <= window[0] < window[1] <= ph.duration + 1e-12):
         raise ConfigError([marks.issue(("metrics", "hold_window"), f"hold window {list(window)} must lie within [0, duration = {ph.duration}] and be increasing")])
     spec = ExperimentSpec(
-        name=cfg.name, config=cfg, source=source, hand=hand, hand_path=hand_path, dt=ph.dt, duration=ph.duration,
+        name=cfg.name, config=cfg, source=source, hand=hand, hand_path=hand_path, engine=ph.engine, dt=ph.dt,
+        duration=ph.duration,
         gravity=np.asarray(ph.gravity, dtype=float), solver_iterations=ph.solver_iterations, substeps=ph.substeps,
         seed=ph.seed,
         inextensible_stiffness=ph.inextensible_stiffness, contact_stiffness=ph.contact_stiffness,

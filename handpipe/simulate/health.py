@@ -32,6 +32,8 @@ from typing import Optional, Sequence
 
 import numpy as np
 
+from handpipe.simulate.world import ContactSummary
+
 #: Standard gravity [m/s^2]: an object's weight for the contact-force ratio.
 STANDARD_GRAVITY = 9.80665
 
@@ -94,8 +96,6 @@ class HealthRecorder:
         couplings: (name, leader index, follower index, ratio, offset [rad]).
         tendon_names: tendons (the tension rows' columns).
         object_names, object_masses: scene objects and their masses [kg].
-        body_names: a name for each (body id, link index) pair that may touch,
-            and ``hand_body``: the hand's body id.
         energy: keep the rows the energy bookkeeping needs (a fixed-base hand).
         inextensible_k: per tendon, the stiffness dynamics gave an inextensible tendon
             [N/m], NaN for an elastic one.
@@ -110,16 +110,13 @@ class HealthRecorder:
         limits: np.ndarray,
         couplings: Sequence[tuple[str, int, int, float, float]],
         tendon_names: Sequence[str],
-        object_ids: Sequence[int],
         object_names: Sequence[str],
         object_masses: Sequence[float],
-        hand_body: int,
-        body_name,  # Callable[[int, int], str]
         energy: bool,
         inextensible_k: Sequence[float] = (),
     ):
         rows = steps + 1
-        n, m, no = len(joint_names), len(tendon_names), len(object_ids)
+        n, m, no = len(joint_names), len(tendon_names), len(object_names)
         self.dt = dt
         self.joint_names = tuple(joint_names)
         self.limits = np.asarray(limits, dtype=float)
@@ -127,16 +124,13 @@ class HealthRecorder:
         self.tendon_names = tuple(tendon_names)
         self.object_names = tuple(object_names)
         self.weights = np.asarray(object_masses, dtype=float) * STANDARD_GRAVITY
-        self._obj_col = {b: i for i, b in enumerate(object_ids)}
-        self._hand = hand_body
-        self._body_name = body_name
         self.q = np.empty((rows, n))
         self.qd = np.empty((rows, n))
         self.f = np.zeros((rows, m))
         self.hand_force = np.zeros(rows)
         self.obj_force = np.zeros((rows, no))
         self.depth = np.zeros(rows)
-        self.depth_pair: dict[int, tuple] = {}  # row -> (body a, link a, body b, link b) of its deepest overlap
+        self.depth_pair: dict[int, tuple[str, str]] = {}  # row -> the bodies of its deepest overlap
         self.energy = energy
         self.e_mech = np.full(rows, np.nan)  # kinetic + gravitational [J]
         self.work = np.zeros(rows)  # work of the applied torques over the step from this row [J]
@@ -144,31 +138,15 @@ class HealthRecorder:
         self.inext_k = np.asarray(inextensible_k, dtype=float).reshape(-1)
         self.rows = 0
 
-    def observe(self, k: int, q: np.ndarray, qd: np.ndarray, contacts: Sequence[tuple]) -> None:
-        """Row k: the state at step k and the contact points Bullet reported for it."""
+    def observe(self, k: int, q: np.ndarray, qd: np.ndarray, contacts: ContactSummary) -> None:
+        """Row k: the state at step k and the contacts the engine reported for it."""
         self.q[k] = q
         self.qd[k] = qd
-        hand_f = 0.0
-        deepest = 0.0
-        pair = None
-        obj = self._obj_col
-        for cp in contacts:
-            a, b, fn, dist = cp[1], cp[2], cp[9], cp[8]
-            if dist < deepest:
-                deepest, pair = dist, (a, cp[3], b, cp[4])
-            if fn <= 0.0:
-                continue
-            if (a == self._hand) != (b == self._hand):
-                hand_f += fn
-            ia, ib = obj.get(a), obj.get(b)
-            if ia is not None:
-                self.obj_force[k, ia] += fn
-            if ib is not None and ib != ia:
-                self.obj_force[k, ib] += fn
-        self.hand_force[k] = hand_f
-        self.depth[k] = -deepest
-        if pair is not None:
-            self.depth_pair[k] = pair
+        self.hand_force[k] = contacts.hand_force
+        self.obj_force[k] = contacts.object_forces
+        self.depth[k] = contacts.depth
+        if contacts.pair is not None and contacts.depth > 0:
+            self.depth_pair[k] = contacts.pair
         self.rows = k + 1
 
     def tensions(self, k: int, f: np.ndarray) -> None:
@@ -202,8 +180,8 @@ class HealthRecorder:
         depth = self.depth[:r]
         kd = int(np.argmax(depth)) if r else 0
         if r and depth[kd] > 0:
-            a, la, b, lb = self.depth_pair[kd]
-            pen = Worst(float(depth[kd]), self._time(kd), f"{self._body_name(a, la)} / {self._body_name(b, lb)}")
+            a, b = self.depth_pair[kd]
+            pen = Worst(float(depth[kd]), self._time(kd), f"{a} / {b}")
         else:
             pen = Worst(0.0)
         hand_f = self.hand_force[:r]

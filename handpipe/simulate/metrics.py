@@ -44,6 +44,7 @@ def compute_metrics(exp: ExperimentSpec, result: SimResult) -> dict[str, Any]:
         "experiment": exp.name,
         "hand": hand.name,
         "mode": exp.mode,
+        "engine": exp.engine,
         "duration_s": exp.duration,
         "dt_s": exp.dt,
         "steps": result.steps,
