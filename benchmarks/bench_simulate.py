@@ -23,6 +23,10 @@ Cases, all on the human hand's URDF (20 joints, 26 links), PyBullet DIRECT, dt =
   (e) the shipped power grasp (gripper, a can on a table, contacts from 0.14 s on), its first
       2 s, with the physics health; (e0) the same without it
 Health cost = 1 - (c)/(c0) and 1 - (e)/(e0): the share of the step rate the health takes (target <= 10 %).
+  (m-raw) MuJoCo: mj_step only, on the very model handpipe's MuJoCo world builds for (c) (the
+      exported MJCF with handpipe's changes: passive forces off, stiff couplings and limits)
+  (m) handpipe tendon drive as (c), in MuJoCo (physics.engine: mujoco); ratio vs (m-raw)
+  (me-raw), (me) the same for the power grasp's first 2 s (contacts)
 Ratio = physics steps/s of the case over those of its raw baseline. The target is >= 0.5: the
 tendon work costs no more than the stepping itself.
 """
@@ -126,6 +130,24 @@ def main(argv: list[str] | None = None) -> int:
 
     r_world, r_world8, r_raw, r_raw_g, r_pd, r_ours, r_ours8 = [], [], [], [], [], [], []
     r_ours0, r_grasp, r_grasp0 = [], [], []
+    r_mraw, r_mj, r_meraw, r_me = [], [], [], []
+    exp_mj = dataclasses.replace(exp, engine="mujoco")
+    grasp_mj = dataclasses.replace(grasp, engine="mujoco")
+
+    def raw_mujoco(e, model) -> float:  # type: ignore[no-untyped-def]
+        from handpipe.build import MJCF_NAME
+        from handpipe.simulate.mujoco_world import MujocoWorld
+
+        world = MujocoWorld(e, Path(model).parent / MJCF_NAME)
+        import mujoco
+
+        n = int(round(e.duration / e.dt))
+        t0 = C.now_ns()
+        for _ in range(n):
+            mujoco.mj_step(world.m, world.d)
+        dt = (C.now_ns() - t0) / 1e9
+        world.close()
+        return n / dt
     for _ in range(a.repeats):  # interleaved, so machine noise hits all cases alike
         r_world.append(raw_world())
         r_world8.append(raw_world(exp8, 8))
@@ -137,6 +159,10 @@ def main(argv: list[str] | None = None) -> int:
         r_ours0.append(ours(health=False))
         r_grasp.append(ours(grasp, model=grasp_urdf))
         r_grasp0.append(ours(grasp, model=grasp_urdf, health=False))
+        r_mraw.append(raw_mujoco(exp_mj, urdf))
+        r_mj.append(ours(exp_mj))
+        r_meraw.append(raw_mujoco(grasp_mj, grasp_urdf))
+        r_me.append(ours(grasp_mj, model=grasp_urdf))
     base = C.median(r_world)
     base8 = C.median(r_world8)
     rows = [
@@ -150,6 +176,10 @@ def main(argv: list[str] | None = None) -> int:
         ["(c0) as (c) without the physics health", C.median(r_ours0), C.median(r_ours0) / base],
         ["(e0) power grasp (contacts), without the physics health", C.median(r_grasp0), 1.0],
         ["(e) power grasp (contacts), with the physics health", C.median(r_grasp), C.median(r_grasp) / C.median(r_grasp0)],
+        ["(m-raw) MuJoCo: mj_step of handpipe's model for (c)", C.median(r_mraw), 1.0],
+        ["(m) handpipe tendon drive as (c), in MuJoCo", C.median(r_mj), C.median(r_mj) / C.median(r_mraw)],
+        ["(me-raw) MuJoCo: mj_step of the power grasp's model", C.median(r_meraw), 1.0],
+        ["(me) power grasp in MuJoCo", C.median(r_me), C.median(r_me) / C.median(r_meraw)],
     ]
     env = C.environment()
     print(C.format_environment(env))
