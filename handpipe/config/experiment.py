@@ -13,6 +13,7 @@ from pydantic import Field, field_validator, model_validator
 
 from handpipe.config import bounds as B
 from handpipe.config.base import Model, Name
+from handpipe.config.compare import CompareSection
 from handpipe.config.hand import Angle, AngleUnit, Coord, LengthUnit, Pose, Size
 from handpipe.config.sweep import SweepSection
 
@@ -378,6 +379,8 @@ class ExperimentConfig(Model):
     render: RenderConfig = RenderConfig()
     regression: Regression = Regression()
     """Tolerances of ``handpipe check`` against a baseline."""
+    compare: CompareSection = CompareSection()
+    """Tolerances of ``handpipe compare`` (two runs of this experiment), in this file's units."""
     hil: Optional[HilRequest] = None
     """Ask ``handpipe run`` for the hil stage on this hardware (``--hardware`` overrides it)."""
     sweep: Optional[SweepSection] = None
