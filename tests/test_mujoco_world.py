@@ -64,6 +64,15 @@ def _quat_xyzw(R: np.ndarray) -> np.ndarray:
     return Rotation.from_matrix(R).as_quat()
 
 
+def _palm_T(pose) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_quat(pose[3:]).as_matrix()
+    T[:3, 3] = pose[:3]
+    return T
+
+
 def _same_quat(a, b) -> float:
     a, b = np.asarray(a), np.asarray(b)
     return min(np.abs(a - b).max(), np.abs(a + b).max())
@@ -100,7 +109,13 @@ def test_tips_and_palm_match_pinocchio_fk(builds, experiment, hand):
         world.step()
         q, _ = world.state()
         frames = kin.fk(q)
-        want = np.array([(exp.world_T_hand @ frames[f.tip_name])[:3, 3] for f in spec.fingers])
+        T = _palm_T(world.palm_pose())
+        if world.floating:
+            # A driven palm is a free body held by a stiff weld: it gives a little in a step.
+            assert np.abs(T[:3, 3] - exp.world_T_hand[:3, 3]).max() < 5e-5
+        else:
+            assert np.abs(T - exp.world_T_hand).max() < 1e-12
+        want = np.array([(T @ frames[f.tip_name])[:3, 3] for f in spec.fingers])
         assert np.abs(world.tips() - want).max() < 1e-9
     finally:
         world.close()
@@ -114,16 +129,21 @@ def test_driven_base_moves_the_palm(builds):
         q = np.array(exp.hand.tendon_set.reference)
         world.reset(q)
         before = np.array(world.palm_pose())
-        target = before[:3] + [0.01, -0.02, 0.03]
-        world.move_base(target)
+        # The palm is a free body welded to a mocap target (2-step time constant): moved at 40 mm/s,
+        # as the power grasp lifts, it follows 0.2 s later within 2 dmax tc v = 0.16 mm of the target.
+        step = np.array([0.01, -0.02, 0.03]) / 1000 * 40e-3 / np.linalg.norm([0.01, -0.02, 0.03])
         world.apply(np.zeros(exp.hand.n_joints))
-        world.step()
+        for k in range(1, 201):
+            world.move_base(before[:3] + k * step)
+            world.apply(np.zeros(exp.hand.n_joints))
+            world.step()
+        target = before[:3] + 200 * step
         after = np.array(world.palm_pose())
-        assert np.abs(after[:3] - target).max() < 1e-12
-        assert _same_quat(after[3:], before[3:]) < 1e-12
+        assert np.linalg.norm(after[:3] - target) < 0.2e-3
+        assert np.linalg.norm(after[:3] - before[:3]) == pytest.approx(np.linalg.norm(target - before[:3]), abs=0.2e-3)
+        assert _same_quat(after[3:], before[3:]) < 1e-3
         kin = kinematic_model(exp.hand)
-        T = exp.world_T_hand.copy()
-        T[:3, 3] = target
+        T = _palm_T(tuple(after))
         qn, _ = world.state()
         frames = kin.fk(qn)
         want = np.array([(T @ frames[f.tip_name])[:3, 3] for f in exp.hand.fingers])
@@ -227,7 +247,12 @@ def test_coupling_holds_under_torque_gravity_and_springs(builds, tmp_path, tau_l
             world.step()
             q, _ = world.state()
             worst = max(worst, abs(q[cpl.follower] - (cpl.ratio * q[cpl.leader] + cpl.offset)))
-        assert abs(q[cpl.leader] - q0[cpl.leader]) > 0.05  # the leader moved (to its limit for 0.3 N m)
+        lo = hand.joint_limits[cpl.leader][0]
+        if tau_leader > 0:
+            assert q[cpl.leader] - q0[cpl.leader] > 0.05  # the leader moved (to its upper limit for 0.3 N m)
+        else:
+            # Pushed onto its lower limit (the open posture's 0): the stiff limit holds it there.
+            assert q0[cpl.leader] == lo and lo - q[cpl.leader] < np.radians(0.01)
         # Target 0.5 deg; measured 0.005 / 0.001 / 0.047 deg (the last with the leader on its limit).
         assert np.degrees(worst) < 0.1
     finally:

@@ -84,6 +84,10 @@ from handpipe.simulate.world import Contact, ContactSummary
 COUPLING_SOLREF_STEPS = 2.0
 #: Impedance of the coupling and holding equalities (dmin, dmax, width).
 COUPLING_SOLIMP = (0.999, 0.9999, 0.001)
+#: Impedance of the joint limits (dmin, dmax, width [rad]).
+LIMIT_SOLIMP = COUPLING_SOLIMP
+#: The driven palm's free joint and its mocap target (a body welded to the palm).
+PALM_FREE_JOINT, PALM_TARGET_BODY = "handpipe_palm_free", "handpipe_palm_target"
 #: Stiffest contact [1/s^2] as a time constant in engine steps: k <= 1 / (n h)^2.
 CONTACT_K_MAX_STEPS = 4.0
 #: Impedance of every contact (dmin, dmax, width, midpoint, power).
@@ -97,6 +101,13 @@ SCENE_CONTYPE, SCENE_CONAFFINITY = 2, 3
 OBJECT_PRIORITY, HAND_PRIORITY, TABLE_PRIORITY = 2, 1, 0
 #: Torsional and rolling friction of every geom (unused at condim 3; MuJoCo's defaults).
 _FRICTION_TAIL = (0.005, 0.0001)
+#: Contact dimensionality of an object's geom (it wins against the hand's and the table's): sliding,
+#: torsional and rolling friction, as PyBullet's objects have.
+OBJECT_CONDIM = 6
+#: Friction-to-normal impedance ratio of the contacts (MuJoCo's ``impratio``).
+IMPRATIO = 10.0
+#: An object's torsional and rolling friction [m] (PyBullet's spinningFriction and rollingFriction of objects).
+OBJECT_FRICTION_TAIL = (0.001, 0.0001)
 
 _OTHER, _HAND, _OBJECT, _TABLE = 0, 1, 2, 3
 
@@ -139,6 +150,10 @@ class MujocoWorld:
         spec.option.gravity = [float(g) for g in exp.gravity]
         spec.option.integrator = mujoco.mjtIntegrator.mjINT_EULER
         spec.option.iterations = int(exp.solver_iterations)
+        # Friction: elliptic cones (PyBullet's friction is a cone too) and friction rows IMPRATIO times
+        # harder than the normal rows (at 1, a held can crept 8 mm in 1.2 s and a pinched ball drifted).
+        spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
+        spec.option.impratio = IMPRATIO
 
         # handpipe applies every passive force itself.
         for j in spec.joints:
@@ -156,6 +171,9 @@ class MujocoWorld:
             spec.delete(a)
 
         stiff_ref = [COUPLING_SOLREF_STEPS * h, 1.0]
+        for j in spec.joints:
+            j.solref_limit = stiff_ref
+            j.solimp_limit = [*LIMIT_SOLIMP, 0.5, 2.0]
         for eq in spec.equalities:
             eq.solref = stiff_ref
             eq.solimp = [*COUPLING_SOLIMP, 0.5, 2.0]
@@ -168,7 +186,19 @@ class MujocoWorld:
         palm.pos = T[:3, 3].tolist()
         palm.quat = _quat_wxyz(T[:3, :3]).tolist()
         if self.floating:
-            palm.mocap = True
+            # A floating palm held by a stiff weld to a mocap target (PyBullet: a floating base held by
+            # a fixed constraint): the palm, and the fingers on it, have the base's real velocity.
+            palm.add_freejoint(name=PALM_FREE_JOINT)
+            spec.worldbody.add_body(name=PALM_TARGET_BODY, mocap=True, pos=palm.pos, quat=palm.quat)
+            weld = spec.add_equality(
+                name=PALM_TARGET_BODY, type=mujoco.mjtEq.mjEQ_WELD, name1=hand.palm_link, name2=PALM_TARGET_BODY,
+                objtype=mujoco.mjtObj.mjOBJ_BODY,
+            )
+            data = np.zeros(len(weld.data))
+            data[10] = 1.0  # anchor at the target's origin (the palm frame's); relpose from the start
+            weld.data = data
+            weld.solref = stiff_ref
+            weld.solimp = [*COUPLING_SOLIMP, 0.5, 2.0]
 
         kc, dc = float(exp.contact_stiffness), float(exp.contact_damping)
 
@@ -177,7 +207,9 @@ class MujocoWorld:
         def soft(mass: float) -> list[float]:
             # MuJoCo's direct form is per unit mass (an acceleration law): divide by the body's mass,
             # and keep the contact's period above CONTACT_K_MAX_STEPS engine steps.
-            return [-min(kc / mass, k_max), -dc / mass]
+            k = min(kc / mass, k_max)
+            b = min(dc / mass, 2.0 * np.sqrt(k))  # at most critical damping: h b <= 0.5 at the cap
+            return [-k, -b]
 
         hand_links = set(hand.link_names) | {hand.palm_link}
         for name in hand_links:
@@ -210,7 +242,8 @@ class MujocoWorld:
             body.add_freejoint(name=f"{o.name}_free")
             g = body.add_geom(
                 name=o.name, contype=SCENE_CONTYPE, conaffinity=SCENE_CONAFFINITY, solref=soft(float(o.mass)), solimp=CONTACT_SOLIMP,
-                friction=[float(o.friction), *_FRICTION_TAIL], priority=OBJECT_PRIORITY, mass=float(o.mass),
+                friction=[float(o.friction), *OBJECT_FRICTION_TAIL], priority=OBJECT_PRIORITY, mass=float(o.mass),
+                condim=OBJECT_CONDIM,
             )
             if o.shape == "box":
                 g.type = mujoco.mjtGeom.mjGEOM_BOX
@@ -257,7 +290,7 @@ class MujocoWorld:
         self._qadr = m.jnt_qposadr[jids].copy()
         self._dadr = m.jnt_dofadr[jids].copy()
         self._palm = bid(hand.palm_link)
-        self._mocap = int(m.body_mocapid[self._palm]) if self.floating else -1
+        self._mocap = int(m.body_mocapid[bid(PALM_TARGET_BODY)]) if self.floating else -1
         self._tips = np.array([bid(f.tip_name) for f in hand.fingers])
         self._palm_pos = T[:3, 3].copy()
         self._palm_quat = _quat_wxyz(T[:3, :3])
@@ -414,7 +447,8 @@ class MujocoWorld:
 
     def palm_pose(self) -> tuple[float, ...]:
         if self._mocap >= 0:
-            pos, quat = self.d.mocap_pos[self._mocap], self.d.mocap_quat[self._mocap]
+            self._poses()
+            pos, quat = self.d.xpos[self._palm], self.d.xquat[self._palm]
         else:
             pos, quat = self._palm_pos, self._palm_quat
         return (float(pos[0]), float(pos[1]), float(pos[2]), *_xyzw(quat))
