@@ -10,7 +10,11 @@ What MuJoCo is asked to do, and what handpipe does itself:
   force as generalized forces (``qfrc_applied``). In the spec every hand joint's stiffness,
   damping, armature and friction loss is 0, every tendon's stiffness and damping is 0 and its
   length limit off, and there are no actuators. The tendons stay (MuJoCo computes their
-  lengths; nothing acts through them). Joint limits stay: MuJoCo's limit constraints.
+  lengths; nothing acts through them). Joint limits stay: MuJoCo's limit constraints, made
+  stiff like the couplings (``solref_limit = (2 h, 1)``, ``solimp_limit = LIMIT_SOLIMP``). MuJoCo's
+  default (0.02 s, 1) is a 20 ms spring: in the power grasp the can pushed opposed_j1 14 deg
+  past its stop during the closure (16 deg at 2.76 s), and the fingers never closed on the can
+  as in PyBullet (lift 3.8 mm). Stiff: 0.014 deg at worst (PyBullet 0.43 deg).
 * **Couplings** are the MJCF's joint equalities ``<follower>_coupling`` (``q_f = offset + ratio
   q_l``), made stiff: ``solref = (2 h, 1)`` (h the engine step, the smallest time constant
   MuJoCo accepts) and ``solimp = (0.999, 0.9999, 0.001)`` (COUPLING_SOLREF_STEPS,
@@ -22,22 +26,32 @@ What MuJoCo is asked to do, and what handpipe does itself:
   ``qvel += h qacc``, then ``qpos += h qvel``), ``iterations = solver_iterations``. One
   :meth:`MujocoWorld.step` is ``substeps`` calls of ``mj_step`` with the applied torques held.
 * **The hand's root** (the palm body) sits at ``world_T_hand``. A driven base (``exp.base``) makes
-  the palm a mocap body: :meth:`MujocoWorld.move_base` sets its ``mocap_pos`` (the palm link
-  frame origin; orientation kept). A mocap body moves kinematically: the fingers feel no
-  inertial force from the base's acceleration and MuJoCo counts the palm's velocity as zero in
-  contact damping (PyBullet's base is a floating body held by a constraint).
+  the palm a free body (joint ``PALM_FREE_JOINT``) welded, stiff like the couplings, to a mocap
+  body ``PALM_TARGET_BODY``: :meth:`MujocoWorld.move_base` sets the target's ``mocap_pos`` (the
+  palm link frame origin; orientation kept), :meth:`MujocoWorld.palm_pose` is the palm's own pose
+  (PyBullet: a floating base held by a fixed constraint). The palm itself was a mocap body
+  first: a mocap body moves by jumps with zero velocity, so friction, a velocity constraint,
+  held the can still while the fingers slid up it (with stiff limits: lift 0.0 mm). The weld
+  lags a moving target by about 2 dmax (2 h) v: 0.16 mm at the power grasp's 40 mm/s.
 * **Contacts are compliant**, like PyBullet's ``contactStiffness``/``contactDamping`` (k, c), in
   MuJoCo's direct form ``solref = (-k', -c')``. That form is an *acceleration* law (``a_ref =
   -b v - k r``, with ``k = k' / dmax^2``, ``b = c' / dmax``): ``solref = (-k, -c)`` as such
   would be a force law m times softer on a body of mass m. So it is divided by the geom's body
-  mass: ``k' = k / m``, ``c' = c / m`` (the object's mass, the hand
+  mass: ``k' = k / m``, ``c' = min(c / m, 2 sqrt(k'))`` (the object's mass, the hand
   link's mass, 1 kg for the table, which never wins a contact; see the priorities below), so a
   body of that mass on a rigid base sees about k [N/m] and c [N s/m]. ``k'`` is capped at
   ``1 / (4 h)^2`` (CONTACT_K_MAX_STEPS): MuJoCo evaluates the spring at the step's start, and
   stiffer contacts chatter (a 0.15 kg box with the uncapped 6.7e5 / s^2, or with the literal
   ``(-1e5, -60)``, kept bouncing 5 um off the table forever; at 1 / (3 h)^2 it settled). At
   h = 1 ms the cap is 6.25e4 / s^2: every object under 1.6 kg and every phalanx is capped, so
-  contacts are softer than PyBullet's under fast loads. ``solimp`` is MuJoCo's default (0.9,
+  contacts are softer than PyBullet's under fast loads (power grasp: 0.54 mm deepest overlap,
+  PyBullet 0.27 mm). The damping is capped at critical for the capped stiffness (h c' <= 0.5):
+  MuJoCo applies it explicitly, from the step's start velocity, and c / m of the pinch's 10 g
+  ball (6000 / s, h c' = 6) reversed and amplified the approach velocity every step: the held
+  ball's contacts with the pads chattered (3.5 N, 35 ball weights, then none), the fingers
+  bounced, and at release a 102-weight kick threw the ball away. PyBullet's (k, c) on that ball
+  is a 3 krad/s contact, too fast for a 1 ms step anyway: both engines' pads then act as near-
+  rigid against the drive's 100 rad/s PD, whose stiffness sets the squeeze force. ``solimp`` is MuJoCo's default (0.9,
   0.95, 0.001): the solver carries a share d of a steady load through the reference
   acceleration, so a resting body sinks only ``(1 - d) a / (d k')`` (the 0.15 kg box: 1.1 um;
   PyBullet: m g / k = 15 um).
@@ -48,14 +62,22 @@ What MuJoCo is asked to do, and what handpipe does itself:
   against the hand (as in PyBullet) and against the table (PyBullet: object x table friction;
   the same when the table's is 1.0), the hand's (1.0) against the table (PyBullet: the
   table's), and between objects the larger friction and the mean of their solrefs.
-  Sliding friction only (condim 3): no torsional or rolling friction (PyBullet's objects have
-  spinning 0.001 and rolling 0.0001).
+  An object's geom has condim 6 (OBJECT_CONDIM; its priority makes it the contact's): sliding,
+  torsional 0.001 m and rolling 0.0001 m friction, PyBullet's spinningFriction and
+  rollingFriction of objects. With sliding friction only, the pinched sphere rotated about the
+  pads' axis and rolled with the PD-compliant fingers: 6.5 mm of slip over the hold (limit 3);
+  with torsional friction 0.05 mm. The hand's and the table's geoms stay at condim 3.
+  Cones are elliptic (PyBullet's friction is a cone) and ``impratio = 10`` (IMPRATIO): MuJoCo's
+  friction is a soft constraint that creeps under a steady tangential load, and at impratio 1
+  (pyramidal cones) the lifted can crept 8.1 mm down the fingers over the hold (elliptic:
+  1.1 mm; impratio 10: 0.10 mm, PyBullet 0.01 mm).
 * **Collision bits**: hand geoms ``contype = 1, conaffinity = 2``; object and table geoms
   ``contype = 2, conaffinity = 3``. MuJoCo collides two geoms when ``contype1 & conaffinity2``
   or ``contype2 & conaffinity1``: the hand's geoms never collide with each other (PyBullet does
   not collide the links of one multibody), but with objects and the table; objects with each
   other and the table. The visual geoms (contype = conaffinity = 0) stay out. The palm of a
-  fixed hand and the table are both welded to the world: MuJoCo never collides them.
+  fixed hand and the table are both welded to the world: MuJoCo never collides them (a driven
+  palm is a free body: it collides with the table, as in PyBullet).
 * **Table**: a static box (20 mm thick, top at ``table.height``) on its own body. **Objects**: a
   body with a free joint and one geom of the shape (box half-extents ``size / 2``; cylinder
   radius and half-height; sphere; mesh: the STL scaled), the object's mass on the geom (inertia
@@ -63,6 +85,19 @@ What MuJoCo is asked to do, and what handpipe does itself:
   couplings) until :meth:`MujocoWorld.release` switches it off (``eq_active``).
 * **Tips** are bodies in the MJCF: the URDF's fixed tip links (``fusestatic`` off), named as in
   the hand (``fingers[i].tip_name``).
+
+Measured (h = 1 ms; ``handpipe simulate``; MuJoCo 3.3 / PyBullet):
+
+================  ======  ====  =====================  =========  =========  =====  ======  =====
+experiment        engine  lift  final contact links    limit      overlap    force  passed  wall
+================  ======  ====  =====================  =========  =========  =====  ======  =====
+power_grasp       mujoco  61.1  l_l2 o_l1 o_l2 r_l2    0.014 deg  0.54 mm    34.3   yes     5.4 s
+power_grasp       bullet  58.5  l_l2 o_l1 o_l2 r_l2    0.43 deg   0.27 mm    41.4   yes     9.2 s
+pinch             mujoco  39.7  index_l4 thumb_l4      0.023 deg  0.042 mm   2.2    yes     1.1 s
+pinch             bullet  40.2  index_l4 thumb_l4      0.054 deg  0.015 mm   3.6    yes     2.5 s
+================  ======  ====  =====================  =========  =========  =====  ======  =====
+
+(lift in mm; force: the largest contact force on the object over its weight.)
 
 After ``mj_step``, MuJoCo's body poses are those of the step's start; the poses read here
 (:meth:`MujocoWorld.tips`, :meth:`MujocoWorld.palm_pose`, :meth:`MujocoWorld.object_poses`) are
