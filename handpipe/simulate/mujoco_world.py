@@ -86,7 +86,7 @@ What MuJoCo is asked to do, and what handpipe does itself:
 * **Tips** are bodies in the MJCF: the URDF's fixed tip links (``fusestatic`` off), named as in
   the hand (``fingers[i].tip_name``).
 
-Measured (h = 1 ms; ``handpipe simulate``; MuJoCo 3.3 / PyBullet):
+Measured (h = 1 ms; ``handpipe simulate``; MuJoCo 4.0.1 / PyBullet):
 
 ================  ======  ====  =====================  =========  =========  =====  ======  =====
 experiment        engine  lift  final contact links    limit      overlap    force  passed  wall
