@@ -311,3 +311,21 @@ def test_hand_object_contacts_in_the_pinch(builds):
             assert np.allclose(p, sum(c.force * c.point for c in mine) / f)
     finally:
         world.close()
+
+
+def test_an_unstable_mujoco_step_is_an_error_not_a_reset(tmp_path):
+    """MuJoCo resets an unstable simulation and goes on (a run that would look complete):
+    the world raises instead, naming the time and the warning."""
+    from handpipe.errors import SimulationError
+
+    exp = load_experiment(ROOT / "configs" / "experiments" / "figure8_postures.yaml")
+    world = MujocoWorld(exp, build(exp.hand, tmp_path / "b").urdf.parent / "hand.mjcf.xml")
+    try:
+        world.reset(np.zeros(exp.hand.n_joints))
+        world.step()  # a healthy step
+        world.d.qvel[world._dadr[0]] = float("nan")
+        with pytest.raises(SimulationError, match=r"MuJoCo became unstable at t = .* \(mjWARN_BADQ"):
+            world.step()
+    finally:
+        world.close()
+    assert not (tmp_path / "MUJOCO_LOG.TXT").exists() and not (ROOT / "MUJOCO_LOG.TXT").exists()

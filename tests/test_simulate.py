@@ -231,6 +231,21 @@ def test_engines_agree_on_the_grasps(shipped_runs, mujoco_runs, name, obj):
     assert a["contacts"]["final_links"] == b["contacts"]["final_links"]
 
 
+def test_compare_of_two_engines_writes_report_and_plots(shipped_runs, mujoco_runs, tmp_path):
+    out = tmp_path / "cmp"
+    a, b = shipped_runs["power_grasp"][1], mujoco_runs["power_grasp"][1]
+    assert main(["compare", str(a), str(b), "-o", str(out)]) == 0  # no tolerances stated: a report
+    doc = json.loads((out / "compare.json").read_text())
+    ta, tb = read_parquet(a / "trajectory.parquet"), read_parquet(b / "trajectory.parquet")
+    dq = tb.matrix("q") - ta.matrix("q")  # the same sample times in both engines
+    assert doc["groups"]["q"]["max"]["si"] == pytest.approx(np.abs(dq).max())
+    report = (out / "report.md").read_text()
+    for group in ("q", "tip", "object", "tension", "contact"):
+        assert (out / f"{group}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and f"{group}.png" in report
+    # A tolerance the engines do not meet names the group and exits 3.
+    assert main(["compare", str(a), str(b), "-o", str(tmp_path / "cmp2"), "--tol", "q.max=0.001"]) == 3
+
+
 def test_engine_option_is_checked_and_recorded(tmp_path, capsys):
     assert main(["simulate", str(EXPERIMENTS / "figure8_postures.yaml"), "-o", str(tmp_path / "x"), "--engine", "ode"]) == 2
     err = capsys.readouterr().err

@@ -147,6 +147,20 @@ OBJECT_FRICTION_TAIL = (0.001, 0.0001)
 _OTHER, _HAND, _OBJECT, _TABLE = 0, 1, 2, 3
 
 
+#: MuJoCo's warnings that it has reset an unstable simulation (checked after every step).
+_UNSTABLE = ("mjWARN_BADQPOS", "mjWARN_BADQVEL", "mjWARN_BADQACC")
+
+
+def _route_warnings(mujoco) -> None:  # type: ignore[no-untyped-def]
+    """MuJoCo's warnings to Python's ``warnings`` instead of its default handler, which prints
+    them and appends them to ``MUJOCO_LOG.TXT`` in the working directory (a user's folder).
+    The instability warning is also checked after every step (:meth:`MujocoWorld.step`)."""
+    import warnings
+
+    if mujoco.get_mju_user_warning() is None:
+        mujoco.set_mju_user_warning(lambda msg: warnings.warn(f"MuJoCo: {msg}", RuntimeWarning, stacklevel=2))
+
+
 def _quat_wxyz(R: np.ndarray) -> np.ndarray:
     import mujoco
 
@@ -166,6 +180,8 @@ class MujocoWorld:
         import mujoco
 
         self._mj = mujoco
+        _route_warnings(mujoco)
+        self._unstable = [int(getattr(mujoco.mjtWarning, n)) for n in _UNSTABLE]
         self.exp = exp
         hand = exp.hand
         h = exp.dt / exp.substeps
@@ -379,8 +395,19 @@ class MujocoWorld:
         self.d.qfrc_applied[self._dadr] = tau
 
     def step(self) -> None:
-        self._mj.mj_step(self.m, self.d, self.exp.substeps)
+        mj, d = self._mj, self.d
+        before = [int(d.warning[w].number) for w in self._unstable]
+        mj.mj_step(self.m, d, self.exp.substeps)
         self._stale = True
+        for w, name, n in zip(self._unstable, _UNSTABLE, before):
+            if int(d.warning[w].number) != n:
+                # MuJoCo resets the state and goes on after a non-finite position, velocity or
+                # acceleration: a run that continued from there would look complete and be wrong.
+                raise SimulationError(
+                    f"MuJoCo became unstable at t = {d.time:.4f} s ({name}, DOF "
+                    f"{int(d.warning[w].lastinfo)}): the run is not a result; try a smaller physics.dt or more "
+                    "physics.substeps"
+                )
 
     def _poses(self) -> None:
         if self._stale:
