@@ -386,3 +386,4 @@ def test_a_lowest_tension_above_zero_builds_and_leaves_mujocos_force_range_holdi
     m = mujoco.MjModel.from_xml_path(str(build(hand, tmp_path / "out").out_dir / MJCF_NAME))
     tid = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_TENDON, t.name) for t in hand.tendons]
     np.testing.assert_array_equal(m.tendon_actfrcrange[tid], [[-60.0, 0.0]] * 3)
+

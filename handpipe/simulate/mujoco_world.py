@@ -11,14 +11,14 @@ What MuJoCo is asked to do, and what handpipe does itself:
   damping, armature and friction loss is 0, every tendon's stiffness and damping is 0 and its
   length limit off, and there are no actuators. The tendons stay (MuJoCo computes their
   lengths; nothing acts through them). Joint limits stay: MuJoCo's limit constraints, made
-  stiff like the couplings (``solref_limit = (2 h, 1)``, ``solimp_limit = LIMIT_SOLIMP``). MuJoCo's
+  stiff like the couplings (``solref_limit = (2 h, 1)``, ``solimp_limit = STIFF_SOLIMP``). MuJoCo's
   default (0.02 s, 1) is a 20 ms spring: in the power grasp the can pushed opposed_j1 14 deg
   past its stop during the closure (16 deg at 2.76 s), and the fingers never closed on the can
   as in PyBullet (lift 3.8 mm). Stiff: 0.014 deg at worst (PyBullet 0.43 deg).
 * **Couplings** are the MJCF's joint equalities ``<follower>_coupling`` (``q_f = offset + ratio
   q_l``), made stiff: ``solref = (2 h, 1)`` (h the engine step, the smallest time constant
-  MuJoCo accepts) and ``solimp = (0.999, 0.9999, 0.001)`` (COUPLING_SOLREF_STEPS,
-  COUPLING_SOLIMP). Measured on the paper hand's f3_j5 = 0.8 f3_j4 under constant leader
+  MuJoCo accepts) and ``solimp = (0.999, 0.9999, 0.001)`` (:func:`stiff_solref`,
+  :data:`STIFF_SOLIMP`). Measured on the paper hand's f3_j5 = 0.8 f3_j4 under constant leader
   torques, gravity and the joint springs (tests/test_mujoco_world.py): 0.005 deg at most for
   0.02 N m, 0.047 deg with 0.3 N m pressing the leader on its limit (solimp (0.99, 0.999):
   0.03 and 0.25 deg).
@@ -115,12 +115,17 @@ from handpipe.errors import SimulationError
 from handpipe.simulate.experiment import ExperimentSpec
 from handpipe.simulate.world import Contact, ContactSummary
 
-#: Time constant of the coupling and holding equalities, in engine steps (MuJoCo's smallest is 2).
-COUPLING_SOLREF_STEPS = 2.0
-#: Impedance of the coupling and holding equalities (dmin, dmax, width).
-COUPLING_SOLIMP = (0.999, 0.9999, 0.001)
-#: Impedance of the joint limits (dmin, dmax, width [rad]).
-LIMIT_SOLIMP = COUPLING_SOLIMP
+#: Couplings, joint limits and welds are stiff constraints: a time constant of this many engine
+#: steps (MuJoCo's smallest is 2) and this impedance (dmin, dmax, width, midpoint, power).
+STIFF_SOLREF_STEPS = 2.0
+STIFF_SOLIMP = (0.999, 0.9999, 0.001, 0.5, 2.0)
+
+
+def stiff_solref(h: float) -> list[float]:
+    """solref [s, 1] of a stiff constraint at the engine step ``h`` [s]."""
+    return [STIFF_SOLREF_STEPS * h, 1.0]
+
+
 #: The driven palm's free joint and its mocap target (a body welded to the palm).
 PALM_FREE_JOINT, PALM_TARGET_BODY = "handpipe_palm_free", "handpipe_palm_target"
 #: Stiffest contact [1/s^2] as a time constant in engine steps: k <= 1 / (n h)^2.
@@ -221,13 +226,17 @@ class MujocoWorld:
         for a in list(spec.actuators):
             spec.delete(a)
 
-        stiff_ref = [COUPLING_SOLREF_STEPS * h, 1.0]
+        # Stiff couplings and limits at this run's engine step. (With the joints' own damping
+        # integrated implicitly by MuJoCo, as in the exported MJCF, a light follower keeps only
+        # M / (M + h D) of each correction; here handpipe applies the damping, and the coupling
+        # holds to 0.005 deg.)
+        stiff_ref = stiff_solref(h)
         for j in spec.joints:
             j.solref_limit = stiff_ref
-            j.solimp_limit = [*LIMIT_SOLIMP, 0.5, 2.0]
+            j.solimp_limit = list(STIFF_SOLIMP)
         for eq in spec.equalities:
             eq.solref = stiff_ref
-            eq.solimp = [*COUPLING_SOLIMP, 0.5, 2.0]
+            eq.solimp = list(STIFF_SOLIMP)
 
         # The hand's root at world_T_hand; a mocap body when the base is driven.
         palm = bodies[hand.palm_link]
@@ -249,7 +258,7 @@ class MujocoWorld:
             data[10] = 1.0  # anchor at the target's origin (the palm frame's); relpose from the start
             weld.data = data
             weld.solref = stiff_ref
-            weld.solimp = [*COUPLING_SOLIMP, 0.5, 2.0]
+            weld.solimp = list(STIFF_SOLIMP)
 
         kc, dc = float(exp.contact_stiffness), float(exp.contact_damping)
 
@@ -320,7 +329,7 @@ class MujocoWorld:
                 data[10] = 1.0  # torquescale; a zero relpose quaternion: welded where it starts
                 eq.data = data
                 eq.solref = stiff_ref
-                eq.solimp = [*COUPLING_SOLIMP, 0.5, 2.0]
+                eq.solimp = list(STIFF_SOLIMP)
                 holds.append((float(o.held_until), eq.name))
 
         try:
