@@ -190,7 +190,12 @@ def test_joint_springs_damping_and_limits(exported, name):
     m, ts = mj.m, hand.tendon_set
     np.testing.assert_array_equal(m.jnt_stiffness[mj.jid], ts.joint_stiffness)
     np.testing.assert_array_equal(m.qpos_spring[mj.qadr], ts.joint_rest)
-    np.testing.assert_array_equal(m.dof_damping[mj.dadr], ts.joint_damping)
+    # Damping as handpipe's, except a coupled follower's, which sits on its leader times ratio^2.
+    expected = np.array(ts.joint_damping, dtype=float)
+    for c in ts.couplings:
+        expected[c.leader] += c.ratio**2 * expected[c.follower]
+        expected[c.follower] = 0.0
+    np.testing.assert_allclose(m.dof_damping[mj.dadr], expected, rtol=1e-15)
     assert not m.jnt_stiffnesspoly.any() and not m.dof_dampingpoly.any()
     np.testing.assert_array_equal(m.jnt_range[mj.jid], hand.joint_limits)
     assert m.jnt_limited[mj.jid].all()
@@ -387,3 +392,32 @@ def test_a_lowest_tension_above_zero_builds_and_leaves_mujocos_force_range_holdi
     tid = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_TENDON, t.name) for t in hand.tendons]
     np.testing.assert_array_equal(m.tendon_actfrcrange[tid], [[-60.0, 0.0]] * 3)
 
+
+
+def test_exported_coupling_holds_under_gravity_and_springs(exported):
+    """The build's MJCF alone in MuJoCo, at its own time step, with its own springs and damping,
+    under gravity in three directions: the coupling holds within 0.5 deg. As MuJoCo's defaults
+    left it (its solref 0.02 s, the follower's damping on the follower) it drifted 7.7 deg with
+    gravity along -y; stiff alone, 19.6 deg."""
+    import mujoco
+
+    from handpipe.compile.mjcf import STIFF_SOLIMP, stiff_solref
+
+    hand, art, _ = exported("paper_hand")
+    m = mujoco.MjModel.from_xml_path(str(art.urdf.parent / "hand.mjcf.xml"))
+    np.testing.assert_allclose(m.eq_solref, [stiff_solref(m.opt.timestep)])
+    np.testing.assert_allclose(m.eq_solimp, [STIFF_SOLIMP])
+    mj = Mj(hand, m)
+    (c,) = hand.tendon_set.couplings
+    d = mujoco.MjData(m)
+    worst, bent = 0.0, 0.0
+    for g in ([0, 0, -9.81], [0, -9.81, 0], [9.81, 0, 0]):
+        m.opt.gravity[:] = g
+        mujoco.mj_resetData(m, d)
+        for _ in range(2000):  # 4 s at the file's 2 ms
+            mujoco.mj_step(m, d)
+            ql, qf = d.qpos[mj.qadr[c.leader]], d.qpos[mj.qadr[c.follower]]
+            worst = max(worst, abs(qf - (c.ratio * ql + c.offset)))
+        bent = max(bent, abs(d.qpos[mj.qadr[c.leader]]))
+    assert bent > np.deg2rad(5)  # gravity really bent the coupled finger against its springs
+    assert worst < np.deg2rad(0.5), np.rad2deg(worst)

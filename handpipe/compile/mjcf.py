@@ -5,11 +5,13 @@ loaded into an :class:`mujoco.MjSpec`; the spec then gets what a URDF cannot
 say, and ``MjSpec.to_xml`` writes it out:
 
 * joints: springs (``stiffness`` [N m/rad], ``springref`` = the rest angle
-  [rad]) and ``damping`` [N m s/rad] from the hand's tendon set; limits come
-  from the URDF and are marked ``limited="true"``.
+  [rad]) and ``damping`` [N m s/rad] from the hand's tendon set (a coupled
+  follower's damping on its leader, :func:`exported_damping`); limits come
+  from the URDF and are marked ``limited="true"``, stiff like the couplings.
 * couplings: one joint equality ``<follower>_coupling`` per coupling,
   ``joint1`` = follower, ``joint2`` = leader, ``polycoef = offset ratio 0 0 0``
-  (``q_follower = offset + ratio q_leader``; every joint has ``ref = 0``).
+  (``q_follower = offset + ratio q_leader``; every joint has ``ref = 0``),
+  stiff (:func:`stiff_solref` of the file's time step, :data:`STIFF_SOLIMP`).
   MuJoCo's URDF importer turns ``<mimic>`` into unnamed equalities of its
   own; those are replaced.
 * via-point ("path") tendons: a site ``<tendon>_p<k>`` (k = 1, 2, ...) per via
@@ -75,6 +77,34 @@ EXACT_PRECISION = 0
 
 #: Largest difference [m, rad, ...] between the model compiled from the spec and from its written text.
 ROUND_TRIP_TOL = 1e-12
+
+#: Couplings (and the MuJoCo engine's limits and welds) are stiff constraints: a time constant
+#: of this many time steps (MuJoCo's smallest is 2) and this impedance (dmin, dmax, width,
+#: midpoint, power).
+STIFF_SOLREF_STEPS = 2.0
+STIFF_SOLIMP = (0.999, 0.9999, 0.001, 0.5, 2.0)
+
+
+def stiff_solref(timestep: float) -> list[float]:
+    """solref [s, 1] of a stiff constraint at ``timestep`` [s]."""
+    return [STIFF_SOLREF_STEPS * timestep, 1.0]
+
+
+def exported_damping(hand: "HandSpec") -> np.ndarray:
+    """Joint damping [N m s/rad] as exported: a coupled follower's on its leader, times ratio^2.
+
+    While ``q_f = ratio q_l + offset`` holds, the follower's damping dissipates
+    ``c_f ratio^2 dq_l^2``: the same on the leader. MuJoCo integrates joint damping implicitly
+    after its constraint solve, so on the follower itself it undid most of each coupling
+    correction (paper hand f3_j5: inertia 6e-7 kg m^2 against h c = 4e-6): the coupling drifted
+    7.7 deg under gravity with MuJoCo's default constraint softness and 19.6 deg with a stiff one;
+    moved, and stiff, 0.15 deg.
+    """
+    c = np.array(hand.tendon_set.joint_damping, dtype=float)
+    for cpl in hand.tendon_set.couplings:
+        c[cpl.leader] += cpl.ratio**2 * c[cpl.follower]
+        c[cpl.follower] = 0.0
+    return c
 
 MeshSource = Union[str, Path, Mapping[str, bytes]]
 
@@ -181,14 +211,17 @@ def mjcf_spec(hand: "HandSpec", urdf_path_or_text: Union[str, Path], mesh_dir: M
         raise BuildError(f"the URDF of hand {hand.name!r} lacks {', '.join(missing)}")
     ts = hand.tendon_set
 
+    damping = exported_damping(hand)
     for i, name in enumerate(hand.joint_names):
         j = joints[name]
         if j.ref != 0.0:
             raise BuildError(f"joint {name!r} has ref {j.ref} in MuJoCo; couplings and springs assume 0")
         j.stiffness = [float(ts.joint_stiffness[i]), 0.0, 0.0]
         j.springref = float(ts.joint_rest[i])
-        j.damping = [float(ts.joint_damping[i]), 0.0, 0.0]
+        j.damping = [float(damping[i]), 0.0, 0.0]
         j.limited = mujoco.mjtLimited.mjLIMITED_TRUE
+        j.solref_limit = stiff_solref(spec.option.timestep)  # a stop, not a 20 ms spring
+        j.solimp_limit = list(STIFF_SOLIMP)
 
     # The palm is welded to the world, so MuJoCo's parent-child filter does not spare the first
     # phalanges, which overlap it at rest: exclude palm contacts up to the first link with length.
@@ -208,6 +241,8 @@ def mjcf_spec(hand: "HandSpec", urdf_path_or_text: Union[str, Path], mesh_dir: M
         data = np.array(eq.data, dtype=float)  # keep MuJoCo's defaults beyond the polynomial
         data[:5] = [c.offset, c.ratio, 0.0, 0.0, 0.0]  # polycoef: q1 = a0 + a1 q2 + ...
         eq.data = data
+        eq.solref = stiff_solref(spec.option.timestep)
+        eq.solimp = list(STIFF_SOLIMP)
 
     for t in hand.tendons:
         shift, floor = length_offset(t), _floor(hand, t)

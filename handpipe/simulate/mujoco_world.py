@@ -111,20 +111,10 @@ from pathlib import Path
 
 import numpy as np
 
+from handpipe.compile.mjcf import STIFF_SOLIMP, stiff_solref
 from handpipe.errors import SimulationError
 from handpipe.simulate.experiment import ExperimentSpec
 from handpipe.simulate.world import Contact, ContactSummary
-
-#: Couplings, joint limits and welds are stiff constraints: a time constant of this many engine
-#: steps (MuJoCo's smallest is 2) and this impedance (dmin, dmax, width, midpoint, power).
-STIFF_SOLREF_STEPS = 2.0
-STIFF_SOLIMP = (0.999, 0.9999, 0.001, 0.5, 2.0)
-
-
-def stiff_solref(h: float) -> list[float]:
-    """solref [s, 1] of a stiff constraint at the engine step ``h`` [s]."""
-    return [STIFF_SOLREF_STEPS * h, 1.0]
-
 
 #: The driven palm's free joint and its mocap target (a body welded to the palm).
 PALM_FREE_JOINT, PALM_TARGET_BODY = "handpipe_palm_free", "handpipe_palm_target"
@@ -226,10 +216,8 @@ class MujocoWorld:
         for a in list(spec.actuators):
             spec.delete(a)
 
-        # Stiff couplings and limits at this run's engine step. (With the joints' own damping
-        # integrated implicitly by MuJoCo, as in the exported MJCF, a light follower keeps only
-        # M / (M + h D) of each correction; here handpipe applies the damping, and the coupling
-        # holds to 0.005 deg.)
+        # The export's stiff couplings (handpipe.compile.mjcf), and stiff limits, at this run's
+        # engine step; the joints' damping is handpipe's here (MuJoCo's is 0 in this spec).
         stiff_ref = stiff_solref(h)
         for j in spec.joints:
             j.solref_limit = stiff_ref
