@@ -329,3 +329,18 @@ def test_an_unstable_mujoco_step_is_an_error_not_a_reset(tmp_path):
     finally:
         world.close()
     assert not (tmp_path / "MUJOCO_LOG.TXT").exists() and not (ROOT / "MUJOCO_LOG.TXT").exists()
+
+
+def test_same_experiment_in_mujoco_gives_the_same_bytes(tmp_path):
+    """Determinism in the second engine: the same config twice, the same trajectory file."""
+    import dataclasses
+    import hashlib
+
+    from handpipe.simulate.stage import run_simulation
+
+    exp = load_experiment(ROOT / "configs" / "experiments" / "pinch.yaml")
+    exp = dataclasses.replace(exp, engine="mujoco", duration=1.5)  # through the release at 1.3 s
+    digests = [
+        hashlib.sha256(run_simulation(exp, tmp_path / f"run{k}").trajectory.read_bytes()).hexdigest() for k in range(2)
+    ]
+    assert digests[0] == digests[1]
