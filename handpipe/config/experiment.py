@@ -24,9 +24,6 @@ NonNeg = Annotated[float, Field(ge=0)]
 class Physics(Model):
     """Integration settings."""
 
-    engine: Literal["pybullet", "mujoco"] = "pybullet"
-    """Physics engine: PyBullet (the default) or MuJoCo, from the build's URDF or MJCF
-    (``handpipe simulate --engine`` overrides it)."""
     dt: Annotated[Positive, B.DT] = 0.001
     """Time step [s]; shorter than the duration."""
     duration: Annotated[Positive, B.DURATION] = 2.0
@@ -49,6 +46,9 @@ class Physics(Model):
     overlap carries 60 N. Bullet integrates it implicitly (as its ERP and CFM)."""
     contact_damping: Annotated[Positive, B.CONTACT_DAMPING] = 60.0
     """Normal damping of every contact [N s/m]."""
+    engine: Literal["pybullet", "mujoco"] = "pybullet"
+    """Physics engine: PyBullet (the default) or MuJoCo, from the build's URDF or MJCF
+    (``handpipe simulate --engine`` overrides it)."""
 
     @field_validator("gravity")
     @classmethod
