@@ -21,6 +21,7 @@ import yaml
 
 from conftest import HANDS_DIR, ROOT
 from handpipe.cli import main
+from test_regression import _soft_hand  # gripper3 with the left flexor at 1500 N/m
 
 #: Configs written into tmp folders reference the shipped ones by absolute path (see conftest).
 pytestmark = pytest.mark.usefixtures("shipped_configs_root")
@@ -40,16 +41,6 @@ def _experiment(tmp: Path, file: str, hand: Path, *, name: str = "short_grasp", 
         doc["compare"] = compare
     path = tmp / f"{file}.yaml"
     path.write_text(yaml.safe_dump(doc, sort_keys=False))
-    return path
-
-
-def _soft_hand(tmp: Path) -> Path:
-    """gripper3 with the left flexor's stiffness 2000 -> 1500 N/m."""
-    text = (HANDS_DIR / "gripper3.yaml").read_text()
-    changed = text.replace("stiffness: 2000        #", "stiffness: 1500        #", 1)
-    assert changed != text
-    path = tmp / "gripper3_soft.yaml"
-    path.write_text(changed)
     return path
 
 

@@ -313,13 +313,13 @@ def test_hand_object_contacts_in_the_pinch(builds):
         world.close()
 
 
-def test_an_unstable_mujoco_step_is_an_error_not_a_reset(tmp_path):
+def test_an_unstable_mujoco_step_is_an_error_not_a_reset(builds):
     """MuJoCo resets an unstable simulation and goes on (a run that would look complete):
     the world raises instead, naming the time and the warning."""
     from handpipe.errors import SimulationError
 
     exp = load_experiment(ROOT / "configs" / "experiments" / "figure8_postures.yaml")
-    world = MujocoWorld(exp, build(exp.hand, tmp_path / "b").urdf.parent / "hand.mjcf.xml")
+    world = _world(exp, builds("paper_hand"))
     try:
         world.reset(np.zeros(exp.hand.n_joints))
         world.step()  # a healthy step
@@ -328,7 +328,7 @@ def test_an_unstable_mujoco_step_is_an_error_not_a_reset(tmp_path):
             world.step()
     finally:
         world.close()
-    assert not (tmp_path / "MUJOCO_LOG.TXT").exists() and not (ROOT / "MUJOCO_LOG.TXT").exists()
+    assert not Path("MUJOCO_LOG.TXT").exists() and not (ROOT / "MUJOCO_LOG.TXT").exists()
 
 
 def test_same_experiment_in_mujoco_gives_the_same_bytes(tmp_path):

@@ -128,14 +128,19 @@ def test_gear_constraint_holds_the_coupling(tmp_path):
 
 
 # ------------------------------------------------------------- experiments
-@pytest.fixture(scope="module")
-def shipped_runs(tmp_path_factory):
+def _simulate_shipped(tmp_path_factory, engine: str) -> dict:
+    """name -> (exit code, simulate folder) of every shipped experiment in ``engine``."""
     runs = {}
     for name in SHIPPED_EXPERIMENTS:
-        out = tmp_path_factory.mktemp(name) / "sim"
-        rc = main(["simulate", str(EXPERIMENTS / f"{name}.yaml"), "-o", str(out), "--no-progress"])
+        out = tmp_path_factory.mktemp(f"{name}_{engine}") / "sim"
+        rc = main(["simulate", str(EXPERIMENTS / f"{name}.yaml"), "-o", str(out), "--no-progress", "--engine", engine])
         runs[name] = (rc, out)
     return runs
+
+
+@pytest.fixture(scope="module")
+def shipped_runs(tmp_path_factory):
+    return _simulate_shipped(tmp_path_factory, "pybullet")
 
 
 @pytest.mark.parametrize("name", SHIPPED_EXPERIMENTS)
@@ -181,12 +186,7 @@ def test_grasp_object_is_held_not_just_touched(shipped_runs):
 # ------------------------------------------------------------ a second engine
 @pytest.fixture(scope="module")
 def mujoco_runs(tmp_path_factory):
-    runs = {}
-    for name in SHIPPED_EXPERIMENTS:
-        out = tmp_path_factory.mktemp(f"{name}_mujoco") / "sim"
-        rc = main(["simulate", str(EXPERIMENTS / f"{name}.yaml"), "-o", str(out), "--no-progress", "--engine", "mujoco"])
-        runs[name] = (rc, out)
-    return runs
+    return _simulate_shipped(tmp_path_factory, "mujoco")
 
 
 @pytest.mark.parametrize("name", SHIPPED_EXPERIMENTS)
