@@ -19,7 +19,7 @@ import numpy as np
 from handpipe.config.bounds import bound_problems
 from handpipe.config.paths import ConfigRoot, mesh_problem, reference_problem, root_for
 from handpipe.config.hand import DHRow, FingerConfig, FingerType, HandConfig, PalmConfig, PhalanxStyle, Pose
-from handpipe.config.tendon import Actuator, JointProps
+from handpipe.config.tendon import Actuator, JointProps, ViaPoint
 from handpipe.config.load import Marks, load_model
 from handpipe.errors import ConfigError, Issue
 from handpipe.resolve_tendons import TendonSet, TendonSpec, resolve_tendons
@@ -551,11 +551,20 @@ def _tendon_sections_si(cfg: HandConfig, spec: HandSpec, ls: float, ang: float) 
             t.model_copy(
                 update={
                     "actuator": t.actuator,
-                    "pulleys": tuple(p.model_copy(update={"radius": p.radius * ls}) for p in t.pulleys) if t.pulleys else None,
+                    "pulleys": tuple(
+                        p.model_copy(update={"radius": p.radius * ls, "wrap_angle": p.wrap_angle * ang if p.wrap_angle is not None else None})
+                        for p in t.pulleys
+                    ) if t.pulleys else None,
                     "free_length": r.free_length if t.pulleys else None,
-                    "path": tuple(v.model_copy(update={"xyz": tuple(float(x) for x in xyz)}) for v, (_, xyz) in zip(t.path, r.path)) if t.path else None,
+                    "path": tuple(_path_item_si(v, ls) for v in t.path) if t.path else None,
                     "rest_length": r.rest_length,
                     "taut_at": None,
+                    "sheath": t.sheath.model_copy(
+                        update={
+                            "bend": r.sheath.bend, "path": None, "compliance": t.sheath.compliance * ls,
+                        }
+                    ) if t.sheath is not None and r.sheath is not None else None,
+                    "presliding": r.presliding if r.has_friction else None,
                 }
             )
         )
@@ -567,6 +576,14 @@ def _tendon_sections_si(cfg: HandConfig, spec: HandSpec, ls: float, ang: float) 
         "actuators": {n: actuator(a) for n, a in cfg.actuators.items()},
         "tendons": tuple(tendons),
     }
+
+
+def _path_item_si(v: ViaPoint, ls: float) -> ViaPoint:
+    """A via point or wrap surface of a path in m (its axis is a direction: unchanged)."""
+    def m(xyz: Any) -> Any:
+        return tuple(float(x) * ls for x in xyz) if xyz is not None else None
+
+    return v.model_copy(update={"xyz": m(v.xyz), "side": m(v.side), "radius": v.radius * ls if v.radius is not None else None})
 
 
 def _pose_si(p: Pose, ls: float, ang: float) -> Pose:

@@ -39,6 +39,13 @@ class TendonSpec:
         rest_length: unstretched length at zero pull-in [m].
         pretension: tension at the rest length [N].
         tension_limits: (min, max) [N].
+        point_friction: path tendons: friction coefficient at each via point of ``path``.
+        wraps: path tendons: the wrap surfaces between via points.
+        pulley_order, pulley_friction, pulley_wrap: pulley tendons: the joints of its pulleys
+            from the motor to the insertion, their friction coefficients and wrap angles at q = 0 [rad].
+        sheath: the Bowden sheath between the motor and the route, or None.
+        presliding: Dahl's presliding displacement of its friction [m].
+        material_stiffness: the tendon's own stiffness [N/m] (``stiffness`` adds the sheath's compliance in series).
     """
 
     name: str
@@ -53,6 +60,24 @@ class TendonSpec:
     rest_length: float
     pretension: float
     tension_limits: tuple[float, float]
+    point_friction: tuple[float, ...] = ()
+    wraps: tuple["WrapSpec", ...] = ()
+    pulley_order: tuple[int, ...] = ()
+    pulley_friction: tuple[float, ...] = ()
+    pulley_wrap: tuple[float, ...] = ()
+    sheath: Optional["SheathSpec"] = None
+    presliding: float = 2e-4
+    material_stiffness: Optional[float] = None
+
+    @property
+    def has_friction(self) -> bool:
+        """Whether any contact of its route (pulley, eyelet, wrap, sheath) has friction."""
+        return (
+            any(mu > 0 for mu in self.point_friction)
+            or any(w.friction > 0 for w in self.wraps)
+            or any(mu > 0 for mu in self.pulley_friction)
+            or (self.sheath is not None and self.sheath.friction > 0)
+        )
 
     @property
     def slack_length(self) -> float:
@@ -60,6 +85,65 @@ class TendonSpec:
         if self.stiffness is None:
             return self.rest_length
         return self.rest_length - self.pretension / self.stiffness
+
+
+@dataclass(frozen=True)
+class WrapSpec:
+    """A wrap surface of a path tendon, SI.
+
+    Attributes:
+        after: it sits between ``path[after]`` and ``path[after + 1]``.
+        link: the link it is fixed to.
+        kind: "cylinder" (infinite, along the wrap frame's z) or "sphere".
+        radius: [m].
+        pose: (4, 4) the wrap frame in the link frame (origin at the centre) [m].
+        side: (3,) side point in the wrap frame [m], or None.
+        friction: friction coefficient of the tendon on it.
+    """
+
+    after: int
+    link: str
+    kind: str
+    radius: float
+    pose: np.ndarray
+    side: Optional[np.ndarray]
+    friction: float
+
+
+@dataclass(frozen=True)
+class SheathSpec:
+    """A Bowden sheath between a tendon's motor and its route: total bend [rad], friction
+    coefficient, axial compliance [m/N]."""
+
+    bend: float
+    friction: float
+    compliance: float
+
+
+#: Dahl's presliding displacement when a tendon gives none [m].
+DEFAULT_PRESLIDING_M = 2e-4
+
+
+def wrap_pose(xyz: np.ndarray, axis: Optional[np.ndarray]) -> np.ndarray:
+    """The frame of a wrap surface in its link frame: origin ``xyz`` [m], z along ``axis``
+    (default: the link's z), x along the link axis least aligned with it (a fixed choice, so
+    that the MJCF export places the same frame)."""
+    z = np.array([0.0, 0.0, 1.0]) if axis is None else np.asarray(axis, dtype=float) / np.linalg.norm(axis)
+    helper = np.eye(3)[int(np.argmin(np.abs(z)))]
+    x = helper - (helper @ z) * z
+    x /= np.linalg.norm(x)
+    T = np.eye(4)
+    T[:3, :3] = np.column_stack([x, np.cross(z, x), z])
+    T[:3, 3] = xyz
+    return T
+
+
+def turning_angle(points: np.ndarray) -> float:
+    """Sum of the turning angles [rad] between consecutive pieces of a polyline (P, 3)."""
+    d = np.diff(np.asarray(points, dtype=float), axis=0)
+    with np.errstate(invalid="ignore", divide="ignore"):  # coincident points: nan, reported by the caller
+        d = d / np.linalg.norm(d, axis=1, keepdims=True)
+    return float(np.sum(np.arccos(np.clip(np.einsum("ij,ij->i", d[:-1], d[1:]), -1.0, 1.0))))
 
 
 @dataclass(frozen=True)
@@ -112,6 +196,15 @@ class TendonSet:
         return C, c0, independent
 
 
+def series_stiffness(k: Optional[float], sheath: Optional[SheathSpec]) -> Optional[float]:
+    """A tendon's stiffness [N/m] in series with its sheath's compliance [m/N]: ``1 / (1/k + c)``;
+    an inextensible tendon in a compliant sheath has the sheath's ``1 / c``."""
+    c = sheath.compliance if sheath is not None else 0.0
+    if c <= 0:
+        return k
+    return 1.0 / c if k is None else 1.0 / (1.0 / k + c)
+
+
 def link_frames(fingers: "list[FingerSpec]", q: np.ndarray, palm: str) -> dict[str, np.ndarray]:
     """Every link frame (palm, finger links, tips) in the hand frame for hand joints ``q`` [rad]."""
     out = {palm: np.eye(4)}
@@ -122,10 +215,24 @@ def link_frames(fingers: "list[FingerSpec]", q: np.ndarray, palm: str) -> dict[s
     return out
 
 
-def path_length(path: tuple[tuple[str, np.ndarray], ...], frames: dict[str, np.ndarray]) -> float:
-    """Sum of the segment lengths of a via-point path [m] for given link frames."""
+def path_length(
+    path: tuple[tuple[str, np.ndarray], ...], frames: dict[str, np.ndarray], wraps: tuple[WrapSpec, ...] = ()
+) -> float:
+    """Length [m] of a via-point path (wrapping round its wrap surfaces) for given link frames."""
+    from handpipe.wrapping import wrap
+
     pts = [frames[link][:3, :3] @ xyz + frames[link][:3, 3] for link, xyz in path]
-    return float(sum(np.linalg.norm(b - a) for a, b in zip(pts[:-1], pts[1:])))
+    around = {w.after: w for w in wraps}
+    total = 0.0
+    for k, (a, b) in enumerate(zip(pts[:-1], pts[1:])):
+        w = around.get(k)
+        if w is None:
+            total += float(np.linalg.norm(b - a))
+            continue
+        T = frames[w.link] @ w.pose
+        local = [(p - T[:3, 3]) @ T[:3, :3] for p in (a, b)]
+        total += float(wrap(w.kind, local[0][None], local[1][None], w.radius, w.side).length(local[0][None], local[1][None])[0])
+    return total
 
 
 def resolve_tendons(
@@ -209,6 +316,11 @@ def resolve_tendons(
         ok = True
         R = None
         path: tuple[tuple[str, np.ndarray], ...] = ()
+        point_friction: list[float] = []
+        wraps: list[WrapSpec] = []
+        order: list[int] = []
+        pulley_mu: list[float] = []
+        pulley_wrap: list[float] = []
         if t.pulleys is not None:
             R = np.zeros(n)
             for p_i, p in enumerate(t.pulleys):
@@ -220,6 +332,9 @@ def resolve_tendons(
                     add(loc + ("pulleys", p_i, "joint"), f"joint {p.joint!r} is listed twice in this tendon")
                     ok = False
                 R[index[p.joint]] = (p.radius if p.side == "flexor" else -p.radius) * ls
+                order.append(index[p.joint])
+                pulley_mu.append(p.friction or 0.0)
+                pulley_wrap.append((p.wrap_angle or 0.0) * ang)
             R.setflags(write=False)
         else:
             pts = []
@@ -230,8 +345,26 @@ def resolve_tendons(
                     continue
                 xyz = np.asarray(p.xyz, dtype=float) * ls
                 xyz.setflags(write=False)
+                if p.wrap is not None:
+                    pose = wrap_pose(xyz, np.asarray(p.axis, dtype=float) if p.axis is not None else None)
+                    side = None
+                    if p.side is not None:
+                        side = (np.asarray(p.side, dtype=float) * ls - xyz) @ pose[:3, :3]
+                        side.setflags(write=False)
+                    pose.setflags(write=False)
+                    wraps.append(WrapSpec(len(pts) - 1, p.link, p.wrap, float(p.radius) * ls, pose, side, p.friction or 0.0))  # type: ignore[arg-type]
+                    continue
                 pts.append((p.link, xyz))
+                point_friction.append(p.friction or 0.0)
             path = tuple(pts)
+        sheath = None
+        if t.sheath is not None:
+            sh = t.sheath
+            bend = sh.bend * ang if sh.bend is not None else turning_angle(np.asarray(sh.path, dtype=float))
+            if not np.isfinite(bend):
+                add(loc + ("sheath",), f"the sheath's bend {bend} is not finite; two consecutive points of its path coincide?")
+                ok = False
+            sheath = SheathSpec(bend=float(bend), friction=sh.friction, compliance=sh.compliance * ls)
         taut_q = reference
         if t.taut_at is not None:
             if t.taut_at not in postures:
@@ -247,7 +380,7 @@ def resolve_tendons(
         elif R is not None:
             rest_length = free_length - float(R @ taut_q)
         else:
-            rest_length = path_length(path, link_frames(fingers, taut_q, palm))
+            rest_length = path_length(path, link_frames(fingers, taut_q, palm), tuple(wraps))
         if not rest_length > 0:
             add(loc, f"rest length {rest_length:.6g} m is not positive; raise free_length or give rest_length")
             continue
@@ -260,11 +393,19 @@ def resolve_tendons(
                 moment_arms=R,
                 free_length=free_length if R is not None else math.nan,
                 path=path,
-                stiffness=t.stiffness,
+                stiffness=series_stiffness(t.stiffness, sheath),
                 damping=t.damping,
                 rest_length=rest_length,
                 pretension=t.pretension,
                 tension_limits=(float(t.tension_limits[0]), float(t.tension_limits[1])),
+                point_friction=tuple(point_friction),
+                wraps=tuple(wraps),
+                pulley_order=tuple(order),
+                pulley_friction=tuple(pulley_mu),
+                pulley_wrap=tuple(pulley_wrap),
+                sheath=sheath,
+                presliding=t.presliding * ls if t.presliding is not None else DEFAULT_PRESLIDING_M,
+                material_stiffness=t.stiffness,
             )
         )
     actuators = {}

@@ -10,12 +10,13 @@ a joint spring produces ``-k (q - rest)``; gravity ``-g(q)`` with
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Mapping, Optional, Sequence
 
 import numpy as np
 
 from handpipe.errors import HandpipeError
+from handpipe.tendon_friction import branch_sigma, dahl_update, sliding
 from handpipe.tension_law import TensionLaw
 from handpipe.tendons import TendonKinematics, tendon_pull_ins
 
@@ -28,6 +29,12 @@ GRAVITY = 9.80665
 LIMIT_TOL = 1e-7
 #: A tendon this close to taut [m] counts as taut.
 TAUT_TOL = 1e-9
+#: Friction: most fixed-point iterations of one equilibrium, and the relative change of the
+#: friction torques [N m] at which it has converged.
+FRICTION_ITERATIONS = 200
+FRICTION_TOL = 1e-12
+#: Friction sweeps: most iterations between a step's equilibrium and its friction state.
+HYSTERESIS_ITERATIONS = 20
 
 
 class StaticsError(HandpipeError):
@@ -50,6 +57,10 @@ class ForwardStatics:
         energy: spring + tendon elastic (+ gravity) energy at q [J].
         at_limit: joints resting on a limit; tension_limited: tendons whose law hit its upper limit.
         residual: largest unbalanced torque on a free independent joint [N m].
+        insertion_tensions: (m,) tension where each tendon is inserted [N] (= ``tensions``,
+            the motor side, without friction).
+        sigma: (m,) the friction state it was solved in (+1 pulling, -1 releasing, 0 none).
+        iterations: friction: fixed-point iterations it took (0 without friction).
     """
 
     q: np.ndarray
@@ -62,6 +73,29 @@ class ForwardStatics:
     at_limit: tuple[str, ...]
     tension_limited: tuple[str, ...]
     residual: float
+    insertion_tensions: Optional[np.ndarray] = None
+    sigma: Optional[np.ndarray] = None
+    iterations: int = 0
+
+
+@dataclass(frozen=True)
+class Hysteresis:
+    """A quasi-static sweep of one actuator's pull-in with friction carried along (Dahl's law).
+
+    Attributes:
+        actuator: the actuator swept.
+        pull_in: (K,) its pull-in at each step [m].
+        q: (K, n) postures [rad]; motor, insertion: (K, m) tensions [N]; sigma: (K, m) friction states.
+        converged: (K,) whether each step's equilibrium converged.
+    """
+
+    actuator: str
+    pull_in: np.ndarray
+    q: np.ndarray
+    motor: np.ndarray
+    insertion: np.ndarray
+    sigma: np.ndarray
+    converged: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -76,6 +110,8 @@ class InverseStatics:
         pull_in: (m,) tendon pull-in [m] that makes these tensions at this posture
             (inextensible: just taut; elastic: taut plus the stretch).
         message: what failed, naming the joints, when infeasible.
+        insertion_tensions: (m,) tension at each insertion [N] when feasible (the motor's
+            ``tensions`` times the route's friction factor on this branch).
     """
 
     feasible: bool
@@ -84,6 +120,7 @@ class InverseStatics:
     residual: float
     pull_in: Optional[np.ndarray]
     message: str
+    insertion_tensions: Optional[np.ndarray] = None
 
 
 @dataclass(frozen=True)
@@ -155,6 +192,8 @@ class Statics:
         gravity: bool = False,
         q0: Optional[Sequence[float]] = None,
         slack: Sequence[str] = (),
+        branch: Optional[str] = None,
+        sigma: Optional[Sequence[float]] = None,
     ) -> ForwardStatics:
         """Posture that minimises spring + tendon elastic (+ gravity) energy within joint limits.
 
@@ -162,21 +201,55 @@ class Statics:
         their tensions are the constraint forces, recovered by non-negative
         least squares on the joints that are not on a limit.
 
+        With friction along the routes (:mod:`handpipe.tendon_friction`) the tendons' torques
+        ``R_eff^T f`` are not a potential's gradient: the equilibrium is found by a fixed-point
+        iteration, the friction's part ``(R_eff - R)^T f`` of the last iterate held as an
+        external torque while the energy is minimised, until posture and tensions stop changing.
+
         Args:
             actuator_pull: pull-in per actuator [m] (by name, or in ``hand.actuator_names`` order).
             gravity: include the links' weight.
             q0: starting posture [rad]; default: the reference posture.
             slack: tendons whose actuators pay out freely (they carry no tension),
                 as when one tendon is characterised on its own.
+            branch: with friction, "pull" (every tendon sliding toward its motor) or "release";
+                None: friction off (as without friction).
+            sigma: instead of ``branch``, each tendon's friction state in [-1, 1].
         """
-        from scipy.optimize import minimize, nnls
-
-        hand, kin = self.hand, self.kin
-        tendons = hand.tendons
+        hand = self.hand
         u = tendon_pull_ins(hand, actuator_pull)
         unknown = set(slack) - set(hand.tendon_names)
         if unknown:
             raise StaticsError(f"unknown tendon(s) {', '.join(sorted(unknown))}; tendons: {', '.join(hand.tendon_names)}")
+        if sigma is not None and branch is not None:
+            raise StaticsError("give a friction 'branch' or each tendon's 'sigma', not both")
+        sig = np.full(len(hand.tendons), branch_sigma(branch)) if sigma is None else np.asarray(sigma, dtype=float)
+        start = np.asarray(q0 if q0 is not None else hand.tendon_set.reference, dtype=float)
+        if not self.kin.has_friction or not sig.any():
+            return self._equilibrium(u, slack, gravity, start, None, None)
+        tau_ext = np.zeros(hand.n_joints)
+        for it in range(1, FRICTION_ITERATIONS + 1):
+            out = self._equilibrium(u, slack, gravity, start, sig, tau_ext)
+            _, R, fr = self.kin.friction(out.q, sig)
+            new_ext = (fr.R_eff - R).T @ out.tensions
+            step = float(np.abs(new_ext - tau_ext).max())
+            if it > 1 and step <= FRICTION_TOL * max(1.0, float(np.abs(new_ext).max())):
+                break
+            tau_ext, start = new_ext, np.asarray(out.q)
+        else:
+            return replace(out, converged=False, message=f"friction fixed point not reached in {FRICTION_ITERATIONS} iterations (last change {step:.3g} N m)", iterations=FRICTION_ITERATIONS)
+        return replace(out, iterations=it)
+
+    def _equilibrium(
+        self, u: np.ndarray, slack: Sequence[str], gravity: bool, start: np.ndarray,
+        sigma: Optional[np.ndarray], tau_ext: Optional[np.ndarray],
+    ) -> ForwardStatics:
+        """One energy minimisation (with ``tau_ext`` [N m] as an external torque when given) and
+        its tendon tensions, balanced with the moment arms of friction state ``sigma``."""
+        from scipy.optimize import minimize, nnls
+
+        hand, kin = self.hand, self.kin
+        tendons = hand.tendons
         active = np.array([t.name not in set(slack) for t in tendons], dtype=bool)
         # The tension law with slack tendons (and inextensible ones: constraints here) at zero stiffness.
         law = TensionLaw(tendons)
@@ -196,6 +269,9 @@ class Statics:
             if gravity:
                 e += kin.pin.potential_energy(q)
                 grad_q = grad_q + kin.pin.gravity_torques(q)
+            if tau_ext is not None:
+                e -= float(tau_ext @ q)
+                grad_q = grad_q - tau_ext
             return e, self.C.T @ grad_q
 
         constraints = []
@@ -212,7 +288,6 @@ class Statics:
             Cf, cf = self.C[followers], self.c0[followers]
             constraints.append({"type": "ineq", "fun": lambda z: Cf @ z + cf - lo[followers], "jac": lambda z: Cf})
             constraints.append({"type": "ineq", "fun": lambda z: hi[followers] - Cf @ z - cf, "jac": lambda z: -Cf})
-        start = np.asarray(q0 if q0 is not None else hand.tendon_set.reference, dtype=float)
         z0 = np.clip(start[ind], lo[ind], hi[ind])
         res = minimize(
             energy, z0, jac=True, method="SLSQP", bounds=list(zip(lo[ind], hi[ind])),
@@ -221,6 +296,12 @@ class Statics:
         z = np.clip(res.x, lo[ind], hi[ind])
         q = self.full_q(z)
         L, R = kin.evaluate(q)
+        insertion = None
+        if sigma is not None:
+            _, _, fr = kin.friction(q, sigma)
+            R_t = fr.R_eff  # the joints feel each piece's local tension
+        else:
+            R_t = R
         f = law.k * law.stretch(L, u)
         # Constraint forces of taut inextensible tendons balance what the springs, gravity
         # and elastic tendons leave unbalanced on the joints that are not on a limit.
@@ -230,13 +311,15 @@ class Statics:
         free = (z > lo[ind] + LIMIT_TOL) & (z < hi[ind] - LIMIT_TOL)
         taut = [i for i in inext if L[i] >= limit_len[i] - 1e-7]
         if taut and free.any():
-            A = (self.C.T @ R[taut].T)[free]
-            f[taut], _ = nnls(A, (self.C.T @ (hold - R.T @ f))[free])
-        residual_vec = (self.C.T @ (R.T @ f - hold))[free]
+            A = (self.C.T @ R_t[taut].T)[free]
+            f[taut], _ = nnls(A, (self.C.T @ (hold - R_t.T @ f))[free])
+        residual_vec = (self.C.T @ (R_t.T @ f - hold))[free]
         residual = float(np.abs(residual_vec).max()) if free.any() else 0.0
         e = 0.5 * float(self.k @ (q - self.rest) ** 2) + law.energy(L, u)
         if gravity:
             e += kin.pin.potential_energy(q)
+        if sigma is not None:
+            insertion = _frozen(f * fr.insertion)
         names = hand.joint_names
         at_limit = tuple(names[j] for j in range(hand.n_joints) if q[j] <= lo[j] + LIMIT_TOL or q[j] >= hi[j] - LIMIT_TOL)
         limited = tuple(t.name for t, fi in zip(tendons, f) if fi > t.tension_limits[1])
@@ -244,6 +327,53 @@ class Statics:
             q=_frozen(q), tensions=_frozen(f), lengths=_frozen(L), pull_in=_frozen(u), energy=e,
             converged=bool(res.success), message=str(res.message), at_limit=at_limit,
             tension_limited=limited, residual=residual,
+            insertion_tensions=insertion if insertion is not None else _frozen(f),
+            sigma=_frozen(sigma if sigma is not None else np.zeros(len(tendons))),
+        )
+
+    def hysteresis(
+        self,
+        actuator: str,
+        pull_ins: Sequence[float],
+        *,
+        gravity: bool = False,
+        slack: Sequence[str] = (),
+        sigma0: float = 0.0,
+    ) -> Hysteresis:
+        """Sweep ``actuator`` through ``pull_ins`` [m] (others at 0), friction states carried from
+        step to step by Dahl's law (:func:`handpipe.tendon_friction.dahl_update`): pulling in then
+        paying out traces the pull branch, a dead band at the reversal, and the release branch.
+
+        Each step's sliding depends on its own equilibrium (``dx = (du - dl)/2``): the state and
+        the equilibrium are iterated to agree (to 1e-9 in sigma).
+        """
+        hand = self.hand
+        if actuator not in hand.actuator_names:
+            raise StaticsError(f"unknown actuator {actuator!r}; actuators: {', '.join(hand.actuator_names)}")
+        presl = np.array([t.presliding for t in hand.tendons])
+        sig = np.full(len(hand.tendons), float(sigma0))
+        q = np.asarray(hand.tendon_set.reference, dtype=float)
+        prev_u = tendon_pull_ins(hand, {actuator: 0.0})
+        prev_L = self.kin.lengths(q)
+        rows: list[ForwardStatics] = []
+        sigmas = []
+        for value in pull_ins:
+            u = tendon_pull_ins(hand, {actuator: float(value)})
+            trial = dahl_update(sig, sliding(u - prev_u, -(u - prev_u)), presl)
+            for _ in range(HYSTERESIS_ITERATIONS):
+                out = self.forward({actuator: float(value)}, gravity=gravity, q0=q, slack=slack, sigma=trial)
+                new = dahl_update(sig, sliding(u - prev_u, np.asarray(out.lengths) - prev_L), presl)
+                if np.abs(new - trial).max() <= 1e-9:
+                    break
+                trial = new
+            sig, q, prev_u, prev_L = new, np.asarray(out.q), u, np.asarray(out.lengths)
+            rows.append(out)
+            sigmas.append(sig)
+        return Hysteresis(
+            actuator=actuator, pull_in=_frozen(np.asarray(pull_ins, dtype=float)),
+            q=_frozen(np.array([r.q for r in rows])), motor=_frozen(np.array([r.tensions for r in rows])),
+            insertion=_frozen(np.array([r.insertion_tensions for r in rows])), sigma=_frozen(np.array(sigmas)),
+            converged=np.array([r.converged for r in rows], dtype=bool),
         )
 
     # ---------------------------------------------------------------- inverse
@@ -279,18 +409,28 @@ class Statics:
         *,
         gravity: bool = False,
         wrenches: Optional[Mapping[str, Sequence[float]]] = None,
+        branch: Optional[str] = None,
     ) -> InverseStatics:
         """Tensions within limits with the smallest sum that hold posture ``q`` [rad], if any exist.
 
         A linear programme (HiGHS): minimise sum f subject to
-        ``C^T R(q)^T f = C^T tau_required`` and ``f_min <= f <= f_max``.
+        ``C^T R(q)^T f = C^T tau_required`` and ``f_min <= f <= f_max``. With friction,
+        ``branch`` "pull" gives the motor tensions that hold ``q`` when it is approached from
+        below (the tendons sliding toward their motors), "release" from above; the tensions
+        and their limits are the motors'.
         """
         from scipy.optimize import linprog
 
         hand = self.hand
         q = np.asarray(q, dtype=float)
         tau = self.required_torques(q, gravity=gravity, wrenches=wrenches)
-        L, R = self.kin.evaluate(q)
+        sig = branch_sigma(branch)
+        if self.kin.has_friction and sig != 0.0:
+            L, R, fr = self.kin.friction(q, np.full(len(hand.tendons), sig))
+            R, factor = fr.R_eff, fr.insertion
+        else:
+            L, R = self.kin.evaluate(q)
+            factor = None
         A = self.C.T @ R.T
         b = self.C.T @ tau
         m = len(hand.tendons)
@@ -310,7 +450,8 @@ class Statics:
         f = np.clip(res.x, [lo for lo, _ in bounds], [hi for _, hi in bounds])
         residual = float(np.abs(A @ f - b).max()) if len(b) else 0.0
         u = TensionLaw(hand.tendons).pull_in_for(f, L)
-        return InverseStatics(True, _frozen(f), _frozen(tau), residual, _frozen(u), "ok")
+        ins = _frozen(f * factor) if factor is not None else _frozen(f)
+        return InverseStatics(True, _frozen(f), _frozen(tau), residual, _frozen(u), "ok", ins)
 
     def _why_infeasible(self, A: np.ndarray, b: np.ndarray, names: list[str], solver: str) -> str:
         """Name the joints whose required torque no tendon can give (sign or size)."""

@@ -13,6 +13,7 @@ tendon tensions ``f`` [N] are ``tau = R(q)^T f``.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Optional, Sequence
 
 import numpy as np
@@ -23,8 +24,26 @@ if TYPE_CHECKING:
     from handpipe.resolve_tendons import TendonSpec
 
 
+@dataclass(frozen=True)
+class Friction:
+    """Tendon friction at one posture, for tendons in friction states ``sigma`` (see
+    :mod:`handpipe.tendon_friction`).
+
+    Attributes:
+        R_eff: (m, n) moment arms weighted by the local tension [m]: the joint torques of motor
+            tensions ``f`` are ``R_eff^T f`` (``R_eff = R`` without friction).
+        insertion: (m,) insertion tension over motor tension, ``exp(-sigma * exponent)``.
+        exponent: (m,) the capstan exponent of the whole route, ``sum mu theta`` over every
+            contact (sheath, pulleys, eyelets, wraps) at this posture.
+    """
+
+    R_eff: np.ndarray
+    insertion: np.ndarray
+    exponent: np.ndarray
+
+
 class TendonKinematics:
-    """l(q), dl/dt and R(q) of every tendon of a hand.
+    """l(q), dl/dt and R(q) of every tendon of a hand, and their friction along the route.
 
     Args:
         hand: the resolved hand.
@@ -38,63 +57,193 @@ class TendonKinematics:
 
             pin = kinematic_model(hand)
         self.hand, self.pin = hand, pin
-        self._path_tendons = [i for i, t in enumerate(hand.tendons) if t.kind == "path"]
-        pulley = [t.moment_arms if t.kind == "pulley" else np.zeros(hand.n_joints) for t in hand.tendons]
-        self._R_const = np.array(pulley, dtype=float).reshape(len(hand.tendons), hand.n_joints)
-        self._l_free = np.array([t.free_length if t.kind == "pulley" else 0.0 for t in hand.tendons])
-        # Every via point of every path tendon, flattened, with the frame it rides on.
-        links = sorted({link for i in self._path_tendons for link, _ in hand.tendons[i].path})
+        tendons = hand.tendons
+        self._path_tendons = [i for i, t in enumerate(tendons) if t.kind == "path"]
+        pulley = [t.moment_arms if t.kind == "pulley" else np.zeros(hand.n_joints) for t in tendons]
+        self._R_const = np.array(pulley, dtype=float).reshape(len(tendons), hand.n_joints)
+        self._l_free = np.array([t.free_length if t.kind == "pulley" else 0.0 for t in tendons])
+        # Every via point of every path tendon, flattened, with the frame it rides on; then two
+        # nodes per wrap surface (where the path meets and leaves it).
+        paths = [tendons[i] for i in self._path_tendons]
+        links = sorted({link for t in paths for link, _ in t.path} | {w.link for t in paths for w in t.wraps})
         self._frame_ids = [pin.model.getFrameId(link) for link in links]  # type: ignore[attr-defined]
         slot = {link: k for k, link in enumerate(links)}
-        pts = [(slot[link], xyz) for i in self._path_tendons for link, xyz in hand.tendons[i].path]
+        pts = [(slot[link], xyz) for t in paths for link, xyz in t.path]
         self._pt_frame = np.array([f for f, _ in pts], dtype=int)
         self._pt_xyz = np.array([xyz for _, xyz in pts], dtype=float).reshape(-1, 3)
-        counts = [len(hand.tendons[i].path) for i in self._path_tendons]
-        starts = np.cumsum([0] + counts[:-1])
-        # Segment k joins point k and k+1, except across two tendons' paths.
-        self._seg = np.array([k for s, c in zip(starts, counts) for k in range(s, s + c - 1)], dtype=int)
-        self._seg_start = np.cumsum([0] + [c - 1 for c in counts[:-1]]).astype(int)
+        n_pts = len(pts)
+        counts = [len(t.path) for t in paths]
+        starts = [int(v) for v in np.cumsum([0] + counts[:-1])]
+        # The route's pieces (straight runs between nodes), tendon by tendon: a via segment
+        # k -> k+1, or, round a wrap, k -> meet and leave -> k+1. Node ids: via points first.
+        self._wraps: list[tuple[int, int, object]] = []  # (tendon row, first via node, WrapSpec)
+        piece_a: list[int] = []
+        piece_b: list[int] = []
+        piece_count = []
+        for row, (t, s0) in enumerate(zip(paths, starts)):
+            around = {w.after: w for w in t.wraps}
+            c = 0
+            for k in range(len(t.path) - 1):
+                w = around.get(k)
+                if w is None:
+                    piece_a.append(s0 + k), piece_b.append(s0 + k + 1)
+                    c += 1
+                    continue
+                meet = n_pts + 2 * len(self._wraps)
+                self._wraps.append((row, s0 + k, w))
+                piece_a += [s0 + k, meet + 1]
+                piece_b += [meet, s0 + k + 1]
+                c += 2
+            piece_count.append(c)
+        self._seg = np.array(piece_a, dtype=int)  # start node of each piece
+        self._seg_end = np.array(piece_b, dtype=int)
+        self._seg_start = np.cumsum([0] + piece_count[:-1]).astype(int)  # first piece of each path tendon
+        self._has_wraps = bool(self._wraps)
+        self._wrap_frame = np.array([slot[w.link] for _, _, w in self._wraps], dtype=int)
+        self._friction = any(t.has_friction for t in tendons)
+        if self._friction:
+            self._setup_friction(paths, starts, piece_count)
 
     @property
     def names(self) -> tuple[str, ...]:
         return self.hand.tendon_names
 
+    @property
+    def has_friction(self) -> bool:
+        """Whether any tendon of the hand has friction along its route."""
+        return self._friction
+
     def evaluate(self, q: Sequence[float], jacobian: bool = True) -> tuple[np.ndarray, Optional[np.ndarray]]:
         """Lengths (m,) [m] and, if asked, moment arms (m, n) [m] at one posture ``q`` [rad]."""
+        lengths, R, _ = self._evaluate(q, jacobian)
+        return lengths, R
+
+    def _evaluate(self, q: Sequence[float], jacobian: bool) -> tuple[np.ndarray, Optional[np.ndarray], Optional[dict]]:
+        """evaluate(), and the route's pieces (unit vectors, per-piece dl/dq, wrap turns) for friction."""
         import pinocchio as pin
 
         q = np.asarray(q, dtype=float)
         lengths = self._l_free - self._R_const @ q
         R = self._R_const.copy() if jacobian else None
         if not self._path_tendons:
-            return lengths, R
+            return lengths, R, None
         model, data = self.pin.model, self.pin.data
         qp = self.pin.to_pinocchio_q(q)
         pin.forwardKinematics(model, data, qp)
         pin.updateFramePlacements(model, data)
         oMf = data.oMf  # type: ignore[attr-defined]
-        rot = np.array([oMf[f].rotation for f in self._frame_ids])[self._pt_frame]
-        origin = np.array([oMf[f].translation for f in self._frame_ids])[self._pt_frame]
+        rot_f = np.array([oMf[f].rotation for f in self._frame_ids])
+        origin_f = np.array([oMf[f].translation for f in self._frame_ids])
+        rot, origin = rot_f[self._pt_frame], origin_f[self._pt_frame]
         arm = np.einsum("pij,pj->pi", rot, self._pt_xyz)  # point minus its frame origin, hand axes
         pts = origin + arm
-        segs = pts[self._seg + 1] - pts[self._seg]
+        route: dict = {}
+        if self._has_wraps:
+            pts, active, arcs, turns = self._wrap_nodes(pts, rot_f, origin_f)
+            route.update(active=active, turns=turns)
+        segs = pts[self._seg_end] - pts[self._seg]
         seg_len = np.linalg.norm(segs, axis=1)
         lengths[self._path_tendons] = np.add.reduceat(seg_len, self._seg_start)
+        if self._has_wraps:
+            np.add.at(lengths, [self._path_tendons[row] for row, _, _ in self._wraps], arcs)
+        unit = segs / np.where(seg_len > 0, seg_len, 1.0)[:, None]
+        route["unit"] = unit
         if jacobian:
             pin.computeJointJacobians(model, data, qp)
             ref = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
             cols = self.pin._q_index
-            J = np.array([pin.getFrameJacobian(model, data, f, ref)[:, cols] for f in self._frame_ids])[self._pt_frame]
+            # reshape: eigenpy returns a one-joint model's 6x1 Jacobian as a vector.
+            nv = model.nv  # type: ignore[attr-defined]
+            J_f = np.array([pin.getFrameJacobian(model, data, f, ref).reshape(6, nv)[:, cols] for f in self._frame_ids])
+            J = J_f[self._pt_frame]
+            if self._has_wraps:
+                # A node where the path meets or leaves a wrap moves with the wrap's link (the
+                # tangency makes the length stationary in where along the surface it sits: the
+                # envelope theorem, as MuJoCo's tendon Jacobian); an idle wrap's nodes sit on
+                # the via point before it and move with it.
+                n_w = len(self._wraps)
+                first = np.array([a for _, a, _ in self._wraps], dtype=int)
+                Jw = np.repeat(J_f[self._wrap_frame], 2, axis=0)
+                Jw = np.where(np.repeat(route["active"], 2)[:, None, None], Jw, np.repeat(J[first], 2, axis=0))
+                owner = np.where(np.repeat(route["active"], 2), np.repeat(self._wrap_frame, 2), -1)
+                w_origin = np.where((owner >= 0)[:, None], origin_f[np.maximum(owner, 0)], np.repeat(origin[first], 2, axis=0))
+                J = np.concatenate([J, Jw])
+                arm = np.concatenate([arm, pts[-2 * n_w :] - w_origin])
             # v_p = v_o + w x (p - o): per joint column, Jv + Jw x arm.
             w = J[:, 3:, :]
             ax, ay, az = arm[:, 0, None], arm[:, 1, None], arm[:, 2, None]
             Jp = J[:, :3, :] + np.stack(
                 [w[:, 1] * az - w[:, 2] * ay, w[:, 2] * ax - w[:, 0] * az, w[:, 0] * ay - w[:, 1] * ax], axis=1
             )
-            unit = segs / np.where(seg_len > 0, seg_len, 1.0)[:, None]
-            dl = np.einsum("si,sin->sn", unit, Jp[self._seg + 1] - Jp[self._seg])
+            dl = np.einsum("si,sin->sn", unit, Jp[self._seg_end] - Jp[self._seg])
             R[self._path_tendons] = -np.add.reduceat(dl, self._seg_start, axis=0)  # type: ignore[index]
-        return lengths, R
+            route["dl"] = dl
+        return lengths, R, route
+
+    def _wrap_nodes(
+        self, pts: np.ndarray, rot_f: np.ndarray, origin_f: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Via points plus every wrap's two nodes [m] (an idle wrap's both on the via point
+        before it), whether each wrap is active, its arc length [m] and turning angle [rad]."""
+        from handpipe.wrapping import wrap
+
+        n_w = len(self._wraps)
+        nodes = np.empty((2 * n_w, 3))
+        active = np.zeros(n_w, dtype=bool)
+        arcs, turns = np.zeros(n_w), np.zeros(n_w)
+        for k, (_, a, w) in enumerate(self._wraps):
+            f = self._wrap_frame[k]
+            Rw = rot_f[f] @ w.pose[:3, :3]  # type: ignore[attr-defined]
+            c = origin_f[f] + rot_f[f] @ w.pose[:3, 3]  # type: ignore[attr-defined]
+            p0, p1 = (pts[a] - c) @ Rw, (pts[a + 1] - c) @ Rw
+            res = wrap(w.kind, p0[None], p1[None], w.radius, w.side)  # type: ignore[attr-defined]
+            if res.active[0]:
+                active[k] = True
+                nodes[2 * k], nodes[2 * k + 1] = c + Rw @ res.t0[0], c + Rw @ res.t1[0]
+                arcs[k], turns[k] = res.arc[0], res.turn[0]
+            else:
+                nodes[2 * k] = nodes[2 * k + 1] = pts[a]
+        return np.concatenate([pts, nodes]), active, arcs, turns
+
+    def route_points(self, q: Sequence[float], arc_samples: int = 12) -> list[Optional[np.ndarray]]:
+        """Per tendon, its route as a polyline (P, 3) in the hand frame [m] at ``q`` [rad]: via
+        points, and along each active wrap ``arc_samples`` points on the surface; None for a
+        pulley tendon (no geometry)."""
+        from handpipe.wrapping import WrapResult, arc_points, wrap
+
+        out: list[Optional[np.ndarray]] = [None] * len(self.hand.tendons)
+        if not self._path_tendons:
+            return out
+        import pinocchio as pin
+
+        qp = self.pin.to_pinocchio_q(np.asarray(q, dtype=float))
+        pin.forwardKinematics(self.pin.model, self.pin.data, qp)
+        pin.updateFramePlacements(self.pin.model, self.pin.data)
+        oMf = self.pin.data.oMf  # type: ignore[attr-defined]
+        rot_f = np.array([oMf[f].rotation for f in self._frame_ids])
+        origin_f = np.array([oMf[f].translation for f in self._frame_ids])
+        pts = origin_f[self._pt_frame] + np.einsum("pij,pj->pi", rot_f[self._pt_frame], self._pt_xyz)
+        arcs: dict[int, np.ndarray] = {}
+        for k, (_, a, w) in enumerate(self._wraps):
+            f = self._wrap_frame[k]
+            Rw = rot_f[f] @ w.pose[:3, :3]  # type: ignore[attr-defined]
+            c = origin_f[f] + rot_f[f] @ w.pose[:3, 3]  # type: ignore[attr-defined]
+            res: WrapResult = wrap(
+                w.kind, ((pts[a] - c) @ Rw)[None], ((pts[a + 1] - c) @ Rw)[None], w.radius, w.side  # type: ignore[attr-defined]
+            )
+            if res.active[0]:
+                arcs[a] = c + arc_points(w.kind, res, w.radius, arc_samples)[0] @ Rw.T  # type: ignore[attr-defined]
+        counts = [len(self.hand.tendons[i].path) for i in self._path_tendons]
+        start = 0
+        for i, c in zip(self._path_tendons, counts):
+            rows = []
+            for v in range(start, start + c):
+                rows.append(pts[v][None])
+                if v in arcs:
+                    rows.append(arcs[v])
+            out[i] = np.concatenate(rows)
+            start += c
+        return out
 
     def lengths(self, q: Sequence[float]) -> np.ndarray:
         """Tendon lengths (m,) [m] at ``q`` [rad]."""
@@ -124,6 +273,115 @@ class TendonKinematics:
                 L[k, self._path_tendons] = lk[self._path_tendons]
                 R[k, self._path_tendons] = Rk[self._path_tendons]  # type: ignore[index]
         return L, R
+
+    # ---------------------------------------------------------------- friction
+    def _setup_friction(self, paths: list, starts: list[int], piece_count: list[int]) -> None:
+        """Index the contacts of every route, in order from the motor: for each piece, the
+        contacts before it; for each contact, what its turning angle is measured between."""
+        tendons = self.hand.tendons
+        self._sheath_exp = np.array([t.sheath.friction * t.sheath.bend if t.sheath is not None else 0.0 for t in tendons])
+        # Pulley tendons: R_eff[i, j] = R[i, j] exp(-sigma cum_j), cum_j the contacts up to and
+        # including joint j's pulley (its torque comes from the tension distal of it).
+        self._pulley = [
+            (i, np.array(t.pulley_order, dtype=int), np.array(t.pulley_friction), np.array(t.pulley_wrap),
+             np.sign(t.moment_arms[list(t.pulley_order)]))
+            for i, t in enumerate(tendons) if t.kind == "pulley" and (any(t.pulley_friction) or t.sheath is not None)
+        ]
+        # Path tendons: contacts are interior via points (turn between the piece arriving and
+        # the one leaving) and wraps (their turning angle), in route order; piece p carries the
+        # tension after every contact before it.
+        wrap_of = {a: k for k, (_, a, _) in enumerate(self._wraps)}
+        self._contacts: list[tuple[int, int, str, int, float]] = []  # (tendon, piece after it, kind, index, mu)
+        for row, (t, s0, p0) in enumerate(zip(paths, starts, np.cumsum([0] + piece_count[:-1]))):
+            i = self._path_tendons[row]
+            piece = int(p0)
+            for k in range(len(t.path) - 1):
+                if k > 0:
+                    self._contacts.append((i, piece, "point", s0 + k, t.point_friction[k]))
+                if s0 + k in wrap_of:
+                    w = wrap_of[s0 + k]
+                    self._contacts.append((i, piece + 1, "wrap", w, self._wraps[w][2].friction))  # type: ignore[attr-defined]
+                    piece += 2
+                else:
+                    piece += 1
+        self._piece_tendon = np.repeat(self._path_tendons, piece_count).astype(int)
+        # The piece leaving via point v (the first from it; for an idle wrap after v, the second).
+        self._leave: dict[int, tuple[int, int]] = {}
+        self._arrive: dict[int, int] = {}
+        for p, (a, b) in enumerate(zip(self._seg, self._seg_end)):
+            if a < len(self._pt_xyz) and a not in self._leave:
+                self._leave[int(a)] = (p, wrap_of.get(int(a), -1))
+            if b < len(self._pt_xyz):
+                self._arrive[int(b)] = p
+
+    def contacts(self, q: Sequence[float]) -> list[list[tuple[str, float, float]]]:
+        """Per tendon, its contacts from the motor to the insertion: (what, mu, theta [rad])."""
+        _, _, route = self._evaluate(q, jacobian=False)
+        theta = self._contact_angles(route) if route is not None and self._friction else None
+        out: list[list[tuple[str, float, float]]] = [[] for _ in self.hand.tendons]
+        for i, t in enumerate(self.hand.tendons):
+            if t.sheath is not None:
+                out[i].append(("sheath", t.sheath.friction, t.sheath.bend))
+        qv = np.asarray(q, dtype=float)
+        for i, t in enumerate(self.hand.tendons):
+            if t.kind == "pulley":
+                for j, mu, w0 in zip(t.pulley_order, t.pulley_friction, t.pulley_wrap):
+                    th = max(0.0, w0 + np.sign(t.moment_arms[j]) * qv[j])  # type: ignore[index]
+                    out[i].append((f"pulley {self.hand.joint_names[j]}", mu, th))
+        if theta is not None:
+            for (i, _, kind, idx, mu), th in zip(self._contacts, theta):
+                out[i].append((f"{kind} {idx}", mu, float(th)))
+        return out
+
+    def _contact_angles(self, route: dict) -> np.ndarray:
+        """Turning angle [rad] at every path contact, in :attr:`_contacts` order."""
+        unit = route["unit"]
+        active = route.get("active")
+        th = np.zeros(len(self._contacts))
+        for c, (_, _, kind, idx, _) in enumerate(self._contacts):
+            if kind == "wrap":
+                th[c] = route["turns"][idx]
+                continue
+            p, w = self._leave[idx]
+            if w >= 0 and not active[w]:
+                p += 1  # the wrap after this point is idle: its first piece has no length
+            cosang = float(unit[self._arrive[idx]] @ unit[p])
+            th[c] = np.arccos(min(1.0, max(-1.0, cosang)))
+        return th
+
+    def friction(self, q: Sequence[float], sigma: np.ndarray) -> tuple[np.ndarray, np.ndarray, Friction]:
+        """Lengths (m,) [m], moment arms R (m, n) [m] and the friction of every tendon in
+        friction state ``sigma`` (m,) (+1 sliding toward the motor, -1 toward the insertion)."""
+        sigma = np.asarray(sigma, dtype=float)
+        L, R, route = self._evaluate(q, jacobian=True)
+        assert R is not None
+        if not self._friction:
+            return L, R, Friction(R, np.ones(len(L)), np.zeros(len(L)))
+        R_eff = R.copy()
+        exponent = self._sheath_exp.copy()
+        qv = np.asarray(q, dtype=float)
+        for i, order, mu, w0, sign in self._pulley:
+            cum = self._sheath_exp[i] + np.cumsum(mu * np.maximum(0.0, w0 + sign * qv[order]))
+            R_eff[i, order] = R[i, order] * np.exp(-sigma[i] * cum)
+            exponent[i] = cum[-1] if len(cum) else exponent[i]
+        if route is not None and self._contacts:
+            theta = self._contact_angles(route)
+            n_pieces = len(self._seg)
+            step = np.zeros(n_pieces)
+            for (i, piece, _, _, mu), th in zip(self._contacts, theta):
+                step[piece] += mu * th
+                exponent[i] += mu * th
+            # The exponent before each piece: the sheath's plus every contact up to it, within its tendon.
+            cum = np.cumsum(step)
+            first = self._seg_start
+            before = np.repeat(cum[first] - step[first], np.diff(np.append(first, n_pieces)))
+            cum = cum - before + self._sheath_exp[self._piece_tendon]
+            factor = np.exp(-sigma[self._piece_tendon] * cum)
+            R_eff[self._path_tendons] = -np.add.reduceat(factor[:, None] * route["dl"], self._seg_start, axis=0)
+        elif route is not None:
+            sh = self._sheath_exp[self._path_tendons]
+            R_eff[self._path_tendons] = R[self._path_tendons] * np.exp(-sigma[self._path_tendons] * sh)[:, None]
+        return L, R, Friction(R_eff, np.exp(-sigma * exponent), exponent)
 
 
 def tension(t: "TendonSpec", length: float, velocity: float, pull_in: float) -> float:

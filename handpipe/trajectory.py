@@ -14,7 +14,10 @@ column                          unit           meaning
 ``qd/<joint>``                  rad/s          joint velocity
 ``q_ref/<joint>``               rad            commanded joint angle
 ``tau/<joint>``                 N m            applied joint torque
-``tension/<tendon>``            N              tendon tension, e.g. ``tension/index_fdp``
+``tension/<tendon>``            N              tendon tension (at the motor), e.g. ``tension/index_fdp``
+``tension_motor/<tendon>``      N              hands with tendon friction: tension at the motor (= ``tension``)
+``tension_insertion/<tendon>``  N              hands with tendon friction: tension at the insertion
+``friction_state/<tendon>``     1              hands with tendon friction: Dahl state, +1 pulling, -1 releasing
 ``length/<tendon>``             m              tendon path length
 ``u/<actuator>``                m              actuator pull-in, e.g. ``u/close``
 ``u_ref/<actuator>``            m              commanded actuator pull-in
@@ -84,6 +87,9 @@ SCALAR_GROUPS: Mapping[str, str] = MappingProxyType(
         "q_ref": "rad",
         "tau": "N m",
         "tension": "N",
+        "tension_motor": "N",
+        "tension_insertion": "N",
+        "friction_state": "1",
         "length": "m",
         "u": "m",
         "u_ref": "m",

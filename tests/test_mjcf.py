@@ -16,7 +16,7 @@ import yaml
 
 from conftest import HANDS_DIR, SHIPPED_HANDS
 from handpipe.build import MJCF_NAME, build
-from handpipe.compile.mjcf import coupling_name, length_offset, mjcf_text, site_name
+from handpipe.compile.mjcf import coupling_name, length_offset, mjcf_text, site_name, wrap_name
 from handpipe.kinematics import PinocchioHand
 from handpipe.resolve import load_hand
 from handpipe.tendons import TendonKinematics
@@ -113,7 +113,8 @@ def test_mjcf_loads_from_the_build_folder_alone(tmp_path, built, name):
     assert {m.joint(i).name for i in range(m.njnt)} == set(hand.joint_names)
     assert [m.tendon(i).name for i in range(m.ntendon)] == list(hand.tendon_names)
     assert m.nmesh == art.summary["counts"]["meshes"]
-    n_sites = sum(len(t.path) for t in hand.tendons if t.kind == "path")
+    # a site per via point, and one per wrap surface's side point
+    n_sites = sum(len(t.path) + sum(w.side is not None for w in t.wraps) for t in hand.tendons if t.kind == "path")
     assert m.nsite == n_sites
 
 
@@ -168,8 +169,20 @@ def test_tendon_routing(exported, name):
         adr, num = m.tendon_adr[tid], m.tendon_num[tid]
         types, objs, prm = m.wrap_type[adr : adr + num], m.wrap_objid[adr : adr + num], m.wrap_prm[adr : adr + num]
         if t.kind == "path":
-            assert np.all(types == mujoco.mjtWrap.mjWRAP_SITE)
-            assert [m.site(i).name for i in objs] == [site_name(t.name, k) for k in range(len(t.path))]
+            # sites in path order, a wrap geom after the site it follows (its side site in wrap_prm)
+            after = {w.after: (i, w) for i, w in enumerate(t.wraps)}
+            expect = []
+            for k in range(len(t.path)):
+                expect.append((mujoco.mjtWrap.mjWRAP_SITE, site_name(t.name, k)))
+                if k in after:
+                    kind = mujoco.mjtWrap.mjWRAP_CYLINDER if after[k][1].kind == "cylinder" else mujoco.mjtWrap.mjWRAP_SPHERE
+                    expect.append((kind, wrap_name(t.name, after[k][0])))
+            names = [m.site(i).name if ty == mujoco.mjtWrap.mjWRAP_SITE else m.geom(i).name for ty, i in zip(types, objs)]
+            assert list(zip(types, names)) == expect
+            for i, w in enumerate(t.wraps):
+                g = m.geom(wrap_name(t.name, i))
+                assert m.body(g.bodyid[0]).name == w.link and g.size[0] == w.radius
+                assert g.contype[0] == 0 and g.conaffinity[0] == 0
             for k, (link, xyz) in enumerate(t.path):
                 s = m.site(site_name(t.name, k))
                 assert m.body(s.bodyid[0]).name == link

@@ -42,6 +42,20 @@ say, and ``MjSpec.to_xml`` writes it out:
   (:func:`handpipe.tendons.tension`); it bounds the tensions that statics
   may choose.
 * tendon damping [N s/m] goes into ``damping``.
+* wrap surfaces: a geom ``<tendon>_w<k>`` (cylinder or sphere, the wrap's
+  radius, at its pose on its link's body; no contacts, no mass, group 3) after
+  the site it follows, and its side point as a site ``<tendon>_w<k>_side``:
+  MuJoCo's wrapping is handpipe's (:mod:`handpipe.wrapping`), so lengths and
+  moment arms agree.
+* tendon friction (capstan along the route, Dahl's stick band) has no MuJoCo
+  equivalent: MuJoCo's tendon ``frictionloss`` is a dry friction force [N]
+  independent of the tension. The export writes the closest constant: the
+  friction force at the tendon's nominal tension (its upper tension limit, or
+  its motor's force limit if lower) over the route at the reference posture,
+  ``T_nom (1 - exp(-Theta_ref))``. What is lost: the loss growing with the
+  tension, the posture dependence of the wrap angles, the direction of the
+  loss along the route (insertion vs motor tension). handpipe's own MuJoCo
+  engine does not use it (it applies handpipe's law and zeroes frictionloss).
 
 What MuJoCo does differently from :func:`handpipe.tendons.tension`: its
 tendon damping acts in both directions and outside the dead band too, and the
@@ -185,13 +199,18 @@ def exact_xml_numbers() -> Iterator[bool]:
         put(before)
 
 
-def mjcf_spec(hand: "HandSpec", urdf_path_or_text: Union[str, Path], mesh_dir: MeshSource) -> "mujoco.MjSpec":
+def mjcf_spec(
+    hand: "HandSpec", urdf_path_or_text: Union[str, Path], mesh_dir: MeshSource,
+    friction_exponents: Mapping[str, float] | None = None,
+) -> "mujoco.MjSpec":
     """The hand's URDF as an MjSpec with sites, tendons, joint springs and couplings added.
 
     Args:
         hand: the resolved hand the URDF was made from.
         urdf_path_or_text: the URDF file, or its text.
         mesh_dir: the folder of the URDF's meshes, or their bytes by (relative) file name.
+        friction_exponents: per tendon with friction, its route's capstan exponent
+            ``sum mu theta`` at the reference posture (for ``frictionloss``, see the module doc).
 
     Raises:
         BuildError: MuJoCo refuses the URDF or the edited model, or the URDF does
@@ -248,9 +267,12 @@ def mjcf_spec(hand: "HandSpec", urdf_path_or_text: Union[str, Path], mesh_dir: M
         shift, floor = length_offset(t), _floor(hand, t)
         tendon = spec.add_tendon(name=t.name)
         if t.kind == "path":
+            around = {w.after: (i, w) for i, w in enumerate(t.wraps)}
             for k, (link, xyz) in enumerate(t.path):
                 bodies[link].add_site(name=site_name(t.name, k), pos=[float(x) for x in xyz])
                 tendon.wrap_site(site_name(t.name, k))
+                if k in around:
+                    _add_wrap(spec, bodies, tendon, t.name, *around[k])
         else:
             for j, r in zip(hand.joint_names, np.asarray(t.moment_arms, dtype=float)):
                 if r != 0.0:
@@ -268,11 +290,60 @@ def mjcf_spec(hand: "HandSpec", urdf_path_or_text: Union[str, Path], mesh_dir: M
         if np.isfinite(hi):
             tendon.actfrclimited = mujoco.mjtLimited.mjLIMITED_TRUE
             tendon.actfrcrange = [-float(hi), 0.0]
+        if friction_exponents and t.name in friction_exponents:
+            tendon.frictionloss = friction_force(hand, t, friction_exponents[t.name])
     try:
         spec.compile()
     except ValueError as e:
         raise BuildError(f"MuJoCo refuses the model of hand {hand.name!r}: {e}") from e
     return spec
+
+
+def wrap_name(tendon: str, k: int) -> str:
+    """Name of the geom of wrap surface ``k`` (0-based index into ``TendonSpec.wraps``) of ``tendon``."""
+    return f"{tendon}_w{k + 1}"
+
+
+def _add_wrap(spec, bodies, tendon, name: str, k: int, w) -> None:  # type: ignore[no-untyped-def]
+    """A wrap geom (and its side site) on the wrap's link, and the tendon's wrap through it."""
+    import mujoco
+
+    quat = np.zeros(4)
+    mujoco.mju_mat2Quat(quat, np.ascontiguousarray(w.pose[:3, :3]).reshape(-1))
+    body = bodies[w.link]
+    gname = wrap_name(name, k)
+    size = [w.radius, w.radius, 0.0] if w.kind == "cylinder" else [w.radius, 0.0, 0.0]
+    body.add_geom(
+        name=gname, type=mujoco.mjtGeom.mjGEOM_CYLINDER if w.kind == "cylinder" else mujoco.mjtGeom.mjGEOM_SPHERE,
+        size=size, pos=[float(x) for x in w.pose[:3, 3]], quat=quat.tolist(), contype=0, conaffinity=0,
+        group=3, mass=0.0, rgba=[0.8, 0.6, 0.2, 0.4],
+    )
+    side = ""
+    if w.side is not None:
+        side = f"{gname}_side"
+        body.add_site(name=side, pos=(w.pose[:3, :3] @ w.side + w.pose[:3, 3]).tolist())
+    tendon.wrap_geom(gname, side)
+
+
+def route_exponents(hand: "HandSpec", urdf_text: str) -> dict[str, float]:
+    """Per tendon with friction, its route's capstan exponent ``sum mu theta`` at the reference posture."""
+    from handpipe.kinematics import PinocchioHand
+    from handpipe.tendons import TendonKinematics
+
+    kin = TendonKinematics(hand, PinocchioHand.from_urdf_text(urdf_text, hand.joint_names, hand.link_names))
+    _, _, fr = kin.friction(hand.tendon_set.reference, np.ones(len(hand.tendons)))
+    return {t.name: float(e) for t, e in zip(hand.tendons, fr.exponent) if t.has_friction}
+
+
+def friction_force(hand: "HandSpec", t: "TendonSpec", exponent: float) -> float:
+    """MuJoCo ``frictionloss`` [N] closest to a tendon's capstan friction: the loss at its nominal
+    tension (upper tension limit, or its motor's force limit if lower) over a route of capstan
+    exponent ``exponent``: ``T_nom (1 - exp(-exponent))``."""
+    nominal = t.tension_limits[1]
+    act = hand.tendon_set.actuators.get(t.actuator)
+    if act is not None and np.isfinite(act.max_force):
+        nominal = min(nominal, act.max_force)
+    return float(nominal * (1.0 - np.exp(-exponent)))
 
 
 def _same_model(a: "mujoco.MjModel", b: "mujoco.MjModel") -> list[str]:
@@ -281,6 +352,7 @@ def _same_model(a: "mujoco.MjModel", b: "mujoco.MjModel") -> list[str]:
         "body_pos", "body_quat", "body_mass", "body_inertia", "body_ipos", "body_iquat",
         "jnt_range", "jnt_stiffness", "qpos_spring", "dof_damping", "site_pos", "site_bodyid",
         "tendon_stiffness", "tendon_lengthspring", "tendon_damping", "tendon_range", "tendon_actfrcrange",
+        "tendon_frictionloss", "geom_size",
         "wrap_type", "wrap_objid", "wrap_prm", "eq_data", "eq_obj1id", "eq_obj2id", "geom_pos", "geom_quat",
     )
     bad = []
@@ -291,7 +363,10 @@ def _same_model(a: "mujoco.MjModel", b: "mujoco.MjModel") -> list[str]:
     return bad
 
 
-def mjcf_text(hand: "HandSpec", urdf_path_or_text: Union[str, Path], mesh_dir: MeshSource) -> str:
+def mjcf_text(
+    hand: "HandSpec", urdf_path_or_text: Union[str, Path], mesh_dir: MeshSource,
+    friction_exponents: Mapping[str, float] | None = None,
+) -> str:
     """MJCF text of ``hand`` (see the module doc); mesh paths relative to a ``meshdir`` next to the file.
 
     The text is deterministic: the same URDF and hand give the same characters.
@@ -303,11 +378,20 @@ def mjcf_text(hand: "HandSpec", urdf_path_or_text: Union[str, Path], mesh_dir: M
     import mujoco
 
     assets = _assets(mesh_dir)
-    spec = mjcf_spec(hand, urdf_path_or_text, assets)
+    if friction_exponents is None and any(t.has_friction for t in hand.tendons):
+        friction_exponents = route_exponents(hand, _load_urdf(urdf_path_or_text))
+    spec = mjcf_spec(hand, urdf_path_or_text, assets, friction_exponents)
     spec.comment = (
         f" hand {hand.name}, written by handpipe from hand.urdf. Fixed (pulley) tendons: "
         "ten_length = l(q) - free_length (MuJoCo's fixed tendons have no constant term). "
     )
+    if friction_exponents:
+        spec.comment += (
+            "Tendon friction: handpipe's capstan law along the route (the loss grows with the tension and the "
+            "wrap angles at each posture, and reverses with the sliding direction) has no MuJoCo equivalent; "
+            "frictionloss here is the friction force at the nominal tension over the route at the reference "
+            "posture, T_nom (1 - exp(-sum mu theta)). "
+        )
     with exact_xml_numbers():
         text = spec.to_xml()
     try:

@@ -68,6 +68,16 @@ DENSITY = Bound(1.0, 1e5, "kg/m^3", "a density")
 #: 1 mg to 1 t.
 MASS = Bound(1e-6, 1e3, "kg", "a mass")
 FRICTION = Bound(0.0, 10.0, "", "a friction coefficient")
+#: Tendon friction along its route (pulley, eyelet, wrap surface, sheath): PTFE on steel is ~0.05,
+#: a cable in a bare metal sheath ~0.3; 2 is past any lubricated or dry pair a hand uses.
+TENDON_FRICTION = Bound(0.0, 2.0, "", "a tendon friction coefficient")
+#: A sheath's total bend: a Bowden cable through a forearm and wrist turns well under ten turns.
+BEND = Bound(0.0, 20 * math.pi, "rad", "a sheath bend angle (up to ten turns)")
+#: A sheath's axial compliance: 1 m/N is beyond any sheath that transmits force.
+COMPLIANCE = Bound(0.0, 1.0, "m/N", "a sheath compliance")
+#: Dahl's presliding displacement of tendon friction: 1 um (a steel cable on a polished pin)
+#: to 10 mm (a soft polymer tendon in a long sheath).
+PRESLIDING = Bound(1e-6, 1e-2, "m", "a presliding displacement")
 JOINT_STIFFNESS = Bound(0.0, 1e4, "N m/rad", "a joint stiffness")
 JOINT_DAMPING = Bound(0.0, 1e3, "N m s/rad", "a joint damping")
 #: A 1 mm steel cable 10 mm long is ~2e6 N/m; 1e8 leaves a factor 50.
@@ -133,6 +143,8 @@ class _Units:
             return self.ls, f"{self.length}/s"
         if unit == "rad":
             return self.ang, self.angle
+        if unit == "m/N":
+            return self.ls, f"{self.length}/N"
         return 1.0, unit
 
 

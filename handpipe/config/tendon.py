@@ -7,6 +7,7 @@ postures are checked against the hand in :mod:`handpipe.resolve`.
 
 from __future__ import annotations
 
+import math
 from typing import Annotated, Literal, Optional
 
 from pydantic import Field, field_validator, model_validator
@@ -53,15 +54,89 @@ class Pulley(Model):
     """Moment arm [length unit]."""
     side: Literal["flexor", "extensor"] = "flexor"
     """flexor: pulling flexes (positive joint torque); extensor: pulling extends."""
+    friction: Optional[Annotated[NonNeg, B.TENDON_FRICTION]] = None
+    """Friction coefficient of the tendon on this pulley (capstan law); default none."""
+    wrap_angle: Optional[Annotated[NonNeg, B.ANGLE]] = None
+    """Angle the tendon wraps the pulley at q = 0 [angle unit], default 0; the wrap grows with the joint
+    angle on a flexor's pulley (wrap_angle + q) and shrinks on an extensor's (wrap_angle - q),
+    never below 0. List a tendon's pulleys from its motor to its insertion: friction acts in that order."""
 
 
 class ViaPoint(Model):
-    """A point the tendon runs through, fixed on a link (origin, eyelet, sheath, insertion)."""
+    """A point of a tendon's route, fixed on a link: a via point (origin, eyelet, insertion),
+    or, with ``wrap``, a surface the tendon wraps around between the points before and after it
+    (MuJoCo's spatial-tendon wrapping: the shortest path that does not enter the surface)."""
 
     link: Name
     """Link it is fixed to: palm, <finger>_l<k>, or <finger>_tip."""
     xyz: tuple[Coord, Coord, Coord]
-    """Position in the link frame [length unit]."""
+    """Position in the link frame [length unit]: the point, or a wrap surface's centre."""
+    friction: Optional[Annotated[NonNeg, B.TENDON_FRICTION]] = None
+    """Friction coefficient of the tendon on this eyelet or surface (default none); its wrap angle (the
+    tendon's turn there) comes from the geometry at each posture. Not on the origin or the
+    insertion (no tendon on one side of them): model a sheath at the origin with ``sheath``."""
+    wrap: Optional[Literal["cylinder", "sphere"]] = None
+    """A wrap surface instead of a via point: an (infinite) cylinder or a sphere."""
+    radius: Optional[Annotated[Positive, B.SIZE]] = None
+    """Wrap surfaces: radius [length unit]."""
+    axis: Optional[tuple[Coord, Coord, Coord]] = None
+    """Cylinders: direction of the axis in the link frame (default: the link's z axis)."""
+    side: Optional[tuple[Coord, Coord, Coord]] = None
+    """Wrap surfaces: a point in the link frame, outside the surface, on the side the tendon
+    goes round (default: whichever way round is shorter; a path that misses the surface stays straight)."""
+
+    @model_validator(mode="after")
+    def _wrap_fields(self) -> "ViaPoint":
+        if self.wrap is None:
+            given = [f for f in ("radius", "axis", "side") if getattr(self, f) is not None]
+            if given:
+                raise ValueError(f"{', '.join(given)} belong to a wrap surface: add 'wrap: cylinder' or 'wrap: sphere'")
+            return self
+        if self.radius is None:
+            raise ValueError(f"a {self.wrap} wrap needs a 'radius'")
+        if self.axis is not None:
+            if self.wrap == "sphere":
+                raise ValueError("a sphere has no axis; 'axis' is for cylinders")
+            if not math.fsum(a * a for a in self.axis) > 0:
+                raise ValueError("the cylinder axis [0, 0, 0] has no direction")
+        if self.side is not None:
+            d = [s - c for s, c in zip(self.side, self.xyz)]
+            if self.wrap == "cylinder":
+                ax = self.axis or (0.0, 0.0, 1.0)
+                norm = math.sqrt(math.fsum(a * a for a in ax))
+                along = math.fsum(a * b for a, b in zip(d, ax)) / norm
+                dist = math.sqrt(max(0.0, math.fsum(v * v for v in d) - along * along))
+                what = "axis"
+            else:
+                dist, what = math.sqrt(math.fsum(v * v for v in d)), "centre"
+            if not dist > self.radius:
+                raise ValueError(
+                    f"the side point is {dist:.6g} from the {self.wrap}'s {what}, inside its radius {self.radius:.6g}; "
+                    "put it outside, on the side the tendon goes round"
+                )
+        return self
+
+
+class Sheath(Model):
+    """A Bowden sheath between the motor and the route's first point: the tendon slides inside it
+    and loses tension by the capstan law over the sheath's total bend."""
+
+    friction: Annotated[NonNeg, B.TENDON_FRICTION]
+    """Friction coefficient of the tendon in the sheath."""
+    bend: Optional[Annotated[NonNeg, B.BEND]] = None
+    """Total bend angle of the sheath [angle unit]: the sum of its turns, whatever their plane."""
+    path: Optional[Annotated[tuple[tuple[Coord, Coord, Coord], ...], Field(min_length=3)]] = None
+    """Instead of ``bend``: points along the sheath [length unit]; its bend is the sum of the
+    turning angles between consecutive pieces."""
+    compliance: Annotated[NonNeg, B.COMPLIANCE] = 0.0
+    """Axial compliance of the sheath [length unit/N]: it shortens by compliance x tension, in
+    series with the tendon's own stretch."""
+
+    @model_validator(mode="after")
+    def _one_bend(self) -> "Sheath":
+        if (self.bend is None) == (self.path is None):
+            raise ValueError("give the sheath's 'bend' (an angle) or its 'path' (points), one of them")
+        return self
 
 
 class Actuator(Model):
@@ -113,12 +188,33 @@ class Tendon(Model):
     """Tension at the rest length with zero pull-in [N] (elastic tendons)."""
     tension_limits: tuple[Annotated[NonNeg, B.FORCE], Annotated[Positive, B.FORCE]] = (0.0, 1000.0)
     """Smallest and largest tension [N]."""
+    sheath: Optional[Sheath] = None
+    """A Bowden sheath between the motor and the route's first point."""
+    presliding: Optional[Annotated[Positive, B.PRESLIDING]] = None
+    """Friction's presliding displacement [length unit] (default 0.2 mm): after the tendon
+    reverses, friction turns round over a few times this much sliding (Dahl's law), the dead
+    band of a reversing motor. Matters only where the tendon has friction."""
 
     @field_validator("path")
     @classmethod
     def _two_points(cls, v: Optional[tuple[ViaPoint, ...]]) -> Optional[tuple[ViaPoint, ...]]:
-        if v is not None and len(v) < 2:
-            raise ValueError(f"a path needs at least two points (origin and insertion), got {len(v)}")
+        if v is None:
+            return v
+        points = [p for p in v if p.wrap is None]
+        if len(points) < 2:
+            raise ValueError(f"a path needs at least two points (origin and insertion), got {len(points)}")
+        for i, p in enumerate(v):
+            if p.wrap is not None and (i == 0 or i == len(v) - 1 or v[i - 1].wrap is not None):
+                raise ValueError(
+                    f"path[{i}] is a wrap surface {'at an end of the path' if i in (0, len(v) - 1) else 'right after another'}: "
+                    "a wrap sits between two via points (as in MuJoCo: site, geom, site)"
+                )
+        for i in (0, len(v) - 1):
+            if v[i].friction:
+                raise ValueError(
+                    f"path[{i}] is the {'origin' if i == 0 else 'insertion'}: friction acts where the tendon turns between "
+                    "two pieces; give it on an eyelet or wrap, or a 'sheath' at the origin"
+                )
         return v
 
     @field_validator("tension_limits")

@@ -28,6 +28,7 @@ from handpipe.simulate.experiment import ExperimentSpec
 from handpipe.simulate.health import HealthRecorder, PhysicsHealth
 from handpipe.simulate.pybullet_world import PybulletWorld, import_pybullet  # noqa: F401 (import_pybullet: re-exported)
 from handpipe.simulate.world import Contact, World
+from handpipe.tendon_friction import dahl_update, dissipated, sliding
 from handpipe.tendons import TendonKinematics
 from handpipe.tension_law import TensionLaw
 from handpipe.trajectory import Trajectory, build_trajectory
@@ -43,6 +44,8 @@ class SimResult:
     wall_s: float
     object_friction: dict[str, float]
     health: Optional[PhysicsHealth]  # None only when simulate(health=False)
+    #: Hands with tendon friction: energy each tendon's friction dissipated [J], by tendon name.
+    friction_dissipated: Optional[dict[str, float]] = None
 
 
 def open_world(exp: ExperimentSpec, urdf: Path) -> World:
@@ -169,6 +172,15 @@ def _run(exp: ExperimentSpec, world: World, progress, measure: bool = True) -> S
     u_cmd = np.zeros(len(act_names))
     K_joint, C_joint = np.diag(k_spring), np.diag(c_damp)
     zero_n = np.zeros(n)
+    # Tendon friction (handpipe.tendon_friction): one Dahl state per tendon, carried over steps.
+    friction = tendon_mode and kin is not None and kin.has_friction
+    sigma = np.zeros(m)
+    presliding = np.array([t.presliding for t in tendons])
+    dissipated_j = np.zeros(m)
+    f_ins = np.zeros(m)
+    if friction:
+        for key in ("tension_insertion", "friction_state"):
+            rec[key] = []
     health = recorder(exp, law, world.floating)
     prev: Optional[tuple[np.ndarray, np.ndarray, float, bool]] = None  # q, tau, energy, free of the last step
     for k in range(steps + 1):
@@ -190,7 +202,12 @@ def _run(exp: ExperimentSpec, world: World, progress, measure: bool = True) -> S
         q_ref = q0
         if tendon_mode:
             u_cmd, u = cmd_x[k], u_all[k]  # type: ignore[index]
-            L, R = kin.evaluate(q)  # type: ignore[union-attr]
+            R_torque = None
+            if friction:
+                L, R, fr = kin.friction(q, sigma)  # type: ignore[union-attr]
+                R_torque = fr.R_eff
+            else:
+                L, R = kin.evaluate(q)  # type: ignore[union-attr]
             f_forced = np.zeros(m)
             if forced.any():
                 # Force-controlled tendons pull with their commanded tension, whatever their length.
@@ -198,7 +215,19 @@ def _run(exp: ExperimentSpec, world: World, progress, measure: bool = True) -> S
             qd_next, f = _tendon_step(
                 M + dt * C + dt * dt * K, M @ qd + dt * (tau_e - h), dt, R, law, kc,
                 law.unclipped(L, gain * u[act_of]), -R @ qd, forced, f_forced, act_of, actuators.force,
+                R_torque,
             )
+            if friction:
+                # Sliding over this step: the motor's pull-in change and the route's shortening at
+                # the step's end velocities (a force-controlled tendon's motor follows the route).
+                u_next = u_all[min(k + 1, steps)]  # type: ignore[index]
+                d_len = -dt * (R @ qd_next)
+                d_pull = np.where(forced, -d_len, gain * (u_next[act_of] - u[act_of]))
+                dx = sliding(d_pull, d_len)
+                f_ins = f * fr.insertion
+                dissipated_j += dissipated(f, f_ins, dx)
+                sigma_now = sigma
+                sigma = dahl_update(sigma, dx, presliding)
         else:
             q_ref, qd_ref, qdd_ref = cmd_x[k], cmd_v[k], cmd_a[k]
             # Computed-torque PD: the bandwidth w is the same on every joint whatever its inertia.
@@ -228,6 +257,9 @@ def _run(exp: ExperimentSpec, world: World, progress, measure: bool = True) -> S
             rec["tau"].append(tau)
             rec["tension"].append(f.copy())
             rec["length"].append(L.copy())
+            if friction:
+                rec["tension_insertion"].append(f_ins.copy())
+                rec["friction_state"].append(sigma_now.copy())
             rec["u"].append(u.copy())
             rec["u_ref"].append(np.asarray(u_cmd, dtype=float).copy())
             for name, pose in world.object_poses().items():
@@ -251,17 +283,18 @@ def _run(exp: ExperimentSpec, world: World, progress, measure: bool = True) -> S
     wall = _time.perf_counter() - t0
     final = world.final_contacts()
     traj = _trajectory(exp, rec, rec_obj, rec_contact, rec_tip, rec_base)
-    friction = {o.name: o.friction for o in exp.objects}
+    object_friction = {o.name: o.friction for o in exp.objects}
     return SimResult(
-        trajectory=traj, final_contacts=final, steps=steps, wall_s=wall, object_friction=friction,
+        trajectory=traj, final_contacts=final, steps=steps, wall_s=wall, object_friction=object_friction,
         health=health.health() if measure else None,
+        friction_dissipated=dict(zip(hand.tendon_names, dissipated_j.tolist())) if friction else None,
     )
 
 
 def _tendon_step(
     A0: np.ndarray, b0: np.ndarray, dt: float, R: np.ndarray, law: TensionLaw, kc: np.ndarray,
     f_el: np.ndarray, ldot: np.ndarray, forced: np.ndarray, f_forced: np.ndarray, act_of: np.ndarray,
-    act_force: np.ndarray,
+    act_force: np.ndarray, R_torque: Optional[np.ndarray] = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """One implicit step with the tendons: the next joint velocities [rad/s] and the tensions [N]
     that act over the step.
@@ -276,7 +309,14 @@ def _tendon_step(
     the tensions at the step's start and is updated until the tensions it predicts agree with
     it: one solve in a steady pull, a few when a tendon goes slack or taut (2 % of the steps of
     the human hand's 25-tendon benchmark took two).
+
+    With tendon friction the joints feel each piece's local tension: ``R_torque`` (the
+    tension-weighted moment arms ``R_eff``) maps the motor tensions onto joint torques while
+    ``R`` still gives the length rates; the implicit matrix is then not symmetric (friction is
+    not conservative) and is solved by LU.
     """
+    RT = R.T if R_torque is None else R_torque.T
+    solve = _solve_spd if R_torque is None else _solve_general
     m = len(f_el)
     f_max = law.f_max
     guess = f_el + law.c * ldot
@@ -285,8 +325,8 @@ def _tendon_step(
     movable = ~forced
     for _ in range(m + 3):
         lin = np.isnan(held)
-        A = A0 + (R.T * (dt * kc * lin)) @ R
-        qd_next = _solve_spd(A, b0 + dt * (R.T @ np.where(lin, f_el, held)))
+        A = A0 + (RT * (dt * kc * lin)) @ R
+        qd_next = solve(A, b0 + dt * (RT @ np.where(lin, f_el, held)))
         pred = f_el - kc * (R @ qd_next)  # dl/dt' = -R qd'
         f = np.where(lin, pred, held)
         inside = (pred >= 0.0) & (pred <= f_max)
@@ -319,6 +359,14 @@ def _solve_spd(A: np.ndarray, b: np.ndarray) -> np.ndarray:
     return x
 
 
+def _solve_general(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Solve A x = b for a general square A (LAPACK gesv: an LU with partial pivoting)."""
+    try:
+        return np.linalg.solve(A, b)
+    except np.linalg.LinAlgError as e:
+        raise SimulationError(f"the implicit step's matrix with tendon friction is singular ({e})") from e
+
+
 def _trajectory(exp, rec, rec_obj, rec_contact, rec_tip, rec_base) -> Trajectory:  # type: ignore[no-untyped-def]
     hand = exp.hand
     groups: dict[str, dict[str, np.ndarray]] = {}
@@ -333,6 +381,10 @@ def _trajectory(exp, rec, rec_obj, rec_contact, rec_tip, rec_base) -> Trajectory
     groups["tau"] = stack("tau", hand.joint_names)
     if hand.tendons:
         groups["tension"] = stack("tension", hand.tendon_names)
+        if "tension_insertion" in rec:
+            groups["tension_motor"] = groups["tension"]
+            groups["tension_insertion"] = stack("tension_insertion", hand.tendon_names)
+            groups["friction_state"] = stack("friction_state", hand.tendon_names)
         groups["length"] = stack("length", hand.tendon_names)
         groups["u"] = stack("u", hand.actuator_names)
         groups["u_ref"] = stack("u_ref", hand.actuator_names)

@@ -76,6 +76,12 @@ def compute_metrics(exp: ExperimentSpec, result: SimResult) -> dict[str, Any]:
             "limit_hit_samples": int(at_limit.any(axis=1).sum()),
             "limit_hit": bool(at_limit.any()),
         }
+        if result.friction_dissipated is not None:
+            ins = tr.matrix("tension_insertion")
+            out["tendons"]["friction"] = {
+                "dissipated_j": result.friction_dissipated,
+                "peak_insertion_n": {t: float(ins[:, i].max()) for i, t in enumerate(hand.tendon_names)},
+            }
     tips = {}
     for t in exp.keyframe_times:
         row = tr.at(float(t))

@@ -1,0 +1,246 @@
+"""Tendon friction along the route: the capstan law at a wrap, a pulley and a Bowden sheath, in
+statics and dynamics, against closed forms and geometry computed here; frictionless hands are
+unchanged bit for bit."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from scipy.optimize import brentq
+
+from conftest import HANDS_DIR
+from handpipe.config.hand import HandConfig
+from handpipe.resolve import load_hand, resolve_hand
+from handpipe.statics import Statics
+from handpipe.tendons import TendonKinematics
+
+
+def one_joint_hand(tendons, stiffness=0.3, extra=None):
+    """A one-joint finger (index2, 40 mm) in mm/deg, joint spring [N m/rad], the given tendons."""
+    cfg = {
+        "name": "one", "units": "mm", "angles": "deg",
+        "fingers": [{"name": "f", "type": "index2", "lengths": [40], "joint_limits": [[-90, 170]]}],
+        "joints": {"f_j1": {"stiffness": stiffness}},
+        "tendons": tendons,
+        **(extra or {}),
+    }
+    return resolve_hand(HandConfig.model_validate(cfg))
+
+
+# ------------------------------------------------------------------ capstan on a wrap
+def _palm_from_l1(kin, xyz_l1_mm):
+    """A point given in f_l1's frame at q = 0, in the palm frame [mm]."""
+    T = kin.pin.fk(np.zeros(1))["f_l1"]
+    return (T[:3, :3] @ (np.asarray(xyz_l1_mm) * 1e-3) + T[:3, 3]) * 1e3
+
+
+def _planar_wrap_angle(A, B, C, r, side):
+    """Swept angle [rad] of the shortest path A -> circle (C, r) -> B going round the side of
+    ``side``, all 2D: tangent points at acos(r/|P-C|) from each end, the arc between them."""
+    a, b, sa = (math.atan2(*(P - C)[::-1]) for P in (A, B, side))
+    alpha_a, alpha_b = math.acos(r / np.linalg.norm(A - C)), math.acos(r / np.linalg.norm(B - C))
+    for s in (1.0, -1.0):
+        phi = (s * (b - a) - alpha_a - alpha_b) % (2 * math.pi)
+        t0 = a + s * alpha_a
+        if (s * (sa - t0)) % (2 * math.pi) < phi:
+            return phi, t0, s
+    raise AssertionError("no direction passes the side point")
+
+
+@pytest.mark.parametrize("mu", [0.1, 0.35])
+def test_capstan_over_a_fixed_cylinder_pull_and_release(mu):
+    # A tendon from the palm round a cylinder fixed on the palm (axis = the joint axis) to an
+    # insertion on the finger: T_motor / T_insertion = exp(mu theta) when pulling, the inverse
+    # when releasing, theta the wrap angle from the circle's tangents at the equilibrium, and
+    # the insertion tension balances the joint spring through the last straight piece.
+    probe = TendonKinematics(one_joint_hand([{"name": "t", "pulleys": [{"joint": "f_j1", "radius": 5}]}]))
+    A, C, S = (_palm_from_l1(probe, p) for p in ([-20, 14, 0], [-8, 5, 0], [-8, -10, 0]))
+    axis = probe.pin.fk(np.zeros(1))["f_l1"][:3, 2]
+    hand = one_joint_hand([{
+        "name": "t",
+        "path": [
+            {"link": "palm", "xyz": A.tolist()},
+            {"link": "palm", "xyz": C.tolist(), "wrap": "cylinder", "radius": 4, "axis": axis.tolist(),
+             "side": S.tolist(), "friction": mu},
+            {"link": "f_l1", "xyz": [20, 8, 0]},
+        ],
+    }])
+    kin = TendonKinematics(hand)
+    st = Statics(kin)
+    for branch, sign in (("pull", 1.0), ("release", -1.0)):
+        res = st.forward({"t": 0.004}, branch=branch)
+        assert res.converged and res.iterations > 1
+        q = float(res.q[0])
+        assert q > 0.1  # the pull flexed the finger
+        # Geometry at the equilibrium, in f_l1's plane at q = 0 (the joint turns about its z).
+        T0 = kin.pin.fk(np.zeros(1))["f_l1"]
+        T = kin.pin.fk(res.q)["f_l1"]
+        to2d = lambda p_palm: ((p_palm - T0[:3, 3]) @ T0[:3, :3])[:2]  # noqa: E731
+        B_palm = T[:3, :3] @ np.array([0.020, 0.008, 0.0]) + T[:3, 3]
+        theta, t1_ang, s = _planar_wrap_angle(to2d(A * 1e-3), to2d(B_palm), to2d(C * 1e-3), 0.004, to2d(S * 1e-3))
+        assert [c[2] for c in kin.contacts(res.q)[0]] == pytest.approx([theta], abs=1e-12)
+        motor, ins = float(res.tensions[0]), float(res.insertion_tensions[0])
+        assert motor > 0.5
+        assert motor / ins == pytest.approx(math.exp(sign * mu * theta), rel=1e-9)
+        # The last piece leaves the circle at t1 toward B: its force on B times the lever.
+        t1 = to2d(C * 1e-3) + 0.004 * np.array([math.cos(t1_ang + s * theta), math.sin(t1_ang + s * theta)])
+        B2 = to2d(B_palm)
+        d = (t1 - B2) / np.linalg.norm(t1 - B2)
+        lever = B2 - to2d(T0[:3, 3])  # the joint sits at f_l1's origin
+        torque = ins * (lever[0] * d[1] - lever[1] * d[0])
+        assert torque == pytest.approx(0.3 * q, rel=1e-6)
+
+
+# ------------------------------------------------------------------ pulley: closed form
+def _pulley_finger(mu, wrap0_deg=30.0):
+    return one_joint_hand([{
+        "name": "t", "stiffness": 2000,
+        "pulleys": [{"joint": "f_j1", "radius": 10, "friction": mu, "wrap_angle": wrap0_deg}],
+    }])
+
+
+def _closed_form_q(u, mu, sigma, r=0.01, kt=2000.0, kj=0.3, wrap0=math.radians(30)):
+    """k_j q = r k_t (u - r q) exp(-sigma mu (wrap0 + q)), solved for q."""
+    return brentq(lambda q: kj * q - r * kt * (u - r * q) * math.exp(-sigma * mu * (wrap0 + q)), 0.0, u / r, xtol=1e-15)
+
+
+def test_pulley_friction_branches_match_the_closed_form_and_widen_with_mu():
+    widths = []
+    for mu in (0.1, 0.3):
+        st = Statics(TendonKinematics(_pulley_finger(mu)))
+        q_pull = float(st.forward({"t": 0.01}, branch="pull").q[0])
+        q_rel = float(st.forward({"t": 0.01}, branch="release").q[0])
+        assert q_pull == pytest.approx(_closed_form_q(0.01, mu, 1.0), abs=1e-6)
+        assert q_rel == pytest.approx(_closed_form_q(0.01, mu, -1.0), abs=1e-6)
+        widths.append(q_rel - q_pull)
+        # The swept loop: pulling in to 12 mm and paying out again follows the pull branch, then,
+        # past the dead band (a few presliding lengths), the release branch.
+        us = np.r_[np.linspace(0, 0.012, 13), np.linspace(0.012, 0, 13)[1:]]
+        loop = st.hysteresis("t", us)
+        assert loop.converged.all()
+        for k in (6, 12):  # 6 and 12 mm on the way in
+            assert loop.q[k, 0] == pytest.approx(_closed_form_q(us[k], mu, 1.0), abs=1e-6)
+        for k in (18, 22):  # 6 and 2 mm on the way out
+            assert loop.sigma[k, 0] == pytest.approx(-1.0, abs=1e-6)  # Dahl: -1 + 2 exp(-x / delta)
+            assert loop.q[k, 0] == pytest.approx(_closed_form_q(us[k], mu, -1.0), abs=1e-6)
+    print("widths", widths)
+    assert widths[1] > 2.5 * widths[0] > 0  # capstan: the loop opens ~ with mu
+
+
+# ------------------------------------------------------------------ frictionless: unchanged
+def test_zero_friction_is_bitwise_the_frictionless_hand():
+    src = yaml.safe_load((HANDS_DIR / "gripper3.yaml").read_text())
+    zero = yaml.safe_load((HANDS_DIR / "gripper3.yaml").read_text())
+    for t in zero["tendons"]:
+        for p in t["path"][1:-1]:
+            p["friction"] = 0.0
+    a, b = (resolve_hand(HandConfig.model_validate(c)) for c in (src, zero))
+    ka, kb = TendonKinematics(a), TendonKinematics(b)
+    assert not kb.has_friction
+    rng = np.random.default_rng(3)
+    for q in rng.uniform(a.joint_limits[:, 0], a.joint_limits[:, 1], size=(5, a.n_joints)):
+        La, Ra = ka.evaluate(q)
+        Lb, Rb = kb.evaluate(q)
+        assert La.tobytes() == Lb.tobytes() and Ra.tobytes() == Rb.tobytes()
+    fa = Statics(ka).forward({"close": 0.012})
+    fb = Statics(kb).forward({"close": 0.012}, branch="pull")
+    assert fa.q.tobytes() == fb.q.tobytes() and fa.tensions.tobytes() == fb.tensions.tobytes()
+
+
+# ------------------------------------------------------------------ Bowden sheath
+SHEATH = {"bend": 180, "friction": 0.1}
+
+
+def test_sheath_transmits_exp_minus_mu_bend_in_statics():
+    hand = one_joint_hand([{"name": "t", "pulleys": [{"joint": "f_j1", "radius": 10}], "sheath": SHEATH}])
+    st = Statics(TendonKinematics(hand))
+    res = st.forward({"t": 0.005}, branch="pull")
+    assert float(res.insertion_tensions[0] / res.tensions[0]) == pytest.approx(math.exp(-0.1 * math.pi), rel=1e-12)
+    assert 0.01 * float(res.insertion_tensions[0]) == pytest.approx(0.3 * float(res.q[0]), rel=1e-7)
+    inv_up = st.inverse(res.q, branch="pull")
+    inv_down = st.inverse(res.q, branch="release")
+    hold = 0.3 * float(res.q[0]) / 0.01
+    assert float(inv_up.tensions[0]) == pytest.approx(hold * math.exp(0.1 * math.pi), rel=1e-9)
+    assert float(inv_down.tensions[0]) == pytest.approx(hold * math.exp(-0.1 * math.pi), rel=1e-9)
+
+
+def test_sheath_transmits_exp_minus_mu_bend_in_dynamics(tmp_path):
+    hand = {
+        "name": "sheathed", "units": "mm", "angles": "deg",
+        "fingers": [{"name": "f", "type": "index2", "lengths": [40], "joint_limits": [[-90, 170]]}],
+        "joints": {"f_j1": {"stiffness": 0.3, "damping": 0.01}},
+        "tendons": [{"name": "t", "stiffness": 5000, "pulleys": [{"joint": "f_j1", "radius": 10}], "sheath": SHEATH}],
+    }
+    (tmp_path / "hand.yaml").write_text(yaml.safe_dump(hand))
+    exp = {
+        "name": "sheath_hold", "hand": "hand.yaml", "units": "mm", "angles": "deg",
+        "physics": {"dt": 0.001, "duration": 1.5, "gravity": [0, 0, 0]},
+        "drive": {"mode": "tendon", "interpolation": "linear",
+                  "keyframes": [{"t": 0.0, "pull": {"t": 0}}, {"t": 0.5, "pull": {"t": 8}}]},
+        "outputs": {"rate": 100},
+    }
+    (tmp_path / "exp.yaml").write_text(yaml.safe_dump(exp))
+    from handpipe.simulate.experiment import load_experiment
+    from handpipe.simulate.engine import simulate
+    from handpipe.build import build
+
+    spec = load_experiment(tmp_path / "exp.yaml")
+    art = build(spec.hand, tmp_path / "build")
+    tr = simulate(spec, art.urdf).trajectory
+    end = tr.at(1.5)
+    q, motor, ins = end["q/f_j1"], end["tension_motor/t"], end["tension_insertion/t"]
+    assert motor > 1.0 and end["friction_state/t"] > 0.99
+    # The joint spring (no gravity, at rest) measures what reaches the finger: 0.3 q = r T_ins.
+    assert 0.3 * q / 0.01 == pytest.approx(math.exp(-0.1 * math.pi) * motor, rel=0.01)
+    assert ins == pytest.approx(math.exp(-0.1 * math.pi) * motor, rel=0.01)
+
+
+# ------------------------------------------------------------------ config errors
+@pytest.mark.parametrize(
+    "item, needle",
+    [
+        ({"link": "f_l1", "xyz": [20, 8, 0], "friction": -0.1}, "greater than or equal to 0"),
+        ({"link": "f_l1", "xyz": [20, 0, 0], "wrap": "cylinder", "radius": 0}, "greater than 0"),
+        ({"link": "f_l1", "xyz": [20, 0, 0], "wrap": "cylinder", "radius": 5, "side": [20, 2, 0]}, "inside its radius"),
+        ({"link": "f_l1", "xyz": [20, 0, 0], "wrap": "sphere", "radius": 5, "axis": [0, 0, 1]}, "a sphere has no axis"),
+        ({"link": "f_l1", "xyz": [20, 0, 0], "radius": 5}, "belong to a wrap surface"),
+    ],
+)
+def test_bad_route_items_are_errors_at_their_line(tmp_path, item, needle):
+    from handpipe.errors import ConfigError
+
+    hand = {
+        "name": "bad", "units": "mm", "angles": "deg",
+        "fingers": [{"name": "f", "type": "index2", "lengths": [40]}],
+        "tendons": [{"name": "t", "path": [{"link": "palm", "xyz": [0, 5, -5]}, item, {"link": "f_l1", "xyz": [35, 5, 0]}]}],
+    }
+    path = tmp_path / "hand.yaml"
+    path.write_text(yaml.safe_dump(hand, sort_keys=False, default_flow_style=None))
+    with pytest.raises(ConfigError) as e:
+        load_hand(path)
+    text = str(e.value)
+    assert needle in text and f"{path}:" in text and "tendons[0].path" in text, text
+
+
+def test_sheath_bend_must_be_finite_and_given_once(tmp_path):
+    from handpipe.errors import ConfigError
+
+    base = {
+        "name": "bad", "units": "mm", "angles": "deg",
+        "fingers": [{"name": "f", "type": "index2", "lengths": [40]}],
+    }
+    for sheath, needle in (
+        ({"friction": 0.1, "path": [[0, 0, 0], [0, 0, 0], [1, 0, 0]]}, "not finite"),
+        ({"friction": 0.1}, "'bend' (an angle) or its 'path'"),
+        ({"friction": 0.1, "bend": "inf"}, "sheath"),
+    ):
+        hand = dict(base, tendons=[{"name": "t", "pulleys": [{"joint": "f_j1", "radius": 5}], "sheath": sheath}])
+        path = tmp_path / "hand.yaml"
+        path.write_text(yaml.safe_dump(hand, sort_keys=False))
+        with pytest.raises(ConfigError) as e:
+            load_hand(path)
+        assert needle in str(e.value) and f"{path}:" in str(e.value), str(e.value)
