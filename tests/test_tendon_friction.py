@@ -244,3 +244,55 @@ def test_sheath_bend_must_be_finite_and_given_once(tmp_path):
         with pytest.raises(ConfigError) as e:
             load_hand(path)
         assert needle in str(e.value) and f"{path}:" in str(e.value), str(e.value)
+
+
+# ------------------------------------------------------------------ the shipped loop
+def _friction_finger_run(tmp_path, scale):
+    """The shipped friction_hysteresis experiment with every friction coefficient x scale:
+    (experiment spec, trajectory)."""
+    from handpipe.build import build
+    from handpipe.simulate.engine import simulate
+    from handpipe.simulate.experiment import load_experiment
+
+    hand = yaml.safe_load((HANDS_DIR / "friction_finger.yaml").read_text())
+    for t in hand["tendons"]:
+        for p in t["path"]:
+            if "friction" in p:
+                p["friction"] *= scale
+        if "sheath" in t:
+            t["sheath"]["friction"] *= scale
+    d = tmp_path / f"x{scale}"
+    d.mkdir()
+    (d / "hand.yaml").write_text(yaml.safe_dump(hand))
+    exp = yaml.safe_load((HANDS_DIR.parent / "experiments" / "friction_hysteresis.yaml").read_text())
+    exp["hand"] = "hand.yaml"
+    (d / "exp.yaml").write_text(yaml.safe_dump(exp))
+    spec = load_experiment(d / "exp.yaml")
+    return spec, simulate(spec, build(spec.hand, d / "build").urdf).trajectory
+
+
+def test_shipped_hysteresis_loop_matches_the_statics_and_widens_with_mu(tmp_path):
+    # Dynamics (slow pull in to 20 mm and out) against the quasi-static sweep with Dahl's
+    # friction states (flexor and extensor slide opposite ways): the distal joint's loop width
+    # at 10 mm of pull-in, at the shipped mu and at half of it.
+    widths = {}
+    for scale in (0.5, 1.0):
+        spec, tr = _friction_finger_run(tmp_path, scale)
+        u, q, t = tr.matrix("u")[:, 0], tr.matrix("q")[:, 1], tr.time
+        up, down = t < 2.0, (t > 2.5) & (t < 4.5)
+        dyn = np.interp(0.01, u[down][::-1], q[down][::-1]) - np.interp(0.01, u[up], q[up])
+        st = Statics(TendonKinematics(spec.hand), gravity=tuple(spec.gravity), world_T_hand=spec.world_T_hand)
+        us = np.r_[np.linspace(0, 0.014, 15), [0.013, 0.012, 0.011, 0.010]]
+        loop = st.hysteresis("close", us, gravity=True)
+        assert loop.converged.all()
+        assert loop.sigma[10].tolist() == pytest.approx([1.0, -1.0], abs=1e-6)  # flexor pulled, extensor paid out
+        assert loop.sigma[-1].tolist() == pytest.approx([-1.0, 1.0], abs=0.05)  # past the dead band
+        stat = float(loop.q[-1, 1] - loop.q[10, 1])
+        assert dyn == pytest.approx(stat, rel=0.2)
+        # the motor pulls harder than the insertion sees on the way in, less on the way out
+        ins, mot = tr.matrix("tension_insertion")[:, 0], tr.matrix("tension_motor")[:, 0]
+        k_in, k_out = np.argmin(np.abs(np.where(up, u, 1) - 0.01)), np.argmin(np.abs(np.where(down, u, 1) - 0.01))
+        assert ins[k_in] < mot[k_in] and ins[k_out] > mot[k_out]
+        widths[scale] = (dyn, stat)
+    assert widths[1.0][0] > 1.5 * widths[0.5][0] > 0
+    assert widths[1.0][1] > 1.5 * widths[0.5][1] > 0
