@@ -12,6 +12,10 @@ Cases:
   (d) one forward-statics solve: human hand, index FDP pulls 20 mm, other tendons slack (20 joints)
   (c0)/(d0) baseline: one evaluation of the same energy and gradient (what the optimiser calls);
        the ratio is the solve's cost in energy evaluations
+  (e) lengths + moment arms of the friction finger's 2 tendons (via points and 3 cylinder wraps), per posture
+  (e0) baseline for (e): MuJoCo's mj_kinematics + mj_comPos + mj_tendon on the exported MJCF of the
+       same hand (lengths and the tendon Jacobian, the same quantities)
+  (f) (e) plus the friction along the routes (contact angles, R_eff), per posture
 """
 
 from __future__ import annotations
@@ -96,6 +100,40 @@ def main(argv: list[str] | None = None) -> int:
     t_d0 = per_call_us(energy_eval(human, sh), Qh, a.repeats)
     res_c, res_d = solve_grip(None), solve_human(None)
 
+    import tempfile
+
+    import mujoco
+
+    from handpipe.build import build
+
+    fing = TendonKinematics(load_hand(C.CONFIGS / "friction_finger.yaml"))
+    Qf = postures(fing)
+    with tempfile.TemporaryDirectory() as tmp:
+        art = build(fing.hand, Path(tmp) / "build")
+        mj_model = mujoco.MjModel.from_xml_path(str(art.out_dir / "hand.mjcf.xml"))
+    mj_data = mujoco.MjData(mj_model)
+    adr = [mj_model.jnt_qposadr[mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_JOINT, j)] for j in fing.hand.joint_names]
+    Qf_mj = []
+    for q in Qf:
+        qpos = np.zeros(mj_model.nq)
+        qpos[adr] = q
+        Qf_mj.append(qpos)
+
+    def mj_tendons(qpos):  # type: ignore[no-untyped-def]
+        mj_data.qpos[:] = qpos
+        mujoco.mj_kinematics(mj_model, mj_data)
+        mujoco.mj_comPos(mj_model, mj_data)
+        mujoco.mj_tendon(mj_model, mj_data)
+
+    sigma = np.ones(len(fing.hand.tendons))
+    t_e = per_call_us(fing.evaluate, Qf, a.repeats)
+    t_e0 = per_call_us(mj_tendons, Qf_mj, a.repeats)
+    t_f = per_call_us(lambda q: fing.friction(q, sigma), Qf, a.repeats)
+    err = 0.0
+    for q, qpos in zip(Qf[:20], Qf_mj[:20]):
+        mj_tendons(qpos)
+        err = max(err, float(np.abs(mj_data.ten_length - fing.evaluate(q)[0]).max()))
+
     rows = [
         ["(a) human hand: 25 pulley tendons, l + R", C.median(t_a), "us/posture", None, ""],
         ["(b) gripper: 3 via-point tendons, l + R", C.median(t_b), "us/posture", C.median(t_b) / C.median(t_b0), "vs (b0)"],
@@ -104,6 +142,9 @@ def main(argv: list[str] | None = None) -> int:
         ["(c0) one energy + gradient evaluation, gripper", C.median(t_c0), "us", 1.0, ""],
         ["(d) forward statics, human index_fdp 20 mm", C.median(t_d) / 1e3, "ms/solve", C.median(t_d) / C.median(t_d0), f"vs (d0); {'converged' if res_d.converged else 'NOT converged'}"],
         ["(d0) one energy + gradient evaluation, human", C.median(t_d0), "us", 1.0, ""],
+        ["(e) friction finger: 2 tendons, 3 cylinder wraps, l + R", C.median(t_e), "us/posture", C.median(t_e) / C.median(t_e0), f"vs (e0); max |l - ten_length| {err:.1e} m"],
+        ["(e0) MuJoCo mj_kinematics + mj_comPos + mj_tendon", C.median(t_e0), "us/posture", 1.0, ""],
+        ["(f) (e) + friction along the routes (R_eff)", C.median(t_f), "us/posture", C.median(t_f) / C.median(t_e0), "vs (e0)"],
     ]
     env = C.environment()
     print(C.format_environment(env))
