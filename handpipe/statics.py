@@ -33,12 +33,29 @@ TAUT_TOL = 1e-9
 #: friction torques [N m] at which it has converged.
 FRICTION_ITERATIONS = 200
 FRICTION_TOL = 1e-12
-#: Friction sweeps: most iterations between a step's equilibrium and its friction state.
+#: How many past iterates the Anderson-accelerated friction fixed point mixes.
+ANDERSON_DEPTH = 3
+#: Friction sweeps: most iterations between a step's equilibrium and its friction state, and
+#: how many times a step that does not settle is halved.
 HYSTERESIS_ITERATIONS = 20
+HYSTERESIS_SPLITS = 3
 
 
 class StaticsError(HandpipeError):
     """A statics problem could not be set up or solved."""
+
+
+def _anderson(xs: list[np.ndarray], gs: list[np.ndarray]) -> np.ndarray:
+    """The next iterate of x = g(x) from iterates ``xs`` and their images ``gs`` (Anderson
+    acceleration, type II): ``g_k - dG gamma`` with ``gamma`` minimising ``|f_k - dF gamma|``,
+    ``f = g - x``; plain ``g_k`` with one iterate."""
+    if len(xs) < 2:
+        return gs[-1]
+    f = [g - x for x, g in zip(xs, gs)]
+    dF = np.column_stack([b - a for a, b in zip(f[:-1], f[1:])])
+    dG = np.column_stack([b - a for a, b in zip(gs[:-1], gs[1:])])
+    gamma = np.linalg.lstsq(dF, f[-1], rcond=None)[0]
+    return gs[-1] - dG @ gamma
 
 
 def _frozen(a: np.ndarray) -> np.ndarray:
@@ -213,7 +230,9 @@ class Statics:
             slack: tendons whose actuators pay out freely (they carry no tension),
                 as when one tendon is characterised on its own.
             branch: with friction, "pull" (every tendon sliding toward its motor) or "release";
-                None: friction off (as without friction).
+                None: friction off (as without friction). Antagonists slide opposite ways (an
+                extensor pays out while its flexor pulls): give their states in ``sigma``, or
+                sweep with :meth:`hysteresis`, which finds each tendon's from its sliding.
             sigma: instead of ``branch``, each tendon's friction state in [-1, 1].
         """
         hand = self.hand
@@ -227,7 +246,12 @@ class Statics:
         start = np.asarray(q0 if q0 is not None else hand.tendon_set.reference, dtype=float)
         if not self.kin.has_friction or not sig.any():
             return self._equilibrium(u, slack, gravity, start, None, None)
+        # x = the friction torques held fixed; g(x) = those of the equilibrium x gives. Anderson
+        # acceleration (a least-squares mix of the last few iterates) instead of plain x <- g(x),
+        # whose contraction is about the routes' loss fraction (slow for large mu theta).
         tau_ext = np.zeros(hand.n_joints)
+        xs: list[np.ndarray] = []
+        gs: list[np.ndarray] = []
         for it in range(1, FRICTION_ITERATIONS + 1):
             out = self._equilibrium(u, slack, gravity, start, sig, tau_ext)
             _, R, fr = self.kin.friction(out.q, sig)
@@ -235,7 +259,8 @@ class Statics:
             step = float(np.abs(new_ext - tau_ext).max())
             if it > 1 and step <= FRICTION_TOL * max(1.0, float(np.abs(new_ext).max())):
                 break
-            tau_ext, start = new_ext, np.asarray(out.q)
+            xs, gs = (xs + [tau_ext])[-ANDERSON_DEPTH - 1 :], (gs + [new_ext])[-ANDERSON_DEPTH - 1 :]
+            tau_ext, start = _anderson(xs, gs), np.asarray(out.q)
         else:
             return replace(out, converged=False, message=f"friction fixed point not reached in {FRICTION_ITERATIONS} iterations (last change {step:.3g} N m)", iterations=FRICTION_ITERATIONS)
         return replace(out, iterations=it)
@@ -351,30 +376,49 @@ class Statics:
         if actuator not in hand.actuator_names:
             raise StaticsError(f"unknown actuator {actuator!r}; actuators: {', '.join(hand.actuator_names)}")
         presl = np.array([t.presliding for t in hand.tendons])
-        sig = np.full(len(hand.tendons), float(sigma0))
-        q = np.asarray(hand.tendon_set.reference, dtype=float)
-        prev_u = tendon_pull_ins(hand, {actuator: 0.0})
-        prev_L = self.kin.lengths(q)
+        state = (np.full(len(hand.tendons), float(sigma0)), np.asarray(hand.tendon_set.reference, dtype=float),
+                 float(0.0), self.kin.lengths(hand.tendon_set.reference))
         rows: list[ForwardStatics] = []
         sigmas = []
         for value in pull_ins:
-            u = tendon_pull_ins(hand, {actuator: float(value)})
-            trial = dahl_update(sig, sliding(u - prev_u, -(u - prev_u)), presl)
-            for _ in range(HYSTERESIS_ITERATIONS):
-                out = self.forward({actuator: float(value)}, gravity=gravity, q0=q, slack=slack, sigma=trial)
-                new = dahl_update(sig, sliding(u - prev_u, np.asarray(out.lengths) - prev_L), presl)
-                if np.abs(new - trial).max() <= 1e-9:
-                    break
-                trial = new
-            sig, q, prev_u, prev_L = new, np.asarray(out.q), u, np.asarray(out.lengths)
+            out, state = self._friction_step(actuator, state, float(value), presl, gravity, slack, 0)
             rows.append(out)
-            sigmas.append(sig)
+            sigmas.append(state[0])
         return Hysteresis(
             actuator=actuator, pull_in=_frozen(np.asarray(pull_ins, dtype=float)),
             q=_frozen(np.array([r.q for r in rows])), motor=_frozen(np.array([r.tensions for r in rows])),
             insertion=_frozen(np.array([r.insertion_tensions for r in rows])), sigma=_frozen(np.array(sigmas)),
             converged=np.array([r.converged for r in rows], dtype=bool),
         )
+
+    def _friction_step(
+        self, actuator: str, state: tuple, value: float, presl: np.ndarray, gravity: bool, slack: Sequence[str], depth: int,
+    ) -> tuple[ForwardStatics, tuple]:
+        """One step of a friction sweep from ``state`` = (sigma, q, pull-in, lengths) to pull-in
+        ``value`` [m]: the equilibrium and the friction state it slides into, iterated to agree;
+        where they do not agree within HYSTERESIS_ITERATIONS (a step far longer than the
+        presliding length, near a reversal) the step is halved, down to 1/8."""
+        sig0, q0, u0, L0 = state
+        hand = self.hand
+        du = tendon_pull_ins(hand, {actuator: value}) - tendon_pull_ins(hand, {actuator: u0})
+        trial = dahl_update(sig0, sliding(du, -du), presl)
+        xs: list[np.ndarray] = []
+        gs: list[np.ndarray] = []
+        for _ in range(HYSTERESIS_ITERATIONS):
+            out = self.forward({actuator: value}, gravity=gravity, q0=q0, slack=slack, sigma=trial)
+            new = dahl_update(sig0, sliding(du, np.asarray(out.lengths) - L0), presl)
+            if np.abs(new - trial).max() <= 1e-9:
+                return out, (new, np.asarray(out.q), value, np.asarray(out.lengths))
+            # Near a reversal the plain iteration sigma <- D(sigma) can swing between the two
+            # branches (a stuck tendon: the consistent state is in between): mix as Anderson.
+            xs, gs = (xs + [trial])[-ANDERSON_DEPTH - 1 :], (gs + [new])[-ANDERSON_DEPTH - 1 :]
+            trial = np.clip(_anderson(xs, gs), -1.0, 1.0)
+        if depth >= HYSTERESIS_SPLITS:
+            msg = f"friction state and equilibrium do not agree at pull-in {value:.6g} m"
+            return replace(out, converged=False, message=msg), (new, np.asarray(out.q), value, np.asarray(out.lengths))
+        mid = 0.5 * (u0 + value)
+        _, half = self._friction_step(actuator, state, mid, presl, gravity, slack, depth + 1)
+        return self._friction_step(actuator, half, value, presl, gravity, slack, depth + 1)
 
     # ---------------------------------------------------------------- inverse
     def required_torques(

@@ -199,6 +199,20 @@ def test_shipped_experiment_passes_in_mujoco_too(mujoco_runs, name):
     assert read_parquet(out / "trajectory.parquet").meta["engine"] == "mujoco"
 
 
+def test_engines_agree_on_the_friction_loop(shipped_runs, mujoco_runs):
+    """Tendon friction is handpipe's law in the shared loop: both engines trace the same loop
+    (no contact; what differs is each engine's integration), and in both the insertion sees less
+    than the motor while pulling and more while releasing."""
+    a = read_parquet(shipped_runs["friction_hysteresis"][1] / "trajectory.parquet")
+    b = read_parquet(mujoco_runs["friction_hysteresis"][1] / "trajectory.parquet")
+    rms = float(np.sqrt(np.mean((a.matrix("q") - b.matrix("q")) ** 2)))
+    assert rms < 0.01, rms
+    for tr in (a, b):
+        t, mot, ins = tr.time, tr.matrix("tension_motor")[:, 0], tr.matrix("tension_insertion")[:, 0]
+        pulling, releasing = (t > 0.5) & (t < 2.0), (t > 3.0) & (t < 4.0)
+        assert (ins[pulling] < mot[pulling]).all() and (ins[releasing] > mot[releasing]).all()
+
+
 def test_engines_agree_on_the_free_posture_sequence(shipped_runs, mujoco_runs):
     """Figure 8 (joint drive, no contact): the same computed-torque law in both engines;
     what differs is each engine's integration of the same equations."""

@@ -294,5 +294,72 @@ def test_shipped_hysteresis_loop_matches_the_statics_and_widens_with_mu(tmp_path
         k_in, k_out = np.argmin(np.abs(np.where(up, u, 1) - 0.01)), np.argmin(np.abs(np.where(down, u, 1) - 0.01))
         assert ins[k_in] < mot[k_in] and ins[k_out] > mot[k_out]
         widths[scale] = (dyn, stat)
+        # The dead band: over the first 0.5 mm the motor pays out after the reversal (Dahl's state
+        # turning round), the motor tension falls but the insertion's does not, so the finger
+        # does not extend yet.
+        rev = np.flatnonzero(t >= 2.5)[0]
+        band = (t >= 2.5) & (u >= u[rev] - 0.0005)
+        assert mot[band].min() < 0.9 * mot[rev]
+        assert ins[band].min() >= ins[rev] - 1e-9
+        assert tr.matrix("q")[band].sum(axis=1).min() >= tr.matrix("q")[rev].sum() - 1e-3
     assert widths[1.0][0] > 1.5 * widths[0.5][0] > 0
     assert widths[1.0][1] > 1.5 * widths[0.5][1] > 0
+
+
+# ------------------------------------------------------------------ MJCF: the same wraps
+def test_exported_wraps_reproduce_lengths_and_moment_arms_in_mujoco(tmp_path):
+    # Cylinders going round either side and spheres going round either pole, on a two-joint
+    # finger: handpipe's l(q) = MuJoCo's ten_length of the exported MJCF, and R = -d ten_length/dq
+    # by central differences, at 100 random postures.
+    import mujoco
+
+    from handpipe.build import build
+
+    def wrap_tendon(name, surface, before, after):
+        return {"name": name, "path": [{"link": "f_l1", "xyz": before}, surface, {"link": "f_l2", "xyz": after}]}
+
+    cyl = {"link": "f_l1", "xyz": [40, 0, 0], "wrap": "cylinder", "radius": 7}
+    sph = {"link": "f_l1", "xyz": [30, 0, 0], "wrap": "sphere", "radius": 6}
+    tendons = [
+        wrap_tendon("cyl_back", dict(cyl, side=[40, -20, 0]), [20, -8, 0], [12, -8, 0]),
+        wrap_tendon("cyl_palm", dict(cyl, side=[40, 20, 0]), [20, 5, 0], [12, 5, 0]),
+        wrap_tendon("sph_up", dict(sph, side=[30, 0, 20]), [5, 2, 0], [20, 2, 0]),
+        wrap_tendon("sph_down", dict(sph, side=[30, 0, -20]), [5, 2, 1], [20, -2, 0]),
+    ]
+    cfg = {
+        "name": "wraps", "units": "mm", "angles": "deg",
+        "fingers": [{"name": "f", "type": "index2", "lengths": [40, 30], "joint_limits": [[-60, 120], [-60, 120]]}],
+        "tendons": tendons,
+    }
+    hand = resolve_hand(HandConfig.model_validate(cfg))
+    kin = TendonKinematics(hand)
+    art = build(hand, tmp_path / "build")
+    m = mujoco.MjModel.from_xml_path(str(art.out_dir / "hand.mjcf.xml"))
+    d = mujoco.MjData(m)
+    adr = [m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, j)] for j in hand.joint_names]
+    tid = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_TENDON, t) for t in hand.tendon_names]
+
+    def ten_length(q):
+        d.qpos[:] = 0.0
+        d.qpos[adr] = q
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        mujoco.mj_tendon(m, d)
+        return d.ten_length[tid].copy(), d.ten_wrapnum[tid].copy()
+
+    rng = np.random.default_rng(11)
+    active = np.zeros(len(tid), dtype=int)
+    worst_l = worst_r = 0.0
+    eps = 1e-6
+    for q in rng.uniform(hand.joint_limits[:, 0], hand.joint_limits[:, 1], size=(100, hand.n_joints)):
+        L_mj, wrapnum = ten_length(q)
+        active += wrapnum > 3  # site, geom, site: 3 points straight, 4 with two tangent points
+        L, R = kin.evaluate(q)
+        worst_l = max(worst_l, float(np.abs(L - L_mj).max()))
+        fd = np.column_stack([
+            (ten_length(q + eps * e)[0] - ten_length(q - eps * e)[0]) / (2 * eps) for e in np.eye(hand.n_joints)
+        ])
+        worst_r = max(worst_r, float(np.abs(R + fd).max()))
+    assert worst_l <= 1e-9, worst_l
+    assert worst_r <= 1e-8, worst_r  # central differences of a smooth length: ~1e-10 here
+    assert (active >= 20).all(), active  # every wrap is exercised, not just straight segments

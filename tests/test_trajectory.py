@@ -138,7 +138,7 @@ def test_ragged_columns_are_refused():
 def test_unknown_prefix_lists_the_valid_ones():
     with pytest.raises(ValueError) as err:
         build_trajectory([0.0, 1.0], {"angle": {"index_j1": [0.0, 1.0]}})
-    assert "unknown column group 'angle'; valid prefixes: q, qd, q_ref, tau, tension, length, u, u_ref, object, base, contact, tip" in str(err.value)
+    assert "unknown column group 'angle'; valid prefixes: q, qd, q_ref, tau, tension, tension_motor, tension_insertion, friction_state, length, u, u_ref, object, base, contact, tip" in str(err.value)
     with pytest.raises(ValueError, match="unknown column name 'angle/index_j1'; valid prefixes: q, qd, q_ref"):
         Trajectory([0.0, 1.0], {"angle/index_j1": [0.0, 1.0]})
     with pytest.raises(ValueError, match="unknown field 'w' of group 'tip'"):
