@@ -12,6 +12,31 @@ Output folder:
 * ``plots/moment_arms_<finger>.png``: moment arm vs joint angle, per tendon and joint it crosses.
 * ``plots/sweep_<actuator>.png``: joint angles vs pull-in (the characterisation curve of a
   tendon-driven finger) and tensions vs pull-in.
+
+Hands with tendon friction (:mod:`handpipe.tendon_friction`) also get:
+
+* ``friction.csv``: every contact of every route at the reference posture, from the motor to
+  the insertion: ``tendon, k, contact, mu, theta_rad, mu_theta, exponent, capstan_factor,
+  pull_factor, release_factor``; ``exponent`` is ``sum mu theta`` over contacts 1..k,
+  ``capstan_factor`` ``exp(exponent)`` (motor over local tension when pulling; the last
+  contact's is the route's), ``pull_factor`` / ``release_factor`` the local over the motor
+  tension after contact k, ``exp(-exponent)`` / ``exp(exponent)``.
+* ``friction.json``: the same per tendon (its contacts, the route's exponent and capstan
+  factor, insertion over motor tension when pulling and releasing), and the route's exponent
+  and capstan factor at each named posture.
+* ``hysteresis.csv``: the quasi-static friction loop of every actuator with a tendon with
+  friction, :meth:`handpipe.statics.Statics.hysteresis` sweeping its pull-in 0 -> range -> 0
+  in :data:`HYSTERESIS_STEPS` steps each way (range as for the sweeps; the other actuators
+  hold 0, their inextensible tendons paying out):
+  ``actuator, step, branch, pull_m, converged, q/<joint>..., tension_motor/<tendon>...,
+  tension_insertion/<tendon>..., friction_state/<tendon>...``.
+* ``plots/hysteresis_<actuator>.png``: that loop, joint angles and the motor (solid) and
+  insertion (dashed) tensions vs pull-in, red pulling in, blue paying out.
+* ``plots/tension_along.png``: per tendon with friction, the tension along its route over
+  its local motor tension, a step at every contact, pulling (solid, ``exp(-sum mu theta)``)
+  and releasing (dashed, ``exp(+sum mu theta)``), at the reference posture and each named one.
+
+A hand without friction gets exactly the files above the friction ones.
 """
 
 from __future__ import annotations
@@ -33,6 +58,10 @@ from handpipe.tendons import TendonKinematics
 #: Pull range [m] swept for an actuator without a max_pull.
 DEFAULT_SWEEP_M = 0.02
 MARKER = "excursions.csv"
+#: Friction loops: pull-in steps each way (0 -> range and back).
+HYSTERESIS_STEPS = 30
+#: At most this many tendons in a loop plot (the actuator's own first, then those whose tension changes most).
+LOOP_TENDONS = 4
 
 
 @dataclass(frozen=True)
@@ -77,8 +106,122 @@ def sweep(statics: Statics, actuator: str, steps: int) -> tuple[np.ndarray, np.n
     return pulls, np.array(qs), np.array(fs)
 
 
-def write_report(hand: HandSpec, out_dir: Path, steps: int = 21) -> TendonReport:
-    """Compute and write everything listed in the module docstring (folder replaced atomically)."""
+def hysteresis_pulls(statics: Statics, actuator: str, steps: int = HYSTERESIS_STEPS) -> np.ndarray:
+    """Pull-ins [m] of a friction loop: 0 to the sweep range in ``steps`` steps and back to 0."""
+    top = sweep_range(statics, actuator)
+    up = np.linspace(0.0, top, steps + 1)
+    return np.concatenate([up, up[-2::-1]])
+
+
+def hysteresis_loop(statics: Statics, actuator: str, steps: int = HYSTERESIS_STEPS):  # type: ignore[no-untyped-def]
+    """The quasi-static friction loop of ``actuator`` (:meth:`Statics.hysteresis` over
+    :func:`hysteresis_pulls`); the other actuators hold 0, their inextensible tendons slack."""
+    hand = statics.hand
+    slack = [t.name for t in hand.tendons if t.actuator != actuator and t.stiffness is None]
+    return statics.hysteresis(actuator, hysteresis_pulls(statics, actuator, steps), slack=slack)
+
+
+def route_contacts(kin: TendonKinematics, q: np.ndarray) -> list[list[dict]]:
+    """Per tendon, its contacts at ``q`` from the motor to the insertion, with the cumulative
+    capstan exponent ``sum mu theta`` and the tension factors after each (see the module docstring)."""
+    out = []
+    for contacts in kin.contacts(q):
+        rows, cum = [], 0.0
+        for what, mu, theta in contacts:
+            cum += float(mu) * float(theta)
+            rows.append({
+                "contact": what, "mu": float(mu), "theta_rad": float(theta), "mu_theta": float(mu) * float(theta),
+                "exponent": cum, "capstan_factor": math.exp(cum), "pull_factor": math.exp(-cum),
+                "release_factor": math.exp(cum),
+            })
+        out.append(rows)
+    return out
+
+
+def _friction_files(plt, hand: HandSpec, kin: TendonKinematics, statics: Statics, hysteresis_steps: int) -> dict[str, bytes]:  # type: ignore[no-untyped-def]
+    """The friction files of the module docstring."""
+    import json
+
+    ref = np.asarray(hand.tendon_set.reference, dtype=float)
+    contacts = route_contacts(kin, ref)
+    header = ["tendon", "k", "contact", "mu", "theta_rad", "mu_theta", "exponent", "capstan_factor", "pull_factor", "release_factor"]
+    rows: list[list[object]] = [header]
+    for t, cs in zip(hand.tendons, contacts):
+        for k, c in enumerate(cs, start=1):
+            rows.append([t.name, k, c["contact"], *(repr(c[h]) for h in header[3:])])
+    files: dict[str, bytes] = {"friction.csv": _csv(rows).encode()}
+    postures = _friction_postures(hand)
+    per_posture = {name: route_contacts(kin, q) for name, q in postures.items()}
+    doc = {
+        "hand": hand.name,
+        "posture": "reference",
+        "q_rad": [float(v) for v in ref],
+        "tendons": {
+            t.name: {
+                "actuator": t.actuator,
+                "has_friction": bool(t.has_friction),
+                "contacts": [{k: c[k] for k in ("contact", "mu", "theta_rad", "mu_theta")} for c in cs],
+                "exponent": cs[-1]["exponent"] if cs else 0.0,
+                "capstan_factor": cs[-1]["capstan_factor"] if cs else 1.0,
+                "insertion_over_motor": {
+                    "pull": cs[-1]["pull_factor"] if cs else 1.0,
+                    "release": cs[-1]["release_factor"] if cs else 1.0,
+                },
+                "presliding_m": float(t.presliding),
+            }
+            for t, cs in zip(hand.tendons, contacts)
+        },
+        "postures": {
+            name: {
+                t.name: {"exponent": cs[-1]["exponent"] if cs else 0.0, "capstan_factor": cs[-1]["capstan_factor"] if cs else 1.0}
+                for t, cs in zip(hand.tendons, pc)
+            }
+            for name, pc in per_posture.items() if name != "reference"
+        },
+    }
+    files["friction.json"] = (json.dumps(doc, indent=1) + "\n").encode()
+    png = _tension_along_plot(plt, hand, per_posture)
+    if png is not None:
+        files["plots/tension_along.png"] = png
+
+    loop_rows: list[list[object]] = [[
+        "actuator", "step", "branch", "pull_m", "converged", *(f"q/{j}" for j in hand.joint_names),
+        *(f"tension_motor/{t}" for t in hand.tendon_names), *(f"tension_insertion/{t}" for t in hand.tendon_names),
+        *(f"friction_state/{t}" for t in hand.tendon_names),
+    ]]
+    for a in hand.actuator_names:
+        if not any(t.has_friction for t in hand.tendons if t.actuator == a):
+            continue
+        h = hysteresis_loop(statics, a, hysteresis_steps)
+        top = int(np.argmax(h.pull_in))
+        for k in range(len(h.pull_in)):
+            branch = "start" if k == 0 else "pull" if k <= top else "release"
+            loop_rows.append([
+                a, k, branch, repr(float(h.pull_in[k])), "yes" if h.converged[k] else "no",
+                *(repr(float(v)) for v in h.q[k]), *(repr(float(v)) for v in h.motor[k]),
+                *(repr(float(v)) for v in h.insertion[k]), *(repr(float(v)) for v in h.sigma[k]),
+            ])
+        files[f"plots/hysteresis_{a}.png"] = _hysteresis_plot(plt, hand, h)
+    files["hysteresis.csv"] = _csv(loop_rows).encode()
+    return files
+
+
+def _friction_postures(hand: HandSpec) -> dict[str, np.ndarray]:
+    """The reference posture, then each named posture that differs from it."""
+    ref = np.asarray(hand.tendon_set.reference, dtype=float)
+    out = {"reference": ref}
+    for name, q in hand.postures.items():
+        q = np.asarray(q, dtype=float)
+        if not np.allclose(q, ref, rtol=0, atol=1e-12):
+            out[name] = q
+    return out
+
+
+def write_report(hand: HandSpec, out_dir: Path, steps: int = 21, hysteresis_steps: int = HYSTERESIS_STEPS) -> TendonReport:
+    """Compute and write everything listed in the module docstring (folder replaced atomically).
+
+    ``steps``: pull-in steps of each sweep; ``hysteresis_steps``: of each way of a friction loop.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -113,6 +256,8 @@ def write_report(hand: HandSpec, out_dir: Path, steps: int = 21) -> TendonReport
         png = _moment_arm_plot(plt, hand, kin, f.name)
         if png is not None:
             files[f"plots/moment_arms_{f.name}.png"] = png
+    if kin.has_friction:
+        files.update(_friction_files(plt, hand, kin, statics, hysteresis_steps))
 
     with atomic.staged_dir(out_dir, MARKER) as tmp:
         for rel, data in files.items():
@@ -179,6 +324,78 @@ def _moment_arm_plot(plt, hand: HandSpec, kin: TendonKinematics, finger: str) ->
         ax.set_ylabel("moment arm [mm]", fontsize=8)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=6)
+    for ax in list(axes.flat)[len(tendons):]:
+        ax.set_visible(False)
+    fig.tight_layout()
+    return _png(fig)
+
+
+def _hysteresis_plot(plt, hand: HandSpec, h) -> bytes:  # type: ignore[no-untyped-def]
+    """A friction loop: joint angles, and the motor (solid) / insertion (dashed) tension of each
+    shown tendon, vs pull-in; red pulling in, blue paying out (the colours of the run plots)."""
+    from matplotlib.lines import Line2D
+
+    from handpipe.render.plots import PULL_COLOR, RELEASE_COLOR, _directions, _loop
+
+    a = h.actuator
+    own = [i for i, t in enumerate(hand.tendons) if t.actuator == a]
+    span = np.ptp(np.concatenate([h.motor, h.insertion]), axis=0)
+    others = sorted((i for i in range(len(hand.tendons)) if i not in own and span[i] > 1e-6), key=lambda i: -span[i])
+    shown = (own + others)[:LOOP_TENDONS]
+    moved = [j for j in range(hand.n_joints) if np.ptp(h.q[:, j]) > 1e-6]
+    x = np.asarray(h.pull_in) * 1e3
+    d = _directions(x)
+    fig, axes = plt.subplots(1 + len(shown), 1, figsize=(6.4, 2.6 * (1 + len(shown)) + 0.4), sharex=True, squeeze=False)
+    styles = ("-", "--", ":", "-.")
+    ax = axes[0, 0]
+    for k, j in enumerate(moved):
+        _loop(ax, x, np.degrees(h.q[:, j]), d, f"hysteresis/{a}/q/{hand.joint_names[j]}", ls=styles[k % len(styles)])
+    handles = [Line2D([], [], color="0.2", ls=styles[k % len(styles)], label=hand.joint_names[j]) for k, j in enumerate(moved)]
+    handles += [Line2D([], [], color=PULL_COLOR, label="pulling in"), Line2D([], [], color=RELEASE_COLOR, label="paying out")]
+    ax.legend(handles=handles, fontsize=7, ncol=2)
+    ax.set_ylabel("joint angle [deg]")
+    bad = int(np.sum(~np.asarray(h.converged)))
+    note = f"; {bad} steps not converged" if bad else ""
+    ax.set_title(f"{hand.name}: friction loop of actuator {a}, 0 -> {x.max():.3g} mm -> 0 (quasi-static{note})", fontsize=9)
+    for r, i in enumerate(shown, start=1):
+        ax = axes[r, 0]
+        name = hand.tendons[i].name
+        _loop(ax, x, h.motor[:, i], d, f"hysteresis/{a}/tension_motor/{name}")
+        _loop(ax, x, h.insertion[:, i], d, f"hysteresis/{a}/tension_insertion/{name}", ls="--", lw=1.2)
+        ax.legend(handles=[Line2D([], [], color="0.2", label="motor"), Line2D([], [], color="0.2", ls="--", label="insertion")], fontsize=7)
+        ax.set_ylabel(f"{name} tension [N]", fontsize=8)
+    axes[-1, 0].set_xlabel("pull-in [mm]")
+    for ax in axes.flat:
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    return _png(fig)
+
+
+def _tension_along_plot(plt, hand: HandSpec, per_posture: dict[str, list[list[dict]]]) -> bytes | None:  # type: ignore[no-untyped-def]
+    """Local over motor tension along each tendon with friction, a step at every contact."""
+    tendons = [i for i, t in enumerate(hand.tendons) if t.has_friction]
+    if not tendons:
+        return None
+    cols = min(len(tendons), 2)
+    rows = math.ceil(len(tendons) / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(5.2 * cols, 3.4 * rows), squeeze=False)
+    for ax, i in zip(axes.flat, tendons):
+        labels = None
+        for k, (posture, contacts) in enumerate(per_posture.items()):
+            cs = contacts[i]
+            cum = np.array([0.0] + [c["exponent"] for c in cs])
+            edges = np.arange(len(cum) + 1)
+            color = f"C{k % 10}"
+            ax.stairs(np.exp(-cum), edges, baseline=None, color=color, lw=1.4, label=f"{posture}: pull", gid=f"{hand.tendons[i].name}/{posture}/pull")
+            ax.stairs(np.exp(cum), edges, baseline=None, color=color, lw=1.2, ls="--", label=f"{posture}: release",
+                      gid=f"{hand.tendons[i].name}/{posture}/release")
+            labels = [c["contact"] for c in cs]
+        ax.axhline(1.0, color="0.4", lw=0.8)
+        ax.set_xticks(np.arange(len(labels) + 2), ["motor", *labels, "insertion"], rotation=45, ha="right", fontsize=7)
+        ax.set_title(f"{hand.tendons[i].name}: tension along the route (pull solid, release dashed)", fontsize=8)
+        ax.set_ylabel("local / motor tension", fontsize=8)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=6, ncol=2)
     for ax in list(axes.flat)[len(tendons):]:
         ax.set_visible(False)
     fig.tight_layout()

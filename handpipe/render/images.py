@@ -3,6 +3,12 @@
 Cameras are named presets (front, side, top, iso) or free ones (position,
 look-at, field of view). Tendons are drawn along their routes, coloured from
 blue (slack) to red (the run's highest tension); contact forces as arrows.
+A via-point tendon with wrap surfaces follows
+:meth:`handpipe.tendons.TendonKinematics.route_points` (its arcs over the active
+wraps), and each wrap surface is drawn translucent on its link: a cylinder of the
+wrap's radius (:data:`WRAP_DRAW_SCALE` of it, so the tendon on it stays in front),
+:data:`WRAP_LENGTH_RADII` radii long along its axis, or a sphere.
+Hands without wrap surfaces are drawn as before (a route without wraps is its via points).
 """
 
 from __future__ import annotations
@@ -31,6 +37,14 @@ PRESETS: dict[str, tuple[float, float]] = {
 TENDON_WIDTH_PX = 3.0
 ARROW_MAX_M = 0.05
 ARROW_M_PER_N = 0.01
+#: Wrap surfaces: a cylinder is drawn this many radii long; their colour (translucent); they
+#: are drawn this much smaller than their radius, so that a tendon lying on one stays in front
+#: of it (not blended into it or hidden by the depth test).
+WRAP_LENGTH_RADII = 2.0
+WRAP_RGBA = (0.35, 0.75, 0.85, 0.35)
+WRAP_DRAW_SCALE = 0.95
+#: Points sampled along the arc over an active wrap surface.
+WRAP_ARC_SAMPLES = 12
 
 
 @dataclass(frozen=True)
@@ -74,6 +88,8 @@ class Painter:
         self.dm, self.hand = dm, hand
         self.renderer = mujoco.Renderer(dm.model, height=height, width=width)
         self.width, self.height = width, height
+        self._wrapped = [i for i, t in enumerate(hand.tendons) if t.kind == "path" and t.wraps]
+        self._kin = None  # TendonKinematics, built when a tendon has wrap surfaces
 
     def close(self) -> None:
         self.renderer.close()
@@ -91,6 +107,7 @@ class Painter:
         tension_scale: float = 1.0,
         contacts: Sequence[tuple[np.ndarray, np.ndarray, float]] = (),
         framing: Optional[tuple[np.ndarray, float]] = None,
+        wraps: bool = True,
     ) -> np.ndarray:
         """An RGB image (H, W, 3) uint8 of the posed model.
 
@@ -99,6 +116,7 @@ class Painter:
             tension_scale: the tension [N] drawn fully red.
             contacts: (point [m], toward [m], force [N]) per contact: an arrow from the point toward ``toward``.
             framing: (centre, half-extent) to keep the camera fixed across frames.
+            wraps: draw the wrap surfaces of the tendons (when the hand has any).
         """
         import mujoco
 
@@ -106,6 +124,9 @@ class Painter:
         self.dm.model.vis.global_.fovy = camera.fov
         self.renderer.update_scene(self.dm.data, camera=_free_camera(camera, center, extent))
         scn = self.renderer.scene
+        if wraps:
+            for kind, radius, T in self.wrap_surfaces():
+                _add_wrap(scn, kind, radius, T)
         for route, f in zip(self.tendon_routes(), tensions if tensions is not None else [None] * len(self.hand.tendons)):
             rgba = np.array([0.45, 0.45, 0.45, 1.0]) if f is None else _heat(f / max(tension_scale, 1e-9))
             for a, b in zip(route[:-1], route[1:]):
@@ -118,16 +139,69 @@ class Painter:
                 _add_connector(scn, mujoco.mjtGeom.mjGEOM_ARROW, 0.002, point, tip, np.array([0.1, 0.8, 0.2, 1.0]))
         return self.renderer.render().copy()
 
+    def project(self, points: np.ndarray) -> np.ndarray:
+        """Pixel coordinates (N, 2) (column, row from the top left; fractional) of world points
+        (N, 3) [m] in the last rendered image (the camera of the last :meth:`render`)."""
+        import mujoco
+
+        scn = self.renderer.scene
+        cam = mujoco.mjv_averageCamera(scn.camera[0], scn.camera[1])  # mono: between the two eyes
+        fwd, up = np.asarray(cam.forward, dtype=float), np.asarray(cam.up, dtype=float)
+        right = np.cross(fwd, up)
+        d = np.atleast_2d(np.asarray(points, dtype=float)) - np.asarray(cam.pos, dtype=float)
+        x, y, z = d @ right, d @ up, d @ fwd
+        if not cam.orthographic:
+            x, y = x * cam.frustum_near / z, y * cam.frustum_near / z
+        # mjr_render: a frustum width of 0 matches the viewport's aspect ratio.
+        half_w = cam.frustum_width or 0.5 * self.width / self.height * (cam.frustum_top - cam.frustum_bottom)
+        left = cam.frustum_center - half_w
+        col = (x - left) / (2 * half_w) * self.width
+        row = (cam.frustum_top - y) / (cam.frustum_top - cam.frustum_bottom) * self.height
+        return np.stack([col, row], axis=1)
+
+    def _hand_frame(self) -> tuple[np.ndarray, np.ndarray]:
+        """Rotation and origin of the hand (palm) frame in the world, current pose."""
+        pid = self.dm.body_id[self.hand.palm_link]
+        return self.dm.data.xmat[pid].reshape(3, 3), np.asarray(self.dm.data.xpos[pid])
+
+    def _kinematics(self):  # type: ignore[no-untyped-def]
+        if self._kin is None:
+            from handpipe.tendons import TendonKinematics
+
+            self._kin = TendonKinematics(self.hand)
+        return self._kin
+
+    def wrap_surfaces(self) -> list[tuple[str, float, np.ndarray]]:
+        """(kind, radius [m], world pose 4x4 of the wrap frame) of every tendon's wrap surface, current pose."""
+        data, ids = self.dm.data, self.dm.body_id
+        out = []
+        for i in self._wrapped:
+            for w in self.hand.tendons[i].wraps:
+                T = np.eye(4)
+                T[:3, :3] = data.xmat[ids[w.link]].reshape(3, 3)
+                T[:3, 3] = data.xpos[ids[w.link]]
+                out.append((w.kind, float(w.radius), T @ w.pose))
+        return out
+
     def tendon_routes(self) -> list[np.ndarray]:
         """World points of every tendon's route in the current pose.
 
-        Via-point tendons: their points. Pulley tendons: through each crossed joint's
-        axis, offset by the moment arm to the flexor (+y of the link) or extensor side.
+        Via-point tendons: their points; with wrap surfaces, the route of
+        :meth:`~handpipe.tendons.TendonKinematics.route_points` (arcs over the active wraps).
+        Pulley tendons: through each crossed joint's axis, offset by the moment arm to the
+        flexor (+y of the link) or extensor side.
         """
         data, ids = self.dm.data, self.dm.body_id
         routes = []
-        for t in self.hand.tendons:
-            if t.kind == "path":
+        wrapped: list = []
+        if self._wrapped:
+            q = np.asarray(data.qpos[self.dm.qpos_adr], dtype=float)
+            wrapped = self._kinematics().route_points(q, arc_samples=WRAP_ARC_SAMPLES)
+            R_h, o_h = self._hand_frame()
+        for i, t in enumerate(self.hand.tendons):
+            if i in self._wrapped:
+                pts = list(o_h + np.asarray(wrapped[i]) @ R_h.T)
+            elif t.kind == "path":
                 pts = [data.xpos[ids[link]] + data.xmat[ids[link]].reshape(3, 3) @ xyz for link, xyz in t.path]
             else:
                 pts = []
@@ -151,6 +225,23 @@ def _heat(x: float) -> np.ndarray:
     """Blue (0) to red (1)."""
     x = float(np.clip(x, 0.0, 1.0))
     return np.array([x, 0.25 * (1 - abs(2 * x - 1)), 1.0 - x, 1.0])
+
+
+def _add_wrap(scn, kind: str, radius: float, T: np.ndarray) -> None:  # type: ignore[no-untyped-def]
+    """A translucent wrap surface: a cylinder along the frame's z, or a sphere, at world pose ``T``."""
+    import mujoco
+
+    if scn.ngeom >= scn.maxgeom:
+        return
+    g = scn.geoms[scn.ngeom]
+    r = WRAP_DRAW_SCALE * radius
+    if kind == "sphere":
+        gtype, size = mujoco.mjtGeom.mjGEOM_SPHERE, np.array([r, r, r])
+    else:
+        gtype, size = mujoco.mjtGeom.mjGEOM_CYLINDER, np.array([r, 0.5 * WRAP_LENGTH_RADII * radius, 0.0])
+    mujoco.mjv_initGeom(g, gtype, size, np.asarray(T[:3, 3], dtype=float), np.asarray(T[:3, :3], dtype=float).reshape(9),
+                        np.asarray(WRAP_RGBA, dtype=np.float32))
+    scn.ngeom += 1
 
 
 def _add_connector(scn, kind, width: float, a: np.ndarray, b: np.ndarray, rgba: np.ndarray) -> None:  # type: ignore[no-untyped-def]

@@ -1,27 +1,37 @@
-"""Time plots of a simulated run: joints, tendons, contacts and tracking error, as PNGs.
+"""Plots of a simulated run: joints, tendons, contacts, tracking error and friction hysteresis, as PNGs.
 
 :func:`run_plots` writes, each file atomically, into ``out_dir``:
 
-================= ==================================================================================
-file              what, and when it is written
-================= ==================================================================================
-``joints.png``    joint angle q [deg] vs time, one subplot per finger; the commanded angle q_ref
-                  dashed in the same colour. Written when the trajectory has ``q/`` columns. In a
-                  tendon-drive run (``mode == "tendon"``) q_ref is not a command (the engine
-                  holds it at the start posture), so no dashed line is drawn.
-``tendons.png``   tendon tensions [N] vs time (top); actuator pull-ins u [mm], solid, and their
-                  commands u_ref [mm], dashed (bottom). Written when the trajectory has any
-                  ``tension/`` or ``u/`` column, also when every tension stays 0 (a joint-drive
-                  run: the plot then says so); absent for a trajectory without tendon columns.
-``contacts.png``  normal contact force [N] vs time of every link whose ``contact/<link>/force``
-                  is ever above 0, and their total (black). Written when at least one link ever
-                  touches; absent otherwise (no contact columns, or all forces 0). An impact
-                  spike far above the rest is clipped off the y range (the peak is annotated);
-                  the hold window of the metrics' objects is shaded.
-``tracking.png``  tracking error vs time: joint drive, q - q_ref [deg] per joint, one subplot per
-                  finger; tendon drive, u - u_ref [mm] per actuator (what a tendon run tracks,
-                  as in metrics.json). Absent when the needed columns are missing.
-================= ==================================================================================
+=================== ==================================================================================
+file                what, and when it is written
+=================== ==================================================================================
+``joints.png``      joint angle q [deg] vs time, one subplot per finger; the commanded angle q_ref
+                    dashed in the same colour. Written when the trajectory has ``q/`` columns. In a
+                    tendon-drive run (``mode == "tendon"``) q_ref is not a command (the engine
+                    holds it at the start posture), so no dashed line is drawn.
+``tendons.png``     tendon tensions [N] vs time (top); actuator pull-ins u [mm], solid, and their
+                    commands u_ref [mm], dashed (bottom). Written when the trajectory has any
+                    ``tension/`` or ``u/`` column, also when every tension stays 0 (a joint-drive
+                    run: the plot then says so); absent for a trajectory without tendon columns.
+``contacts.png``    normal contact force [N] vs time of every link whose ``contact/<link>/force``
+                    is ever above 0, and their total (black). Written when at least one link ever
+                    touches; absent otherwise (no contact columns, or all forces 0). An impact
+                    spike far above the rest is clipped off the y range (the peak is annotated);
+                    the hold window of the metrics' objects is shaded.
+``tracking.png``    tracking error vs time: joint drive, q - q_ref [deg] per joint, one subplot per
+                    finger; tendon drive, u - u_ref [mm] per actuator (what a tendon run tracks,
+                    as in metrics.json). Absent when the needed columns are missing.
+``hysteresis.png``  hands with tendon friction (the trajectory has ``tension_insertion/`` columns):
+                    one row per actuator whose pull-in moves, against that pull-in u [mm]: the
+                    joint angles [deg] (left; one line style per joint) and, per tendon, the motor
+                    (solid) and insertion (dashed) tensions [N]. Red where the actuator pulls in
+                    (du/dt > 0), blue where it pays out, the whole trace thin grey underneath
+                    (holds, the dead band at a reversal). The tendons of a row are the ones whose
+                    tension changes most while its actuator moves (at most
+                    :data:`HYSTERESIS_TENDONS`; the trajectory does not say which actuator pulls
+                    which tendon; :func:`hysteresis_figure` takes that mapping when it is known).
+                    Absent without friction columns or when no actuator moves.
+=================== ==================================================================================
 
 Figure titles name the experiment and the hand (``traj.meta``, else ``metrics``).
 The same trajectory and metrics give the same bytes: PNGs are saved with
@@ -33,7 +43,10 @@ For inspection, ``*_figure`` functions return the matplotlib
 ``gid`` is the trajectory column it draws (``q/<joint>``, ``q_ref/<joint>``,
 ``tension/<tendon>``, ``u/<actuator>``, ``u_ref/<actuator>``,
 ``contact/<link>/force``), or ``contact/total``, ``q-q_ref/<joint>``,
-``u-u_ref/<actuator>`` for derived lines; its y data are in the plotted unit
+``u-u_ref/<actuator>`` for derived lines; in the hysteresis plot
+``hysteresis/<actuator>/<column>/<part>`` with ``<column>`` ``q/<joint>``,
+``tension_motor/<tendon>`` or ``tension_insertion/<tendon>`` and ``<part>`` ``pull``,
+``release`` or ``trace`` (its x data are then the pull-in [mm], NaN between runs); its y data are in the plotted unit
 (deg, N, mm) and its x data are ``traj.time``. Figures are made at the dpi
 they are saved at (:data:`DPI`), so after layout a Figure's display
 coordinates are the pixel coordinates of its PNG (with y counted from the bottom).
@@ -56,12 +69,25 @@ JOINTS = "joints.png"
 TENDONS = "tendons.png"
 CONTACTS = "contacts.png"
 TRACKING = "tracking.png"
-#: Every plot :func:`run_plots` may write, in the order it writes them.
+HYSTERESIS = "hysteresis.png"
+#: The plots of every run, in the order :func:`run_plots` writes them.
 PLOT_NAMES: tuple[str, ...] = (JOINTS, TENDONS, CONTACTS, TRACKING)
+#: The plots only a run of a hand with tendon friction gets, written after :data:`PLOT_NAMES`.
+FRICTION_PLOT_NAMES: tuple[str, ...] = (HYSTERESIS,)
+#: Every plot :func:`run_plots` may write, in the order it writes them.
+ALL_PLOT_NAMES: tuple[str, ...] = PLOT_NAMES + FRICTION_PLOT_NAMES
 #: The dpi :func:`handpipe.tendon_report._png` saves at; figures are made at it too.
 DPI = 110
 #: A total contact force peak above this many times its 95th percentile is clipped off the y range.
 CLIP_FACTOR = 3.0
+#: Hysteresis plot: an actuator whose pull-in spans less than this [m] does not move; at most
+#: this many tendons per actuator; the colours of pulling in, paying out and the whole trace.
+MOVE_TOL_M = 1e-6
+HYSTERESIS_TENDONS = 3
+PULL_COLOR = "tab:red"
+RELEASE_COLOR = "tab:blue"
+TRACE_COLOR = "0.7"
+_JOINT_STYLES = ("-", "--", ":", "-.")
 
 _JOINT_NUMBER = re.compile(r"^(.+)_j\d+$")
 
@@ -307,17 +333,137 @@ def tracking_figure(traj: Trajectory, metrics: Optional[Mapping[str, Any]] = Non
     return _finger_figure(traj, _title(traj, metrics, what), "error [deg]", draw)
 
 
+def _directions(u: np.ndarray) -> np.ndarray:
+    """Per segment between consecutive samples: +1 pulling in, -1 paying out, 0 holding
+    (a change below 1e-3 of the largest step counts as holding)."""
+    du = np.diff(np.asarray(u, dtype=float))
+    if not du.size:
+        return np.zeros(0, dtype=int)
+    tol = max(1e-3 * float(np.max(np.abs(du))), 1e-15)
+    return np.where(du > tol, 1, np.where(du < -tol, -1, 0))
+
+
+def _branch(x: np.ndarray, y: np.ndarray, d: np.ndarray, sign: int) -> tuple[np.ndarray, np.ndarray]:
+    """The samples of the runs of segments in direction ``sign``, runs separated by NaN."""
+    xs: list[np.ndarray] = []
+    ys: list[np.ndarray] = []
+    k, n = 0, len(d)
+    while k < n:
+        if d[k] != sign:
+            k += 1
+            continue
+        start = k
+        while k < n and d[k] == sign:
+            k += 1
+        xs += [x[start : k + 1], np.array([np.nan])]
+        ys += [y[start : k + 1], np.array([np.nan])]
+    if not xs:
+        return np.zeros(0), np.zeros(0)
+    return np.concatenate(xs)[:-1], np.concatenate(ys)[:-1]
+
+
+def _loop(ax, x: np.ndarray, y: np.ndarray, d: np.ndarray, gid: str, ls: str = "-", lw: float = 1.4) -> None:  # type: ignore[no-untyped-def]
+    """One quantity against the pull-in: the whole trace thin grey, pulling red, paying out blue."""
+    ax.plot(x, y, color=TRACE_COLOR, lw=0.8, ls=ls, gid=f"{gid}/trace", zorder=1)
+    for sign, color, part in ((1, PULL_COLOR, "pull"), (-1, RELEASE_COLOR, "release")):
+        bx, by = _branch(x, y, d, sign)
+        if bx.size:
+            ax.plot(bx, by, color=color, lw=lw, ls=ls, gid=f"{gid}/{part}", zorder=2)
+
+
+def _moving_actuators(traj: Trajectory) -> list[str]:
+    return [a for a in traj.actuator_names() if np.ptp(traj.columns[f"u/{a}"]) > MOVE_TOL_M]
+
+
+def _friction_tendons(traj: Trajectory) -> list[str]:
+    """Tendons with a ``tension_insertion/`` column, in column order."""
+    return [c.split("/", 1)[1] for c in traj.columns if c.startswith("tension_insertion/") and c.count("/") == 1]
+
+
+def _motor_column(traj: Trajectory, tendon: str) -> str:
+    key = f"tension_motor/{tendon}"
+    return key if key in traj.columns else f"tension/{tendon}"
+
+
+def hysteresis_figure(  # type: ignore[no-untyped-def]
+    traj: Trajectory,
+    metrics: Optional[Mapping[str, Any]] = None,
+    tendons_of: Optional[Mapping[str, Sequence[str]]] = None,
+):
+    """Joint angles and motor / insertion tensions vs each moving actuator's pull-in (the
+    friction loop; see the module docstring); None without ``tension_insertion/`` columns or
+    when no actuator moves.
+
+    ``tendons_of`` maps an actuator to the tendons it pulls (from the hand); without it a row
+    shows the tendons whose tension changes most while its actuator moves.
+    """
+    friction = _friction_tendons(traj)
+    acts = _moving_actuators(traj)
+    if not friction or not acts:
+        return None
+    rows: list[tuple[str, list[str]]] = []
+    for a in acts:
+        u = traj.columns[f"u/{a}"]
+        if tendons_of is not None and a in tendons_of:
+            chosen = [t for t in tendons_of[a] if t in friction]
+        else:
+            d = _directions(u)
+            moving = np.zeros(len(u), dtype=bool)
+            moving[:-1] |= d != 0
+            moving[1:] |= d != 0
+            spans = {t: float(np.ptp(traj.columns[_motor_column(traj, t)][moving])) for t in friction}
+            chosen = [t for t in sorted(friction, key=lambda t: -spans[t]) if spans[t] > 0][:HYSTERESIS_TENDONS]
+            chosen = [t for t in friction if t in chosen]  # column order
+        rows.append((a, chosen))
+    cols = 1 + max(len(c) for _, c in rows)
+    from matplotlib.lines import Line2D
+
+    fig, axes = _figure(len(rows), cols, max(3.6 * cols, 7.2), 3.0 * len(rows) + 0.8, sharex=False)
+    for r, (a, tendons) in enumerate(rows):
+        x = 1e3 * traj.columns[f"u/{a}"]
+        d = _directions(x)
+        ax = axes[r, 0]
+        joints = [j for j in traj.joint_names() if np.ptp(traj.columns[f"q/{j}"]) > 1e-6]
+        for k, j in enumerate(joints):
+            _loop(ax, x, np.degrees(traj.columns[f"q/{j}"]), d, f"hysteresis/{a}/q/{j}", ls=_JOINT_STYLES[k % len(_JOINT_STYLES)])
+        handles = [Line2D([], [], color="0.2", ls=_JOINT_STYLES[k % len(_JOINT_STYLES)], label=j) for k, j in enumerate(joints)]
+        handles += [Line2D([], [], color=PULL_COLOR, label="pulling in"), Line2D([], [], color=RELEASE_COLOR, label="paying out")]
+        ax.legend(handles=handles, fontsize=6, loc="best")
+        if not joints:
+            _note(ax, "no joint moves")
+        ax.set_title(f"actuator {a}: joint angles", fontsize=9)
+        ax.set_ylabel("angle [deg]", fontsize=8)
+        for c, t in enumerate(tendons, start=1):
+            ax = axes[r, c]
+            _loop(ax, x, traj.columns[_motor_column(traj, t)], d, f"hysteresis/{a}/tension_motor/{t}")
+            _loop(ax, x, traj.columns[f"tension_insertion/{t}"], d, f"hysteresis/{a}/tension_insertion/{t}", ls="--", lw=1.2)
+            ax.legend(handles=[Line2D([], [], color="0.2", label="motor"), Line2D([], [], color="0.2", ls="--", label="insertion")],
+                      fontsize=6, loc="best")
+            ax.set_title(f"tendon {t}: tension", fontsize=9)
+            ax.set_ylabel("tension [N]", fontsize=8)
+        for c in range(1 + len(tendons), cols):
+            axes[r, c].set_visible(False)
+        for c in range(1 + len(tendons)):
+            axes[r, c].set_xlabel(f"pull-in u/{a} [mm]", fontsize=8)
+            axes[r, c].grid(alpha=0.3)
+            axes[r, c].tick_params(labelsize=7)
+    fig.suptitle(_title(traj, metrics, "friction hysteresis vs pull-in (red: pulling in, blue: paying out)"), fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
 def figure(name: str, traj: Trajectory, metrics: Optional[Mapping[str, Any]] = None):  # type: ignore[no-untyped-def]
-    """The Figure of plot ``name`` (one of :data:`PLOT_NAMES`), or None when this run does not get it."""
-    makers = {JOINTS: joints_figure, TENDONS: tendons_figure, CONTACTS: contacts_figure, TRACKING: tracking_figure}
+    """The Figure of plot ``name`` (one of :data:`ALL_PLOT_NAMES`), or None when this run does not get it."""
+    makers = {JOINTS: joints_figure, TENDONS: tendons_figure, CONTACTS: contacts_figure, TRACKING: tracking_figure,
+              HYSTERESIS: hysteresis_figure}
     if name not in makers:
-        raise ValueError(f"unknown plot {name!r}; plots: {', '.join(PLOT_NAMES)}")
+        raise ValueError(f"unknown plot {name!r}; plots: {', '.join(ALL_PLOT_NAMES)}")
     return makers[name](traj, metrics)
 
 
 def figures(traj: Trajectory, metrics: Optional[Mapping[str, Any]] = None) -> dict[str, Any]:
     """File name -> Figure of every plot this run gets (the rules of the module docstring)."""
-    made = {name: figure(name, traj, metrics) for name in PLOT_NAMES}
+    made = {name: figure(name, traj, metrics) for name in ALL_PLOT_NAMES}
     return {name: fig for name, fig in made.items() if fig is not None}
 
 
@@ -326,19 +472,22 @@ def render_png(fig) -> bytes:  # type: ignore[no-untyped-def]
     return _png(fig)
 
 
-def run_plots(traj: Trajectory, metrics: Mapping[str, Any], out_dir: Path) -> list[Path]:
-    """Write the plots of the module docstring into ``out_dir``; returns their paths, in :data:`PLOT_NAMES` order.
+def run_plots(
+    traj: Trajectory, metrics: Mapping[str, Any], out_dir: Path, tendons_of: Optional[Mapping[str, Sequence[str]]] = None
+) -> list[Path]:
+    """Write the plots of the module docstring into ``out_dir``; returns their paths, in :data:`ALL_PLOT_NAMES` order.
 
-    Each PNG is written atomically. A plot of :data:`PLOT_NAMES` that this run
+    Each PNG is written atomically. A plot of :data:`ALL_PLOT_NAMES` that this run
     does not get is removed from ``out_dir`` if an earlier run left it there,
-    so the folder never shows a stale plot next to fresh ones.
+    so the folder never shows a stale plot next to fresh ones. ``tendons_of`` (actuator ->
+    the tendons it pulls, from the hand) picks the tendons of the hysteresis plot's rows.
     """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     written: list[Path] = []
-    for name in PLOT_NAMES:
+    for name in ALL_PLOT_NAMES:
         path = out_dir / name
-        fig = figure(name, traj, metrics)
+        fig = hysteresis_figure(traj, metrics, tendons_of) if name == HYSTERESIS else figure(name, traj, metrics)
         if fig is None:
             path.unlink(missing_ok=True)
             continue

@@ -15,7 +15,10 @@
   window, grasp quality);
 * links to the plots and images passed in, relative to ``run_dir`` (URL-quoted);
   PNG/JPEG/GIF/SVG/WebP files are embedded as images, anything else (a video)
-  is a plain link.
+  is a plain link. A plot with an entry in :data:`PLOT_NOTES` (the friction
+  hysteresis plot) gets its one-line explanation under it;
+* for a hand with tendon friction (``metrics["tendons"]["friction"]``), the energy
+  friction dissipated and the peak insertion tension per tendon in the tendon table.
 
 Paths are taken as given (absolute, or relative to the working directory) and
 must exist: a missing plot or image raises ``FileNotFoundError`` naming each one
@@ -36,6 +39,12 @@ from handpipe import atomic
 REPORT = "report.md"
 #: File suffixes embedded as images (``![...](...)``); any other file is linked.
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".gif", ".svg", ".webp")
+#: A line of explanation under a plot, by file name.
+PLOT_NOTES = {
+    "hysteresis.png": "Tendon friction: joint angles and motor (solid) / insertion (dashed) tensions against the "
+    "actuator's pull-in, red while it pulls in, blue while it pays out; the gap between the branches is the "
+    "hysteresis friction causes.",
+}
 
 
 # ------------------------------------------------------------------ formatting
@@ -210,7 +219,14 @@ def _tendons(m: Mapping[str, Any]) -> list[str]:
         "",
     ]
     names = list(dict.fromkeys([*peak, *mean]))
-    if names:
+    fr = t.get("friction")
+    if names and isinstance(fr, Mapping):
+        lost, ins = fr.get("dissipated_j") or {}, fr.get("peak_insertion_n") or {}
+        total = sum(v for v in lost.values() if isinstance(v, (int, float)))
+        out += [f"Tendon friction dissipated {_scaled(total, 1.0, 'J')} over the run.", ""]
+        rows = [[n, _num(peak.get(n)), _num(mean.get(n)), _num(ins.get(n)), _num(lost.get(n))] for n in names]
+        out += _table(["tendon", "peak [N]", "mean [N]", "peak at the insertion [N]", "friction dissipated [J]"], rows) + [""]
+    elif names:
         out += _table(["tendon", "peak [N]", "mean [N]"], [[n, _num(peak.get(n)), _num(mean.get(n))] for n in names]) + [""]
     return out
 
@@ -274,6 +290,9 @@ def _files(title: str, entries: Sequence[tuple[str, Path]], run_dir: Path) -> li
     out = [f"## {title}", ""]
     for label, path in entries:
         out += [_link(label, path, run_dir), ""]
+        note = PLOT_NOTES.get(Path(path).name) if title == "Plots" else None
+        if note:
+            out += [note, ""]
     return out
 
 

@@ -19,6 +19,11 @@ entity                              archetype             content
                                                           frame (static; palm and finger links)
 ``hand/<finger>_tip``               TransformAxes3D       a small axis triad at each tip frame (static)
 ``tendons/<tendon>``                LineStrips3D          the tendon's route over time, coloured by tension
+``wraps/<tendon>/<k>``              Transform3D,          the tendon's k-th wrap surface: its frame's world
+                                    Cylinders3D or        pose over time (world_T_link times the wrap's pose)
+                                    Ellipsoids3D          and its shape, translucent (static; a cylinder of
+                                                          the wrap radius, :data:`WRAP_LENGTH_RADII` radii
+                                                          long along the wrap axis, or a sphere)
 ``objects/<name>``                  Transform3D           the object's pose over time (``object/<name>/*``)
 ``objects/<name>``                  Boxes3D, Ellipsoids3D, the object's shape in its frame (static)
                                     Cylinders3D, Mesh3D
@@ -28,16 +33,23 @@ entity                              archetype             content
 ``plots/q_ref/<joint>``             Scalars               commanded joint angle [rad]
 ``plots/tracking_error/<joint>``    Scalars               q - q_ref [rad], for joints with both columns
 ``plots/tension/<tendon>``          Scalars               tendon tension [N]
+``plots/tension_motor/<tendon>``    Scalars               hands with tendon friction: tension at the motor [N]
+``plots/tension_insertion/<t>``     Scalars               ... at the insertion [N]
+``plots/friction_state/<tendon>``   Scalars               ... Dahl friction state (+1 pulling, -1 releasing)
 ``plots/u/<actuator>``              Scalars               actuator pull-in [m]
 ``plots/u_ref/<actuator>``          Scalars               commanded pull-in [m]
 ``plots/contact_force/<link>``      Scalars               total normal contact force on the link [N]
 =================================== ===================== ====================================================
 
-All entities under ``hand/`` and ``objects/`` are siblings, so each
+All entities under ``hand/``, ``objects/`` and ``wraps/`` are siblings, so each
 transform is a world pose (rerun composes transforms down the entity tree).
 
 Tendon routes. A via-point tendon is drawn through the world positions of its
-path points. A pulley tendon (constant moment arms, no geometry) is drawn,
+path points; one with wrap surfaces along
+:meth:`handpipe.tendons.TendonKinematics.route_points` (its via points and
+:data:`WRAP_ARC_SAMPLES` points on the arc over each active wrap, so a row's
+point count changes when a wrap lifts off), placed by the palm's world pose.
+A pulley tendon (constant moment arms, no geometry) is drawn,
 per finger it crosses, as a polyline from a short lead-in on the palm side
 through each joint origin from the first to the last joint it crosses, then
 to an insertion on the last crossed link (80 % along that link); each point
@@ -90,6 +102,9 @@ TENDON_RADIUS = 0.0006
 CONTACT_RADIUS = 0.002
 #: Length of the axis triad drawn at each tip frame [m].
 TIP_AXIS_LENGTH = 0.01
+#: Wrap surfaces: a cylinder is drawn this many radii long; points sampled on an active arc.
+WRAP_LENGTH_RADII = 2.0
+WRAP_ARC_SAMPLES = 12
 
 _POSE_FIELDS = ("x", "y", "z", "qx", "qy", "qz", "qw")
 _PALM_RGBA = (150, 150, 160, 255)
@@ -103,8 +118,9 @@ _FINGER_RGBA = (
 )
 _OBJECT_RGBA = (230, 140, 40, 255)
 #: Trajectory column groups plotted as they are, under ``plots/<group>/<name>``.
-_PLOT_GROUPS = ("q", "q_ref", "tension", "u", "u_ref")
+_PLOT_GROUPS = ("q", "q_ref", "tension", "u", "u_ref", "tension_motor", "tension_insertion", "friction_state")
 _CONTACT_RGBA = (255, 40, 200, 255)
+_WRAP_RGBA = (90, 190, 215, 90)
 _TENSION_STOPS = np.array([[70, 110, 200], [250, 210, 50], [220, 30, 30]], dtype=float)
 
 
@@ -314,6 +330,26 @@ def tendon_strips(hand: HandSpec, frames: dict[str, np.ndarray], tendon: Any, q:
     return strips
 
 
+def wrapped_routes(hand: HandSpec, frames: dict[str, np.ndarray], q: np.ndarray) -> dict[int, list[np.ndarray]]:
+    """tendon index -> per sample its world route (k_i, 3) along ``route_points``, for every
+    via-point tendon with wrap surfaces (see the module doc); ``frames`` and ``q`` as for
+    :func:`tendon_strips`."""
+    wrapped = [i for i, t in enumerate(hand.tendons) if t.kind == "path" and t.wraps]
+    if not wrapped:
+        return {}
+    from handpipe.tendons import TendonKinematics
+
+    kin = TendonKinematics(hand)
+    palm = frames[hand.palm_link]
+    out: dict[int, list[np.ndarray]] = {i: [] for i in wrapped}
+    for k in range(len(q)):
+        routes = kin.route_points(q[k], arc_samples=WRAP_ARC_SAMPLES)
+        R, o = palm[k, :3, :3], palm[k, :3, 3]
+        for i in wrapped:
+            out[i].append(np.asarray(routes[i]) @ R.T + o)
+    return out
+
+
 def _link_length(finger: Any, k: int) -> float:
     """|a| + |d| of DH row k [m]: 0 for a link without length (e.g. an abduction link)."""
     return abs(float(finger.dh.a[k])) + abs(float(finger.dh.d[k]))
@@ -394,6 +430,7 @@ class _Writer:
         frames = link_world_frames(self.hand, self.traj)
         self.write_hand(frames, mesh_dir, mesh_links)
         self.write_tendons(frames)
+        self.write_wraps(frames)
         centres = self.write_objects(objects)
         self.write_contacts(centres)
         self.write_plots()
@@ -419,9 +456,10 @@ class _Writer:
         tensions = traj.matrix("tension")
         observed = float(np.max(tensions)) if tensions.size else 0.0
         n = len(traj)
-        for t in self.hand.tendons:
-            strips = tendon_strips(self.hand, frames, t, self.q)
-            if not strips:
+        routes = wrapped_routes(self.hand, frames, self.q)
+        for i, t in enumerate(self.hand.tendons):
+            strips = tendon_strips(self.hand, frames, t, self.q) if i not in routes else []
+            if not strips and i not in routes:
                 continue
             entity = f"tendons/{t.name}"
             self._static(entity, rr.LineStrips3D.from_fields(radii=[TENDON_RADIUS]))
@@ -432,9 +470,14 @@ class _Writer:
                 colors = tension_colors(traj.columns[key], ref if ref > 0 else 1.0)
             else:
                 colors = np.tile(np.array([128, 128, 128, 255], dtype=np.uint8), (n, 1))
-            per_row = len(strips)
-            if per_row == 1:
-                flat: Any = np.ascontiguousarray(strips[0])  # (T, k, 3): rerun's numpy fast path
+            per_row = len(strips) if i not in routes else 1
+            if i in routes:
+                rows = routes[i]
+                same = len({len(r) for r in rows}) == 1
+                # One strip per row; its point count changes where a wrap surface lifts off.
+                flat: Any = np.ascontiguousarray(np.stack(rows)) if same else [np.ascontiguousarray(r) for r in rows]
+            elif per_row == 1:
+                flat = np.ascontiguousarray(strips[0])  # (T, k, 3): rerun's numpy fast path
             else:
                 # Row i holds one strip per finger crossed, the rows one after the other.
                 flat = [s[i] for i in range(n) for s in strips]
@@ -442,6 +485,21 @@ class _Writer:
             if per_row != 1:
                 cols = cols.partition([per_row] * n)
             self._columns(entity, cols)
+
+    def write_wraps(self, frames: dict[str, np.ndarray]) -> None:
+        """Every tendon's wrap surfaces: static shape, world pose over time."""
+        rr = self.rr
+        for t in self.hand.tendons:
+            for k, w in enumerate(t.wraps if t.kind == "path" else ()):
+                entity = f"wraps/{t.name}/{k}"
+                r = float(w.radius)
+                if w.kind == "sphere":
+                    shape = rr.Ellipsoids3D(half_sizes=[[r, r, r]], colors=[_WRAP_RGBA], fill_mode="solid")
+                else:
+                    shape = rr.Cylinders3D(lengths=[WRAP_LENGTH_RADII * r], radii=[r], colors=[_WRAP_RGBA], fill_mode="solid")
+                self._static(entity, shape)
+                T = frames[w.link] @ np.asarray(w.pose, dtype=float)
+                self._columns(entity, rr.Transform3D.columns(translation=T[:, :3, 3], quaternion=matrix_to_quat(T[:, :3, :3])))
 
     def write_objects(self, objects: Sequence[ObjectSpec]) -> list[np.ndarray]:
         """Log the objects; return each object's world centre over time, (T, 3)."""
