@@ -363,3 +363,12 @@ def test_exported_wraps_reproduce_lengths_and_moment_arms_in_mujoco(tmp_path):
     assert worst_l <= 1e-9, worst_l
     assert worst_r <= 1e-8, worst_r  # central differences of a smooth length: ~1e-10 here
     assert (active >= 20).all(), active  # every wrap is exercised, not just straight segments
+    # The build's tendon table lists each wrap with its surface and side point, in SI.
+    import json
+
+    doc = json.loads((art.out_dir / "tendons.json").read_text())
+    wraps = {t["name"]: t["routing"]["wraps"] for t in doc["tendons"]}
+    assert wraps["sph_down"] == [{
+        "after_point": 0, "link": "f_l1", "kind": "sphere", "radius_m": pytest.approx(0.006), "centre_m": pytest.approx([0.03, 0, 0]),
+        "axis": pytest.approx([0, 0, 1]), "side_m": pytest.approx([0.03, 0, -0.02]), "friction": 0.0,
+    }]

@@ -30,6 +30,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 if TYPE_CHECKING:
+    from handpipe.resolve_tendons import TendonSpec
     from handpipe.resolve import HandSpec
     from handpipe.statics import FingerStructure
 
@@ -93,6 +94,34 @@ def structure_report(structure: "list[FingerStructure]") -> list[dict]:
     ]
 
 
+def _friction_routing(t: "TendonSpec", joints: tuple[str, ...], routing: dict) -> None:
+    """Add a tendon's wrap surfaces and friction to its routing entry (only where it has them,
+    so that a frictionless hand's tendons.json is what it always was)."""
+    if t.wraps:
+        routing["wraps"] = [
+            {
+                "after_point": w.after, "link": w.link, "kind": w.kind, "radius_m": w.radius,
+                "centre_m": w.pose[:3, 3].tolist(), "axis": w.pose[:3, 2].tolist(),
+                "side_m": (w.pose[:3, :3] @ w.side + w.pose[:3, 3]).tolist() if w.side is not None else None,
+                "friction": w.friction,
+            }
+            for w in t.wraps
+        ]
+    if not t.has_friction:
+        return
+    if t.kind == "path":
+        for point, mu in zip(routing["points"], t.point_friction):
+            point["friction"] = mu
+    else:
+        by_joint = {joints[j]: (mu, w0) for j, mu, w0 in zip(t.pulley_order, t.pulley_friction, t.pulley_wrap)}
+        for p in routing["pulleys"]:
+            p["friction"], p["wrap_angle_rad"] = by_joint[p["joint"]]
+        routing["pulley_order"] = [joints[j] for j in t.pulley_order]
+    if t.sheath is not None:
+        routing["sheath"] = {"bend_rad": t.sheath.bend, "friction": t.sheath.friction, "compliance_m_per_n": t.sheath.compliance}
+    routing["presliding_m"] = t.presliding
+
+
 def tendon_json(hand: "HandSpec", lengths: np.ndarray, R: np.ndarray, structure: "list[FingerStructure]") -> str:
     """tendons.json: every pulley and via point, springs, couplings, actuators, structure, SI."""
     ts = hand.tendon_set
@@ -111,6 +140,7 @@ def tendon_json(hand: "HandSpec", lengths: np.ndarray, R: np.ndarray, structure:
             }
         else:
             routing = {"kind": "path", "points": [{"link": link, "xyz_m": xyz.tolist()} for link, xyz in t.path]}
+        _friction_routing(t, joints, routing)
         tendons.append(
             {
                 "name": t.name,
