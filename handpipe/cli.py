@@ -448,7 +448,8 @@ def tendons(
         if st.tendons:
             verdict = "fully controllable" if st.controllable else "not fully controllable"
             _echo(f"  {st.finger:<10} {len(st.tendons)} tendons on {len(st.joints)} joints, rank {st.rank}, {verdict}")
-    _echo(f"  tables    {out_dir}/tendons.csv, tendons.json, excursions.csv, sweeps.csv")
+    friction = ", friction.csv, friction.json, hysteresis.csv" if any(t.has_friction for t in spec.tendons) else ""
+    _echo(f"  tables    {out_dir}/tendons.csv, tendons.json, excursions.csv, sweeps.csv{friction}")
     _echo(f"  plots     {out_dir}/plots/ ({sum(1 for p in report.files if p.suffix == '.png')} PNG)")
 
 

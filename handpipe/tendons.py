@@ -292,15 +292,21 @@ class TendonKinematics:
         # tension after every contact before it.
         wrap_of = {a: k for k, (_, a, _) in enumerate(self._wraps)}
         self._contacts: list[tuple[int, int, str, int, float]] = []  # (tendon, piece after it, kind, index, mu)
+        self._contact_names: list[str] = []
         for row, (t, s0, p0) in enumerate(zip(paths, starts, np.cumsum([0] + piece_count[:-1]))):
             i = self._path_tendons[row]
             piece = int(p0)
             for k in range(len(t.path) - 1):
                 if k > 0:
                     self._contacts.append((i, piece, "point", s0 + k, t.point_friction[k]))
+                    # named by its index in the config's path list (wraps count there too)
+                    self._contact_names.append(f"path[{k + sum(w.after < k for w in t.wraps)}] eyelet on {t.path[k][0]}")
                 if s0 + k in wrap_of:
                     w = wrap_of[s0 + k]
-                    self._contacts.append((i, piece + 1, "wrap", w, self._wraps[w][2].friction))  # type: ignore[attr-defined]
+                    spec = self._wraps[w][2]
+                    self._contacts.append((i, piece + 1, "wrap", w, spec.friction))  # type: ignore[attr-defined]
+                    at = k + 1 + sum(w.after < k for w in t.wraps)
+                    self._contact_names.append(f"path[{at}] {spec.kind} on {spec.link}")  # type: ignore[attr-defined]
                     piece += 2
                 else:
                     piece += 1
@@ -329,8 +335,8 @@ class TendonKinematics:
                     th = max(0.0, w0 + np.sign(t.moment_arms[j]) * qv[j])  # type: ignore[index]
                     out[i].append((f"pulley {self.hand.joint_names[j]}", mu, th))
         if theta is not None:
-            for (i, _, kind, idx, mu), th in zip(self._contacts, theta):
-                out[i].append((f"{kind} {idx}", mu, float(th)))
+            for (i, _, _, _, mu), name, th in zip(self._contacts, self._contact_names, theta):
+                out[i].append((name, mu, float(th)))
         return out
 
     def _contact_angles(self, route: dict) -> np.ndarray:

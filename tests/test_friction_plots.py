@@ -47,9 +47,12 @@ def test_render_stage_writes_the_hysteresis_plot_and_reports_it(run):
 
     plots = run["render"] / "plots"
     assert sorted(p.name for p in plots.iterdir()) == sorted([P.JOINTS, P.TENDONS, P.TRACKING, P.HYSTERESIS])
-    img = _reads_back(plots / P.HYSTERESIS, 1000, 400)
-    # What the figure says it is: 1 moving actuator, joints + 2 tendons -> 3 columns at DPI.
-    fig = P.hysteresis_figure(run["traj"])
+    img = _reads_back(plots / P.HYSTERESIS, 700, 400)
+    # What the figure says it is: 1 moving actuator, joints + its one tendon (the render stage
+    # passes each actuator's own tendons) -> 2 columns at DPI.
+    tendons_of = {a.name: list(a.tendons) for a in run["hand"].tendon_set.actuators.values()}
+    fig = P.hysteresis_figure(run["traj"], tendons_of=tendons_of)
+    assert len(fig.axes) == 2
     w, h = fig.get_size_inches() * P.DPI
     assert img.shape[:2] == (round(h), round(w))
     red = (img[..., 0] > 180) & (img[..., 1] < 90) & (img[..., 2] < 90)  # tab:red, pulling in

@@ -165,7 +165,9 @@ def _extras(exp, run_dir: Path, traj, metrics: dict, out_dir: Path) -> None:  # 
     from handpipe.render.rerun_log import write_rrd
 
     write_rrd(exp.hand, run_dir / "build", traj, out_dir / "run.rrd", objects=exp.objects)
-    plots = run_plots(traj, metrics, out_dir / "plots")
+    # The hysteresis plot's rows: each actuator with the tendons it pulls.
+    tendons_of = {a.name: list(a.tendons) for a in exp.hand.tendon_set.actuators.values()}
+    plots = run_plots(traj, metrics, out_dir / "plots", tendons_of=tendons_of)
     images = {p.name: p for p in (out_dir / "contact_sheet.png", out_dir / "video.mp4") if p.exists()}
     write_report(out_dir, metrics, images, plots)
 
