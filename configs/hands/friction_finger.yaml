@@ -17,10 +17,14 @@ fingers:
 postures:
   open: {}
   close: {f: [50, 40]}
-joint_defaults: {stiffness: 0.0, damping: 0.005}
+# Each joint's entry gives all its passive properties (a joint listed here does not inherit
+# joint_defaults' damping). Without joint damping the capstan torques, which depend on the
+# posture but derive from no potential, keep a 6 Hz wobble of the two joints going while the
+# flexor releases (a flutter: velocity reversals of the proximal joint); 0.002 N m s/rad damps it.
+joint_defaults: {stiffness: 0.0, damping: 0.002}
 joints:
-  f_j1: {stiffness: 0.12}
-  f_j2: {stiffness: 0.06}
+  f_j1: {stiffness: 0.12, damping: 0.002}
+  f_j2: {stiffness: 0.06, damping: 0.002}
 actuators:
   close: {max_pull: 30, max_speed: 60, max_force: 150, time_constant: 0.05}
   extend: {max_pull: 5}   # the extensor: a passive spring tendon here (never pulled)
