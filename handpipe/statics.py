@@ -454,6 +454,7 @@ class Statics:
         gravity: bool = False,
         wrenches: Optional[Mapping[str, Sequence[float]]] = None,
         branch: Optional[str] = None,
+        sigma: Optional[Sequence[float]] = None,
     ) -> InverseStatics:
         """Tensions within limits with the smallest sum that hold posture ``q`` [rad], if any exist.
 
@@ -461,16 +462,19 @@ class Statics:
         ``C^T R(q)^T f = C^T tau_required`` and ``f_min <= f <= f_max``. With friction,
         ``branch`` "pull" gives the motor tensions that hold ``q`` when it is approached from
         below (the tendons sliding toward their motors), "release" from above; the tensions
-        and their limits are the motors'.
+        and their limits are the motors'. ``sigma``: instead, each tendon's friction state
+        (antagonists approach a posture sliding opposite ways).
         """
         from scipy.optimize import linprog
 
         hand = self.hand
         q = np.asarray(q, dtype=float)
         tau = self.required_torques(q, gravity=gravity, wrenches=wrenches)
-        sig = branch_sigma(branch)
-        if self.kin.has_friction and sig != 0.0:
-            L, R, fr = self.kin.friction(q, np.full(len(hand.tendons), sig))
+        if sigma is not None and branch is not None:
+            raise StaticsError("give a friction 'branch' or each tendon's 'sigma', not both")
+        sig = np.full(len(hand.tendons), branch_sigma(branch)) if sigma is None else np.asarray(sigma, dtype=float)
+        if self.kin.has_friction and sig.any():
+            L, R, fr = self.kin.friction(q, sig)
             R, factor = fr.R_eff, fr.insertion
         else:
             L, R = self.kin.evaluate(q)

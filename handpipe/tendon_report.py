@@ -299,6 +299,13 @@ def _sweep_plot(plt, hand: HandSpec, actuator: str, pulls, qs, fs) -> bytes:  # 
     return _png(fig)
 
 
+def _panel_grid(plt, count: int, max_cols: int, panel_in: tuple[float, float]):  # type: ignore[no-untyped-def]
+    """A figure of ``count`` panels, at most ``max_cols`` a row, each ``panel_in`` (w, h) inches."""
+    cols = min(count, max_cols)
+    rows = math.ceil(count / cols)
+    return plt.subplots(rows, cols, figsize=(panel_in[0] * cols, panel_in[1] * rows), squeeze=False)
+
+
 def _moment_arm_plot(plt, hand: HandSpec, kin: TendonKinematics, finger: str) -> bytes | None:  # type: ignore[no-untyped-def]
     f = hand.finger(finger)
     joints = [hand.joint_names.index(j) for j in f.joint_names]
@@ -306,9 +313,7 @@ def _moment_arm_plot(plt, hand: HandSpec, kin: TendonKinematics, finger: str) ->
     tendons = [i for i in range(len(hand.tendons)) if np.abs(R0[i, joints]).max() > 0]
     if not tendons:
         return None
-    cols = min(len(tendons), 3)
-    rows = math.ceil(len(tendons) / cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(3.4 * cols, 2.6 * rows), squeeze=False)
+    fig, axes = _panel_grid(plt, len(tendons), 3, (3.4, 2.6))
     for ax, i in zip(axes.flat, tendons):
         for j in joints:
             if R0[i, j] == 0 and hand.tendons[i].kind == "pulley":
@@ -376,9 +381,7 @@ def _tension_along_plot(plt, hand: HandSpec, per_posture: dict[str, list[list[di
     tendons = [i for i, t in enumerate(hand.tendons) if t.has_friction]
     if not tendons:
         return None
-    cols = min(len(tendons), 2)
-    rows = math.ceil(len(tendons) / cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(5.2 * cols, 3.4 * rows), squeeze=False)
+    fig, axes = _panel_grid(plt, len(tendons), 2, (5.2, 3.4))
     for ax, i in zip(axes.flat, tendons):
         labels = None
         for k, (posture, contacts) in enumerate(per_posture.items()):

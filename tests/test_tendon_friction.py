@@ -166,6 +166,25 @@ def test_sheath_transmits_exp_minus_mu_bend_in_statics():
     hold = 0.3 * float(res.q[0]) / 0.01
     assert float(inv_up.tensions[0]) == pytest.approx(hold * math.exp(0.1 * math.pi), rel=1e-9)
     assert float(inv_down.tensions[0]) == pytest.approx(hold * math.exp(-0.1 * math.pi), rel=1e-9)
+    assert float(inv_down.insertion_tensions[0]) == pytest.approx(hold, rel=1e-9)
+    mid = st.inverse(res.q, sigma=[0.5])  # partway round: between the branches, by the same law
+    assert float(mid.tensions[0]) == pytest.approx(hold * math.exp(0.05 * math.pi), rel=1e-9)
+
+
+def test_sheath_compliance_is_in_series_with_the_tendon():
+    # An inextensible tendon in a sheath of compliance 0.5 mm/N pulls like a 2000 N/m spring:
+    # k_j q = r (u - r q) / c exp(-mu pi) on the pull branch; an elastic one of 2000 N/m in
+    # the same sheath like 1000 N/m.
+    for tendon_k, k_eff in ((None, 2000.0), (2000.0, 1000.0)):
+        t = {"name": "t", "pulleys": [{"joint": "f_j1", "radius": 10}], "sheath": dict(SHEATH, compliance=0.5)}
+        if tendon_k is not None:
+            t["stiffness"] = tendon_k
+        hand = one_joint_hand([t])
+        assert hand.tendons[0].stiffness == pytest.approx(k_eff, rel=1e-12)
+        q = float(Statics(TendonKinematics(hand)).forward({"t": 0.008}, branch="pull").q[0])
+        loss = math.exp(-0.1 * math.pi)
+        expected = brentq(lambda x: 0.3 * x - 0.01 * k_eff * (0.008 - 0.01 * x) * loss, 0.0, 0.8, xtol=1e-15)
+        assert q == pytest.approx(expected, abs=1e-6)
 
 
 def test_sheath_transmits_exp_minus_mu_bend_in_dynamics(tmp_path):
