@@ -60,11 +60,14 @@ def capstan(sigma: np.ndarray, exponent: np.ndarray) -> np.ndarray:
     return np.exp(-np.asarray(sigma, dtype=float) * np.asarray(exponent, dtype=float))
 
 
-def dissipated(motor: np.ndarray, insertion: np.ndarray, dx: np.ndarray) -> np.ndarray:
-    """Energy [J] friction takes over a sliding ``dx`` [m] of tendons with motor and insertion
-    tensions [N]: ``(T_motor - T_insertion) dx`` (the tension drop times the slip; >= 0 while the
-    friction state agrees with the sliding direction)."""
-    return (np.asarray(motor) - np.asarray(insertion)) * np.asarray(dx)
+def dissipation(motor: np.ndarray, R: np.ndarray, R_eff: np.ndarray, qd: np.ndarray) -> np.ndarray:
+    """Power [W] each tendon's friction takes at joint velocities ``qd`` [rad/s] with motor
+    tensions ``motor`` [N], moment arms ``R`` and tension-weighted ``R_eff`` (m, n) [m]:
+    ``T_motor (R - R_eff) qd``, the sum over the route's pieces of the tension each lost before
+    it times its shortening rate. What the motor puts in (``T_motor du/dt``) is this, the
+    tendon's elastic power and the work on the joints (``qd . R_eff^T T_motor``) exactly, so
+    the run's energy balance closes with it."""
+    return np.asarray(motor) * ((np.asarray(R) - np.asarray(R_eff)) @ np.asarray(qd))
 
 
 def branch_sigma(branch: str | None) -> float:

@@ -268,7 +268,7 @@ def test_sheath_bend_must_be_finite_and_given_once(tmp_path):
 # ------------------------------------------------------------------ the shipped loop
 def _friction_finger_run(tmp_path, scale):
     """The shipped friction_hysteresis experiment with every friction coefficient x scale:
-    (experiment spec, trajectory)."""
+    (experiment spec, simulation result)."""
     from handpipe.build import build
     from handpipe.simulate.engine import simulate
     from handpipe.simulate.experiment import load_experiment
@@ -287,7 +287,32 @@ def _friction_finger_run(tmp_path, scale):
     exp["hand"] = "hand.yaml"
     (d / "exp.yaml").write_text(yaml.safe_dump(exp))
     spec = load_experiment(d / "exp.yaml")
-    return spec, simulate(spec, build(spec.hand, d / "build").urdf).trajectory
+    return spec, simulate(spec, build(spec.hand, d / "build").urdf)
+
+
+def _energy_balance_closes(spec, result) -> None:  # type: ignore[no-untyped-def]
+    from handpipe.build import kinematic_model
+    from handpipe.tension_law import TensionLaw
+
+    hand, tr = spec.hand, result.trajectory
+    t, q, qd = tr.time, tr.matrix("q"), tr.matrix("qd")
+    gain = np.array([x.gain for x in hand.tendons])
+    u = tr.matrix("u")[:, [hand.actuator_names.index(x.actuator) for x in hand.tendons]] * gain
+    f, L = tr.matrix("tension_motor"), tr.matrix("length")
+    work = float(np.sum(0.5 * (f[1:] + f[:-1]) * np.diff(u, axis=0)))
+    damping = float(np.trapezoid((qd**2) @ np.asarray(hand.tendon_set.joint_damping), t))
+    law = TensionLaw.for_dynamics(hand, spec.inextensible_stiffness)
+    pin = kinematic_model(hand)
+    pin.set_gravity(spec.world_T_hand[:3, :3].T @ spec.gravity)
+    k, rest = np.asarray(hand.tendon_set.joint_stiffness), np.asarray(hand.tendon_set.joint_rest)
+
+    def stored(i: int) -> float:
+        return (0.5 * float(k @ (q[i] - rest) ** 2) + law.energy(L[i], u[i]) + pin.potential_energy(q[i])
+                + 0.5 * float(qd[i] @ pin.mass_matrix(q[i]) @ qd[i]))
+
+    friction = sum(result.friction_dissipated.values())
+    assert friction > 0.3 * work
+    assert work == pytest.approx(damping + friction + stored(-1) - stored(0), rel=2e-3)  # measured 1.4e-4
 
 
 def test_shipped_hysteresis_loop_matches_the_statics_and_widens_with_mu(tmp_path):
@@ -296,7 +321,8 @@ def test_shipped_hysteresis_loop_matches_the_statics_and_widens_with_mu(tmp_path
     # at 10 mm of pull-in, at the shipped mu and at half of it.
     widths = {}
     for scale in (0.5, 1.0):
-        spec, tr = _friction_finger_run(tmp_path, scale)
+        spec, result = _friction_finger_run(tmp_path, scale)
+        tr = result.trajectory
         u, q, t = tr.matrix("u")[:, 0], tr.matrix("q")[:, 1], tr.time
         up, down = t < 2.0, (t > 2.5) & (t < 4.5)
         dyn = np.interp(0.01, u[down][::-1], q[down][::-1]) - np.interp(0.01, u[up], q[up])
@@ -315,6 +341,10 @@ def test_shipped_hysteresis_loop_matches_the_statics_and_widens_with_mu(tmp_path
         k_in, k_out = np.argmin(np.abs(np.where(up, u, 1) - 0.01)), np.argmin(np.abs(np.where(down, u, 1) - 0.01))
         assert ins[k_in] < mot[k_in] and ins[k_out] > mot[k_out]
         widths[scale] = (dyn, stat)
+        # Energy: what the motors put in (the tendons' own pull-in times their motor tension)
+        # is what joint damping and tendon friction took, plus what is stored at the end
+        # (springs, tendon stretch, gravity, motion; the run ends where it began).
+        _energy_balance_closes(spec, result)
         # The dead band: over the first 0.5 mm the motor pays out after the reversal (Dahl's state
         # turning round), the motor tension falls but the insertion's does not, so the finger
         # does not extend yet.

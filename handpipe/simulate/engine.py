@@ -28,7 +28,7 @@ from handpipe.simulate.experiment import ExperimentSpec
 from handpipe.simulate.health import HealthRecorder, PhysicsHealth
 from handpipe.simulate.pybullet_world import PybulletWorld, import_pybullet  # noqa: F401 (import_pybullet: re-exported)
 from handpipe.simulate.world import Contact, World
-from handpipe.tendon_friction import dahl_update, dissipated, sliding
+from handpipe.tendon_friction import dahl_update, dissipation, sliding
 from handpipe.tendons import TendonKinematics
 from handpipe.tension_law import TensionLaw
 from handpipe.trajectory import Trajectory, build_trajectory
@@ -225,7 +225,7 @@ def _run(exp: ExperimentSpec, world: World, progress, measure: bool = True) -> S
                 d_pull = np.where(forced, -d_len, gain * (u_next[act_of] - u[act_of]))
                 dx = sliding(d_pull, d_len)
                 f_ins = f * fr.insertion
-                dissipated_j += dissipated(f, f_ins, dx)
+                dissipated_j += dt * dissipation(f, R, fr.R_eff, qd_next)
                 sigma_now = sigma
                 sigma = dahl_update(sigma, dx, presliding)
         else:
