@@ -11,6 +11,8 @@ site_xpos, geom_xpos and geom_xmat.
 from __future__ import annotations
 
 import time
+import warnings
+from concurrent.futures import ThreadPoolExecutor
 
 import mujoco
 import numpy as np
@@ -33,8 +35,8 @@ SIDES = {
 TENDONS = {"ta": "sa", "tb": "sb", "th": "sh", "tn": None}
 
 
-def _xml(kind: str) -> str:
-    size = f"{R} 0.05" if kind == "cylinder" else f"{R}"
+def _xml(kind: str, radius: float = R) -> str:
+    size = f"{radius} 0.05" if kind == "cylinder" else f"{radius}"
     sites = "\n".join(f'<site name="{n}" pos="{x} {y} {z}"/>' for n, (x, y, z) in SIDES[kind].items())
     slide = "".join(f'<joint type="slide" axis="{a}"/>' for a in ("1 0 0", "0 1 0", "0 0 1"))
     mover = '<geom size="0.001" contype="0" conaffinity="0"/>'  # mass for the sliding bodies
@@ -63,8 +65,9 @@ def _xml(kind: str) -> str:
 class Sample:
     """MuJoCo's results for a batch of qpos, with everything in the wrap geom's frame."""
 
-    def __init__(self, kind: str, qpos: np.ndarray):
-        m = mujoco.MjModel.from_xml_string(_xml(kind))
+    def __init__(self, kind: str, qpos: np.ndarray, radius: float = R):
+        self.radius = radius
+        m = mujoco.MjModel.from_xml_string(_xml(kind, radius))
         d = mujoco.MjData(m)
         g = m.geom("wrap").id
         s0, s1 = m.site("s0").id, m.site("s1").id
@@ -101,7 +104,7 @@ class Sample:
                     self.t1[t][k] = local(wrap_xpos[adr + 2])
 
     def wrap(self, kind: str, tendon: str) -> WrapResult:
-        return wrap(kind, self.p0, self.p1, R, self.side.get(tendon))
+        return wrap(kind, self.p0, self.p1, self.radius, self.side.get(tendon))
 
 
 def _random_qpos(seed: int, n: int, halfwidth: float = 3 * R) -> np.ndarray:
@@ -404,8 +407,144 @@ def test_shapes_vectorisation_and_speed():
         (lambda: wrap("sphere", np.ones((4, 3)), -np.ones((5, 3)), R), "postures"),
         (lambda: wrap("sphere", np.ones((4, 3)), -np.ones((4, 3)), R, np.ones((5, 3))), "side"),
         (lambda: arc_points("sphere", wrap("sphere", np.ones(3), -np.ones(3), R), R, 1), "n >= 2"),
+        # The batched forms: radius (N,) and side rows.
+        (lambda: wrap("sphere", np.ones((4, 3)), -np.ones((4, 3)), np.full(5, R)), "radius"),
+        (lambda: wrap("sphere", np.ones((4, 3)), -np.ones((4, 3)), np.full((4, 1), R)), "radius"),
+        (lambda: wrap("sphere", np.ones((4, 3)), -np.ones((4, 3)), np.array([R, R, 0.0, R])), "radius"),
+        (lambda: wrap("sphere", np.ones((4, 3)), -np.ones((4, 3)), np.array([R, R, np.nan, R])), "radius"),
+        (lambda: wrap("cylinder", np.ones((2, 3)), -np.ones((2, 3)), R, [[0, 3 * R, 0], [np.nan, 0, 0]]), "finite"),
+        (lambda: wrap("cylinder", np.ones((2, 3)), -np.ones((2, 3)), R, [[0, 3 * R, 0], [np.inf, 0, 0]]), "finite"),
+        (lambda: wrap("cylinder", np.ones((2, 3)), -np.ones((2, 3)), [R, 0.5], [[0, 3 * R, 0], [0, 0.4, 0]]), "inside"),
+        (lambda: arc_points("sphere", wrap("sphere", np.ones((2, 3)), -np.ones((2, 3)), R), np.full(3, R)), "radius"),
     ],
 )
 def test_bad_arguments(call, message):
     with pytest.raises(ValueError, match=message):
         call()
+
+
+# ------------------------------------------------------------------------------------------------
+# Several different wraps in one call: radius (N,), side (N, 3) with rows of NaN for "no side".
+
+FIELDS = ("active", "t0", "t1", "arc", "turn", "axis", "angle")
+
+
+def _assert_same(batch: WrapResult, rows: list[WrapResult]):
+    """The batched result equals the row-by-row ones bit for bit (nan where nan)."""
+    for f in FIELDS:
+        np.testing.assert_array_equal(getattr(batch, f), np.concatenate([getattr(r, f) for r in rows]), err_msg=f)
+
+
+def _mixed_batch(kind: str, n: int, seed: int):
+    """Random endpoints around the surfaces, three radii, and side points on a third of the
+    rows (outside each row's surface), NaN rows elsewhere."""
+    rng = np.random.default_rng(seed)
+    radius = rng.choice([0.6 * R, R, 1.7 * R], n)
+    p0 = rng.uniform(-3, 3, (n, 3)) * radius[:, None]
+    p1 = rng.uniform(-3, 3, (n, 3)) * radius[:, None]
+    side = rng.normal(size=(n, 3))
+    side *= (rng.uniform(1.05, 3.0, n) * radius / np.linalg.norm(side, axis=1))[:, None]
+    side[rng.uniform(size=n) < 2 / 3] = np.nan
+    return p0, p1, radius, side
+
+
+@pytest.mark.parametrize("kind", ["cylinder", "sphere"])
+def test_batched_wraps_equal_row_by_row(kind):
+    """One call over rows with different radii, with and without side points, gives every row
+    exactly (bit for bit) what a call of its own gives; so does arc_points with the radii."""
+    p0, p1, radius, side = _mixed_batch(kind, 300, seed=5)
+    has = ~np.isnan(side[:, 0])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no floating-point warnings, nan rows included
+        batch = wrap(kind, p0, p1, radius, side)
+    rows = [wrap(kind, p0[i], p1[i], radius[i], side[i] if has[i] else None) for i in range(len(p0))]
+    _assert_same(batch, rows)
+    # The mix covers what it should: both kinds of rows, wrapping and not.
+    assert batch.active[has].sum() >= 30 and batch.active[~has].sum() >= 30
+    assert (~batch.active[has]).sum() >= 10 and (~batch.active[~has]).sum() >= 10
+    np.testing.assert_array_equal(batch.length(p0, p1), np.concatenate([r.length(p0[i], p1[i]) for i, r in enumerate(rows)]))
+    pts = arc_points(kind, batch, radius, 9)
+    np.testing.assert_array_equal(pts, np.concatenate([arc_points(kind, r, radius[i], 9) for i, r in enumerate(rows)]))
+    # Rows of NaN are "no side point": all of them NaN is the same as side=None.
+    nan_side = np.full_like(side, np.nan)
+    for f in FIELDS:
+        np.testing.assert_array_equal(getattr(wrap(kind, p0, p1, radius, nan_side), f), getattr(wrap(kind, p0, p1, radius), f))
+
+
+@pytest.mark.parametrize("kind", ["cylinder", "sphere"])
+def test_batched_wraps_match_mujoco(kind, samples):
+    """A batch assembled from two MuJoCo models (radius R and 0.65 R) and all their tendons, the
+    side-point ones and the one without, in one wrap() call: MuJoCo's lengths, activity and
+    tangent points row for row, and the per-tendon calls' results bit for bit."""
+    other = Sample(kind, _random_qpos(11 + len(kind), NCONF // 2, halfwidth=3 * 0.65 * R), radius=0.65 * R)
+    parts = [(samples[kind], t) for t in TENDONS] + [(other, t) for t in TENDONS]
+    n_rows = [len(s.p0) for s, _ in parts]
+    p0 = np.concatenate([s.p0 for s, _ in parts])
+    p1 = np.concatenate([s.p1 for s, _ in parts])
+    radius = np.concatenate([np.full(m, s.radius) for m, (s, _) in zip(n_rows, parts)])
+    side = np.concatenate([s.side[t] if t in s.side else np.full((m, 3), np.nan) for m, (s, t) in zip(n_rows, parts)])
+    perm = np.random.default_rng(2).permutation(len(p0))  # interleave the wraps
+    batch = wrap(kind, p0[perm], p1[perm], radius[perm], side[perm])
+    inv = np.argsort(perm)
+    active = np.concatenate([s.active[t] for s, t in parts])
+    np.testing.assert_array_equal(batch.active[inv], active)
+    ten_length = np.concatenate([s.length[t] for s, t in parts])
+    err = np.abs(batch.length(p0[perm], p1[perm])[inv] - ten_length).max()
+    t0 = np.concatenate([s.t0[t] for s, t in parts])
+    t1 = np.concatenate([s.t1[t] for s, t in parts])
+    t_err = max(np.abs(batch.t0[inv][active] - t0[active]).max(), np.abs(batch.t1[inv][active] - t1[active]).max())
+    print(f"{kind}: {len(p0)} rows, {active.sum()} wrapping: max |length - ten_length| = {err:.2e} m, tangent points {t_err:.2e} m")
+    assert err <= TOL and t_err <= TOL
+    assert active.sum() >= 200 and (~active).sum() >= 200
+    for f in FIELDS:
+        np.testing.assert_array_equal(getattr(batch, f)[inv], np.concatenate([getattr(s.wrap(kind, t), f) for s, t in parts]))
+
+
+@pytest.mark.parametrize("kind", ["cylinder", "sphere"])
+def test_many_rows_go_through_blocks_unchanged(kind):
+    """More rows than one block of the implementation: the same results as in small calls."""
+    p0, p1, radius, side = _mixed_batch(kind, 5000, seed=9)
+    batch = wrap(kind, p0, p1, radius, side)
+    parts = [wrap(kind, p0[a : a + 700], p1[a : a + 700], radius[a : a + 700], side[a : a + 700]) for a in range(0, 5000, 700)]
+    _assert_same(batch, parts)
+    # A shared point, radius and side point broadcast against the rows, in blocks too.
+    s0 = np.array([0.0, 2.5 * R, 0.004])
+    shared = wrap(kind, p0[0], p1, R, s0)
+    assert shared.active.shape == (5000,) and 500 <= shared.active.sum() <= 4500
+    _assert_same(shared, [wrap(kind, np.repeat(p0[:1], 5000, 0), p1, np.full(5000, R), np.repeat(s0[None], 5000, 0))])
+
+
+def test_broadcasting_over_radius_and_side():
+    """N may come from the radius or the side points alone: one segment on several surfaces."""
+    p0, p1 = np.array([3 * R, -0.5 * R, 0.0]), np.array([-3 * R, 0.4 * R, 0.01])
+    radii = np.array([0.5, 0.8, 1.0, 1.3]) * R
+    res = wrap("cylinder", p0, p1, radii)
+    assert res.active.shape == (4,)
+    for i, r in enumerate(radii):
+        one = wrap("cylinder", p0, p1, r)
+        for f in FIELDS:
+            np.testing.assert_array_equal(getattr(res, f)[i], getattr(one, f)[0])
+    sides = np.array([[0.0, 3 * R, 0.0], [0.0, -3 * R, 0.0], [np.nan] * 3])
+    res = wrap("sphere", p0, p1, R, sides)
+    assert res.active.shape == (3,) and res.active.all()
+    assert res.axis[0] @ res.axis[1] < -0.99  # the two side points: the two ways round
+    np.testing.assert_array_equal(res.arc[2], wrap("sphere", p0, p1, R).arc[0])
+
+
+def test_concurrent_threads_get_their_own_results():
+    """The implementation's buffers are per thread: concurrent calls do not interfere."""
+    p0, p1, radius, side = _mixed_batch("cylinder", 40, seed=3)
+    expect = [wrap("cylinder", p0[i], p1[i], radius[i], side[i] if not np.isnan(side[i, 0]) else None).length(p0[i], p1[i])[0] for i in range(40)]
+
+    def work(i):
+        out = []
+        for _ in range(30):
+            k = (i * 7 + len(out)) % 40
+            s = side[k] if not np.isnan(side[k, 0]) else None
+            out.append((k, wrap("cylinder", p0[k], p1[k], radius[k], s).length(p0[k], p1[k])[0]))
+        return out
+
+    with ThreadPoolExecutor(4) as pool:
+        for out in pool.map(work, range(8)):
+            for k, length in out:
+                assert length == expect[k]
