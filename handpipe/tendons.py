@@ -100,6 +100,18 @@ class TendonKinematics:
         self._seg_start = np.cumsum([0] + piece_count[:-1]).astype(int)  # first piece of each path tendon
         self._has_wraps = bool(self._wraps)
         self._wrap_frame = np.array([slot[w.link] for _, _, w in self._wraps], dtype=int)
+        # Each wrap's frame on its link, its first via node, radius and side point (NaN: none),
+        # and the rows of each kind, for one wrap-geometry call per kind.
+        specs = [w for _, _, w in self._wraps]
+        self._wrap_rot = np.array([w.pose[:3, :3] for w in specs]).reshape(-1, 3, 3)  # type: ignore[attr-defined]
+        self._wrap_pos = np.array([w.pose[:3, 3] for w in specs]).reshape(-1, 3)  # type: ignore[attr-defined]
+        self._wrap_first = np.array([a for _, a, _ in self._wraps], dtype=int)
+        self._wrap_radius = np.array([w.radius for w in specs], dtype=float)  # type: ignore[attr-defined]
+        self._wrap_side = np.array(
+            [w.side if w.side is not None else np.full(3, np.nan) for w in specs], dtype=float  # type: ignore[attr-defined]
+        ).reshape(-1, 3)
+        kinds = [w.kind for w in specs]  # type: ignore[attr-defined]
+        self._wrap_kinds = [(k, np.array([i for i, x in enumerate(kinds) if x == k], dtype=int)) for k in sorted(set(kinds))]
         self._friction = any(t.has_friction for t in tendons)
         if self._friction:
             self._setup_friction(paths, starts, piece_count)
@@ -184,26 +196,28 @@ class TendonKinematics:
         self, pts: np.ndarray, rot_f: np.ndarray, origin_f: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Via points plus every wrap's two nodes [m] (an idle wrap's both on the via point
-        before it), whether each wrap is active, its arc length [m] and turning angle [rad]."""
+        before it), whether each wrap is active, its arc length [m] and turning angle [rad].
+        All wraps of a kind go through one call of the wrap geometry (rows: radius, side)."""
         from handpipe.wrapping import wrap
 
         n_w = len(self._wraps)
-        nodes = np.empty((2 * n_w, 3))
+        f = self._wrap_frame
+        Rw = rot_f[f] @ self._wrap_rot  # (W, 3, 3) wrap frames in the hand frame
+        c = origin_f[f] + np.einsum("wij,wj->wi", rot_f[f], self._wrap_pos)
+        a = self._wrap_first
+        p0 = np.einsum("wi,wij->wj", pts[a] - c, Rw)
+        p1 = np.einsum("wi,wij->wj", pts[a + 1] - c, Rw)
         active = np.zeros(n_w, dtype=bool)
+        t0, t1 = np.empty((n_w, 3)), np.empty((n_w, 3))
         arcs, turns = np.zeros(n_w), np.zeros(n_w)
-        for k, (_, a, w) in enumerate(self._wraps):
-            f = self._wrap_frame[k]
-            Rw = rot_f[f] @ w.pose[:3, :3]  # type: ignore[attr-defined]
-            c = origin_f[f] + rot_f[f] @ w.pose[:3, 3]  # type: ignore[attr-defined]
-            p0, p1 = (pts[a] - c) @ Rw, (pts[a + 1] - c) @ Rw
-            res = wrap(w.kind, p0[None], p1[None], w.radius, w.side)  # type: ignore[attr-defined]
-            if res.active[0]:
-                active[k] = True
-                nodes[2 * k], nodes[2 * k + 1] = c + Rw @ res.t0[0], c + Rw @ res.t1[0]
-                arcs[k], turns[k] = res.arc[0], res.turn[0]
-            else:
-                nodes[2 * k] = nodes[2 * k + 1] = pts[a]
-        return np.concatenate([pts, nodes]), active, arcs, turns
+        for kind, rows in self._wrap_kinds:
+            res = wrap(kind, p0[rows], p1[rows], self._wrap_radius[rows], self._wrap_side[rows])
+            active[rows], t0[rows], t1[rows] = res.active, res.t0, res.t1
+            arcs[rows], turns[rows] = res.arc, res.turn
+        nodes = np.empty((2 * n_w, 3))
+        nodes[0::2] = np.where(active[:, None], c + np.einsum("wij,wj->wi", Rw, np.where(active[:, None], t0, 0.0)), pts[a])
+        nodes[1::2] = np.where(active[:, None], c + np.einsum("wij,wj->wi", Rw, np.where(active[:, None], t1, 0.0)), pts[a])
+        return np.concatenate([pts, nodes]), active, np.where(active, arcs, 0.0), np.where(active, turns, 0.0)
 
     def route_points(self, q: Sequence[float], arc_samples: int = 12) -> list[Optional[np.ndarray]]:
         """Per tendon, its route as a polyline (P, 3) in the hand frame [m] at ``q`` [rad]: via
