@@ -53,6 +53,7 @@ from handpipe import atomic
 from handpipe.compile.tendon_table import CSV_NAME, JSON_NAME, tendon_csv, tendon_json
 from handpipe.resolve import HandSpec
 from handpipe.statics import Statics
+from handpipe.tendon_friction import capstan
 from handpipe.tendons import TendonKinematics
 
 #: Pull range [m] swept for an actuator without a max_pull.
@@ -131,8 +132,8 @@ def route_contacts(kin: TendonKinematics, q: np.ndarray) -> list[list[dict]]:
             cum += float(mu) * float(theta)
             rows.append({
                 "contact": what, "mu": float(mu), "theta_rad": float(theta), "mu_theta": float(mu) * float(theta),
-                "exponent": cum, "capstan_factor": math.exp(cum), "pull_factor": math.exp(-cum),
-                "release_factor": math.exp(cum),
+                "exponent": cum, "capstan_factor": float(capstan(-1.0, cum)), "pull_factor": float(capstan(1.0, cum)),
+                "release_factor": float(capstan(-1.0, cum)),
             })
         out.append(rows)
     return out

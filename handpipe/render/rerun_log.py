@@ -84,6 +84,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from handpipe.errors import RenderError
+from handpipe.render.images import WRAP_ARC_SAMPLES, WRAP_LENGTH_RADII  # drawn as in the frames
 
 if TYPE_CHECKING:
     from handpipe.resolve import HandSpec
@@ -102,9 +103,6 @@ TENDON_RADIUS = 0.0006
 CONTACT_RADIUS = 0.002
 #: Length of the axis triad drawn at each tip frame [m].
 TIP_AXIS_LENGTH = 0.01
-#: Wrap surfaces: a cylinder is drawn this many radii long; points sampled on an active arc.
-WRAP_LENGTH_RADII = 2.0
-WRAP_ARC_SAMPLES = 12
 
 _POSE_FIELDS = ("x", "y", "z", "qx", "qy", "qz", "qw")
 _PALM_RGBA = (150, 150, 160, 255)
