@@ -86,6 +86,22 @@ def now_ns() -> int:
     return time.perf_counter_ns()
 
 
+def per_call_us(fn, args_list, repeats: int, star: bool = False) -> list[float]:  # type: ignore[no-untyped-def]
+    """Per-call times [us] of ``fn(a)`` (``fn(*a)`` with ``star``) over ``args_list``, one
+    value per repeat, garbage collection off while timing."""
+    out = []
+    for _ in range(repeats):
+        with no_gc():
+            t0 = now_ns()
+            for a in args_list:
+                if star:
+                    fn(*a)
+                else:
+                    fn(a)
+            out.append((now_ns() - t0) / 1e3 / len(args_list))
+    return out
+
+
 def median(xs: Sequence[float]) -> float:
     return float(statistics.median(xs))
 

@@ -30,17 +30,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import _common as C  # noqa: E402
 
 
-def per_call_us(fn, args_list, repeats: int) -> list[float]:  # type: ignore[no-untyped-def]
-    out = []
-    for _ in range(repeats):
-        with C.no_gc():
-            t0 = C.now_ns()
-            for a in args_list:
-                fn(a)
-            out.append((C.now_ns() - t0) / 1e3 / len(args_list))
-    return out
-
-
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--postures", type=int, default=500)
@@ -75,9 +64,9 @@ def main(argv: list[str] | None = None) -> int:
         pin.computeJointJacobians(model, data, qp)
         pin.updateFramePlacements(model, data)
 
-    t_a = per_call_us(human.evaluate, Qh, a.repeats)
-    t_b = per_call_us(grip.evaluate, Qg, a.repeats)
-    t_b0 = per_call_us(raw, Qg_pin, a.repeats)
+    t_a = C.per_call_us(human.evaluate, Qh, a.repeats)
+    t_b = C.per_call_us(grip.evaluate, Qg, a.repeats)
+    t_b0 = C.per_call_us(raw, Qg_pin, a.repeats)
 
     sg, sh = Statics(grip), Statics(human)
     slack = [t for t in human.hand.tendon_names if t != "index_fdp"]
@@ -94,10 +83,10 @@ def main(argv: list[str] | None = None) -> int:
             return 0.5 * float(st.k @ q**2), st.k * q - R.T @ np.zeros(len(L))
         return f
 
-    t_c = per_call_us(solve_grip, range(a.solves), 1)
-    t_d = per_call_us(solve_human, range(a.solves), 1)
-    t_c0 = per_call_us(energy_eval(grip, sg), Qg, a.repeats)
-    t_d0 = per_call_us(energy_eval(human, sh), Qh, a.repeats)
+    t_c = C.per_call_us(solve_grip, range(a.solves), 1)
+    t_d = C.per_call_us(solve_human, range(a.solves), 1)
+    t_c0 = C.per_call_us(energy_eval(grip, sg), Qg, a.repeats)
+    t_d0 = C.per_call_us(energy_eval(human, sh), Qh, a.repeats)
     res_c, res_d = solve_grip(None), solve_human(None)
 
     import tempfile
@@ -126,9 +115,9 @@ def main(argv: list[str] | None = None) -> int:
         mujoco.mj_tendon(mj_model, mj_data)
 
     sigma = np.ones(len(fing.hand.tendons))
-    t_e = per_call_us(fing.evaluate, Qf, a.repeats)
-    t_e0 = per_call_us(mj_tendons, Qf_mj, a.repeats)
-    t_f = per_call_us(lambda q: fing.friction(q, sigma), Qf, a.repeats)
+    t_e = C.per_call_us(fing.evaluate, Qf, a.repeats)
+    t_e0 = C.per_call_us(mj_tendons, Qf_mj, a.repeats)
+    t_f = C.per_call_us(lambda q: fing.friction(q, sigma), Qf, a.repeats)
     err = 0.0
     for q, qpos in zip(Qf[:20], Qf_mj[:20]):
         mj_tendons(qpos)

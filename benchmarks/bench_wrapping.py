@@ -36,18 +36,6 @@ R = 0.02  # the wrap radius of the N = 1 cases [m]
 SIDE = (0.0, 2.5 * R, 0.004)  # the side point (site) of the side-point cases, in the wrap frame
 
 
-def per_call_us(fn, args_list, repeats: int) -> list[float]:  # type: ignore[no-untyped-def]
-    """Per-call times [us] of fn(*a) over args_list, one value per repeat."""
-    out = []
-    for _ in range(repeats):
-        with C.no_gc():
-            t0 = C.now_ns()
-            for a in args_list:
-                fn(*a)
-            out.append((C.now_ns() - t0) / 1e3 / len(args_list))
-    return out
-
-
 def wrapping_segments(wrap, kind: str, side, count: int, rng) -> list[tuple[np.ndarray, np.ndarray]]:  # type: ignore[no-untyped-def]
     """`count` random (1, 3) segment end points in a box around the surface that wrap."""
     out: list[tuple[np.ndarray, np.ndarray]] = []
@@ -156,9 +144,9 @@ def main(argv: list[str] | None = None) -> int:
     for key, kind, s in single:
         _, _, place, tendon = mujoco_one_wrap(kind, s)
         t_mj[key] = C.median(mujoco_per_call_us(place, tendon, segs[key], a.repeats))
-    t_n1 = C.median(per_call_us(lambda p0, p1: np.linalg.norm(p1 - p0, axis=-1), segs["a"], a.repeats))
+    t_n1 = C.median(C.per_call_us(lambda p0, p1: np.linalg.norm(p1 - p0, axis=-1), segs["a"], a.repeats, star=True))
     p0b, p1b = batch["cylinder"][:2]
-    t_n1000 = C.median(per_call_us(lambda: np.linalg.norm(p1b - p0b, axis=-1), [()] * 20, a.repeats)) / a.rows
+    t_n1000 = C.median(C.per_call_us(lambda: np.linalg.norm(p1b - p0b, axis=-1), [()] * 20, a.repeats, star=True)) / a.rows
 
     for suffix, mod in impls:
         star = "*" if suffix else ""
@@ -166,7 +154,7 @@ def main(argv: list[str] | None = None) -> int:
             sd = side if s else None
             args = [(kind, p0, p1, R, sd) for p0, p1 in segs[key]]
             mod.wrap(*args[0])
-            t = per_call_us(mod.wrap, args, a.repeats)
+            t = C.per_call_us(mod.wrap, args, a.repeats, star=True)
             label = f"({key}{star}) {kind}, {'side point' if s else 'no side point'}, N = 1{suffix}"
             rows.append([label, C.median(t), "us/call", C.median(t) / t_mj[key], f"vs ({key}0); {C.spread(t)}"])
         for key, kind in (("e", "cylinder"), ("f", "sphere")):
@@ -183,10 +171,10 @@ def main(argv: list[str] | None = None) -> int:
                         mod.wrap(*g)
 
                 note = f"({len(groups)} calls: per radius, with / without side points)"
-                t = [x / a.rows for x in per_call_us(run, [()], a.repeats)]
+                t = [x / a.rows for x in C.per_call_us(run, [()], a.repeats, star=True)]
             else:
                 mod.wrap(kind, bp0, bp1, brad, bside)
-                t = [x / a.rows for x in per_call_us(mod.wrap, [(kind, bp0, bp1, brad, bside)] * 5, a.repeats)]
+                t = [x / a.rows for x in C.per_call_us(mod.wrap, [(kind, bp0, bp1, brad, bside)] * 5, a.repeats, star=True)]
                 note = ""
             active = wrapping.wrap(kind, bp0, bp1, brad, bside).active.mean()
             label = f"({key}{star}) {kind}, {a.rows} mixed wraps in one call, per row{suffix}"
