@@ -23,6 +23,8 @@ AddIssue = Callable[[Loc, str], None]
 
 #: Length of a pulley tendon at q = 0 when the config gives none [m]; only differences matter.
 DEFAULT_FREE_LENGTH_M = 0.1
+#: Dahl's presliding displacement when a tendon gives none [m].
+DEFAULT_PRESLIDING_M = 2e-4
 
 
 @dataclass(frozen=True)
@@ -66,7 +68,7 @@ class TendonSpec:
     pulley_friction: tuple[float, ...] = ()
     pulley_wrap: tuple[float, ...] = ()
     sheath: Optional["SheathSpec"] = None
-    presliding: float = 2e-4
+    presliding: float = DEFAULT_PRESLIDING_M
     material_stiffness: Optional[float] = None
 
     @property
@@ -119,9 +121,6 @@ class SheathSpec:
     friction: float
     compliance: float
 
-
-#: Dahl's presliding displacement when a tendon gives none [m].
-DEFAULT_PRESLIDING_M = 2e-4
 
 
 def wrap_pose(xyz: np.ndarray, axis: Optional[np.ndarray]) -> np.ndarray:
