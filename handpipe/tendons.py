@@ -141,13 +141,8 @@ class TendonKinematics:
             return lengths, R, None
         model, data = self.pin.model, self.pin.data
         qp = self.pin.to_pinocchio_q(q)
-        pin.forwardKinematics(model, data, qp)
-        pin.updateFramePlacements(model, data)
-        oMf = data.oMf  # type: ignore[attr-defined]
-        rot_f = np.array([oMf[f].rotation for f in self._frame_ids])
-        origin_f = np.array([oMf[f].translation for f in self._frame_ids])
-        rot, origin = rot_f[self._pt_frame], origin_f[self._pt_frame]
-        arm = np.einsum("pij,pj->pi", rot, self._pt_xyz)  # point minus its frame origin, hand axes
+        rot_f, origin_f, arm = self._frames(qp)
+        origin = origin_f[self._pt_frame]
         pts = origin + arm
         route: dict = {}
         if self._has_wraps:
@@ -192,26 +187,36 @@ class TendonKinematics:
             route["dl"] = dl
         return lengths, R, route
 
+    def _solve_wraps(self, pts: np.ndarray, rot_f: np.ndarray, origin_f: np.ndarray) -> tuple[np.ndarray, np.ndarray, list]:
+        """Every wrap's frame in the hand frame (rotations (W, 3, 3), centres (W, 3) [m]) and the
+        wrap geometry of the segment it sits on, one call per kind: [(kind, rows, WrapResult)]."""
+        from handpipe.wrapping import wrap
+
+        f = self._wrap_frame
+        Rw = rot_f[f] @ self._wrap_rot
+        c = origin_f[f] + np.einsum("wij,wj->wi", rot_f[f], self._wrap_pos)
+        a = self._wrap_first
+        p0 = np.einsum("wi,wij->wj", pts[a] - c, Rw)
+        p1 = np.einsum("wi,wij->wj", pts[a + 1] - c, Rw)
+        solved = [
+            (kind, rows, wrap(kind, p0[rows], p1[rows], self._wrap_radius[rows], self._wrap_side[rows]))
+            for kind, rows in self._wrap_kinds
+        ]
+        return Rw, c, solved
+
     def _wrap_nodes(
         self, pts: np.ndarray, rot_f: np.ndarray, origin_f: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Via points plus every wrap's two nodes [m] (an idle wrap's both on the via point
         before it), whether each wrap is active, its arc length [m] and turning angle [rad].
         All wraps of a kind go through one call of the wrap geometry (rows: radius, side)."""
-        from handpipe.wrapping import wrap
-
         n_w = len(self._wraps)
-        f = self._wrap_frame
-        Rw = rot_f[f] @ self._wrap_rot  # (W, 3, 3) wrap frames in the hand frame
-        c = origin_f[f] + np.einsum("wij,wj->wi", rot_f[f], self._wrap_pos)
+        Rw, c, solved = self._solve_wraps(pts, rot_f, origin_f)
         a = self._wrap_first
-        p0 = np.einsum("wi,wij->wj", pts[a] - c, Rw)
-        p1 = np.einsum("wi,wij->wj", pts[a + 1] - c, Rw)
         active = np.zeros(n_w, dtype=bool)
         t0, t1 = np.empty((n_w, 3)), np.empty((n_w, 3))
         arcs, turns = np.zeros(n_w), np.zeros(n_w)
-        for kind, rows in self._wrap_kinds:
-            res = wrap(kind, p0[rows], p1[rows], self._wrap_radius[rows], self._wrap_side[rows])
+        for _, rows, res in solved:
             active[rows], t0[rows], t1[rows] = res.active, res.t0, res.t1
             arcs[rows], turns[rows] = res.arc, res.turn
         nodes = np.empty((2 * n_w, 3))
@@ -219,44 +224,48 @@ class TendonKinematics:
         nodes[1::2] = np.where(active[:, None], c + np.einsum("wij,wj->wi", Rw, np.where(active[:, None], t1, 0.0)), pts[a])
         return np.concatenate([pts, nodes]), active, np.where(active, arcs, 0.0), np.where(active, turns, 0.0)
 
-    def route_points(self, q: Sequence[float], arc_samples: int = 12) -> list[Optional[np.ndarray]]:
-        """Per tendon, its route as a polyline (P, 3) in the hand frame [m] at ``q`` [rad]: via
-        points, and along each active wrap ``arc_samples`` points on the surface; None for a
-        pulley tendon (no geometry)."""
-        from handpipe.wrapping import WrapResult, arc_points, wrap
-
-        out: list[Optional[np.ndarray]] = [None] * len(self.hand.tendons)
-        if not self._path_tendons:
-            return out
+    def _frames(self, qp: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """After Pinocchio's FK at ``qp``: the route links' rotations and origins and every via
+        point's offset from its link's origin, all in the hand frame [m]."""
         import pinocchio as pin
 
-        qp = self.pin.to_pinocchio_q(np.asarray(q, dtype=float))
         pin.forwardKinematics(self.pin.model, self.pin.data, qp)
         pin.updateFramePlacements(self.pin.model, self.pin.data)
         oMf = self.pin.data.oMf  # type: ignore[attr-defined]
         rot_f = np.array([oMf[f].rotation for f in self._frame_ids])
         origin_f = np.array([oMf[f].translation for f in self._frame_ids])
-        pts = origin_f[self._pt_frame] + np.einsum("pij,pj->pi", rot_f[self._pt_frame], self._pt_xyz)
+        arm = np.einsum("pij,pj->pi", rot_f[self._pt_frame], self._pt_xyz)  # point minus its frame origin
+        return rot_f, origin_f, arm
+
+    def route_points(self, q: Sequence[float], arc_samples: int = 12) -> list[Optional[np.ndarray]]:
+        """Per tendon, its route as a polyline (P, 3) in the hand frame [m] at ``q`` [rad]: via
+        points, and along each active wrap ``arc_samples`` points on the surface; None for a
+        pulley tendon (no geometry)."""
+        from handpipe.wrapping import arc_points
+
+        out: list[Optional[np.ndarray]] = [None] * len(self.hand.tendons)
+        if not self._path_tendons:
+            return out
+        rot_f, origin_f, arm = self._frames(self.pin.to_pinocchio_q(np.asarray(q, dtype=float)))
+        pts = origin_f[self._pt_frame] + arm
         arcs: dict[int, np.ndarray] = {}
-        for k, (_, a, w) in enumerate(self._wraps):
-            f = self._wrap_frame[k]
-            Rw = rot_f[f] @ w.pose[:3, :3]  # type: ignore[attr-defined]
-            c = origin_f[f] + rot_f[f] @ w.pose[:3, 3]  # type: ignore[attr-defined]
-            res: WrapResult = wrap(
-                w.kind, ((pts[a] - c) @ Rw)[None], ((pts[a + 1] - c) @ Rw)[None], w.radius, w.side  # type: ignore[attr-defined]
-            )
-            if res.active[0]:
-                arcs[a] = c + arc_points(w.kind, res, w.radius, arc_samples)[0] @ Rw.T  # type: ignore[attr-defined]
+        if self._has_wraps:
+            Rw, c, solved = self._solve_wraps(pts, rot_f, origin_f)
+            for kind, rows, res in solved:
+                on_arc = arc_points(kind, res, self._wrap_radius[rows], arc_samples)
+                for k, w in enumerate(rows):
+                    if res.active[k]:
+                        arcs[int(self._wrap_first[w])] = c[w] + on_arc[k] @ Rw[w].T
         counts = [len(self.hand.tendons[i].path) for i in self._path_tendons]
         start = 0
-        for i, c in zip(self._path_tendons, counts):
-            rows = []
-            for v in range(start, start + c):
-                rows.append(pts[v][None])
+        for i, n in zip(self._path_tendons, counts):
+            rows_out = []
+            for v in range(start, start + n):
+                rows_out.append(pts[v][None])
                 if v in arcs:
-                    rows.append(arcs[v])
-            out[i] = np.concatenate(rows)
-            start += c
+                    rows_out.append(arcs[v])
+            out[i] = np.concatenate(rows_out)
+            start += n
         return out
 
     def lengths(self, q: Sequence[float]) -> np.ndarray:
