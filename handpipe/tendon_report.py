@@ -390,8 +390,8 @@ def _tension_along_plot(plt, hand: HandSpec, per_posture: dict[str, list[list[di
             cum = np.array([0.0] + [c["exponent"] for c in cs])
             edges = np.arange(len(cum) + 1)
             color = f"C{k % 10}"
-            ax.stairs(np.exp(-cum), edges, baseline=None, color=color, lw=1.4, label=f"{posture}: pull", gid=f"{hand.tendons[i].name}/{posture}/pull")
-            ax.stairs(np.exp(cum), edges, baseline=None, color=color, lw=1.2, ls="--", label=f"{posture}: release",
+            ax.stairs(capstan(1.0, cum), edges, baseline=None, color=color, lw=1.4, label=f"{posture}: pull", gid=f"{hand.tendons[i].name}/{posture}/pull")
+            ax.stairs(capstan(-1.0, cum), edges, baseline=None, color=color, lw=1.2, ls="--", label=f"{posture}: release",
                       gid=f"{hand.tendons[i].name}/{posture}/release")
             labels = [c["contact"] for c in cs]
         ax.axhline(1.0, color="0.4", lw=0.8)

@@ -18,6 +18,8 @@ from typing import TYPE_CHECKING, Optional, Sequence
 
 import numpy as np
 
+from handpipe.tendon_friction import capstan
+
 if TYPE_CHECKING:
     from handpipe.kinematics import PinocchioHand
     from handpipe.resolve import HandSpec
@@ -391,7 +393,7 @@ class TendonKinematics:
         qv = np.asarray(q, dtype=float)
         for i, order, mu, w0, sign in self._pulley:
             cum = self._sheath_exp[i] + np.cumsum(mu * np.maximum(0.0, w0 + sign * qv[order]))
-            R_eff[i, order] = R[i, order] * np.exp(-sigma[i] * cum)
+            R_eff[i, order] = R[i, order] * capstan(sigma[i], cum)
             exponent[i] = cum[-1] if len(cum) else exponent[i]
         if route is not None and self._contacts:
             theta = self._contact_angles(route)
@@ -405,12 +407,12 @@ class TendonKinematics:
             first = self._seg_start
             before = np.repeat(cum[first] - step[first], np.diff(np.append(first, n_pieces)))
             cum = cum - before + self._sheath_exp[self._piece_tendon]
-            factor = np.exp(-sigma[self._piece_tendon] * cum)
+            factor = capstan(sigma[self._piece_tendon], cum)
             R_eff[self._path_tendons] = -np.add.reduceat(factor[:, None] * route["dl"], self._seg_start, axis=0)
         elif route is not None:
             sh = self._sheath_exp[self._path_tendons]
-            R_eff[self._path_tendons] = R[self._path_tendons] * np.exp(-sigma[self._path_tendons] * sh)[:, None]
-        return L, R, Friction(R_eff, np.exp(-sigma * exponent), exponent)
+            R_eff[self._path_tendons] = R[self._path_tendons] * capstan(sigma[self._path_tendons], sh)[:, None]
+        return L, R, Friction(R_eff, capstan(sigma, exponent), exponent)
 
 
 def tension(t: "TendonSpec", length: float, velocity: float, pull_in: float) -> float:

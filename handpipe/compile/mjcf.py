@@ -343,7 +343,9 @@ def friction_force(hand: "HandSpec", t: "TendonSpec", exponent: float) -> float:
     act = hand.tendon_set.actuators.get(t.actuator)
     if act is not None and np.isfinite(act.max_force):
         nominal = min(nominal, act.max_force)
-    return float(nominal * (1.0 - np.exp(-exponent)))
+    from handpipe.tendon_friction import capstan
+
+    return float(nominal * (1.0 - capstan(1.0, exponent)))
 
 
 def _same_model(a: "mujoco.MjModel", b: "mujoco.MjModel") -> list[str]:
