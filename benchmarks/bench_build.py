@@ -3,8 +3,8 @@
 For each config (default: the shipped ``human_hand.yaml`` and ``paper_hand.yaml``)
 and each repeat, in one process:
 
-* load  = ``handpipe.resolve.load_hand(path)``  (read + validate + resolve)
-* build = ``handpipe.build.build(spec, out_dir)`` into a fresh folder of a temp dir
+* load  = ``handpipe.model.resolve.load_hand(path)``  (read + validate + resolve)
+* build = ``handpipe.compile.build.build(spec, out_dir)`` into a fresh folder of a temp dir
 * baseline = ``yaml.safe_load(path.read_text())`` + ``pinocchio.buildModelFromUrdf(<the produced URDF>)``,
   i.e. what a user pays anyway to read the config and load the model.
 
@@ -45,8 +45,8 @@ def one_run(cfg: Path, out_dir: Path) -> dict[str, Any]:
     import pinocchio as pin
     import yaml
 
-    from handpipe.build import build
-    from handpipe.resolve import load_hand
+    from handpipe.compile.build import build
+    from handpipe.model.resolve import load_hand
 
     t0 = time.perf_counter_ns()
     spec = load_hand(cfg)
@@ -109,8 +109,8 @@ def cold_child(cfg: Path) -> None:
     import yaml  # noqa: F401
 
     t1 = time.perf_counter_ns()
-    import handpipe.build  # noqa: F401
-    import handpipe.resolve  # noqa: F401
+    import handpipe.compile.build  # noqa: F401
+    import handpipe.model.resolve  # noqa: F401
 
     t2 = time.perf_counter_ns()
     with tempfile.TemporaryDirectory(prefix="handpipe-bench-cold-") as tmp:

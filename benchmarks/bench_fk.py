@@ -8,8 +8,8 @@ postures per repeat, timed with ``time.perf_counter_ns`` around the whole loop
 median over ``--repeats`` of µs per posture, and its ratio to (c) measured in
 the same run.
 
-  (a) handpipe numpy DH       ``spec.fk(q)``                 (handpipe.resolve.HandSpec.fk)
-  (b) handpipe Pinocchio      ``PinocchioHand.fk(q)``        (handpipe.kinematics)
+  (a) handpipe numpy DH       ``spec.fk(q)``                 (handpipe.model.resolve.HandSpec.fk)
+  (b) handpipe Pinocchio      ``PinocchioHand.fk(q)``        (handpipe.model.kinematics)
   (c) raw Pinocchio           ``pin.framesForwardKinematics(model, data, q_pin)``
   (d) raw Pinocchio + read    (c) + ``[data.oMf[i].homogeneous for i in frame ids]``
   What (b) does on top of (d), to show the wrapper's overhead:
@@ -54,9 +54,9 @@ def setup(cfg: Path, n_postures: int, seed: int, tmp: Path) -> dict[str, Any]:
     import numpy as np
     import pinocchio as pin
 
-    from handpipe.build import build
-    from handpipe.kinematics import PinocchioHand
-    from handpipe.resolve import load_hand
+    from handpipe.compile.build import build
+    from handpipe.model.kinematics import PinocchioHand
+    from handpipe.model.resolve import load_hand
 
     spec = load_hand(cfg)
     art = build(spec, tmp / "build")

@@ -45,7 +45,7 @@ def main(argv: list[str] | None = None) -> int:
     from handpipe.config.hardware import load_hardware
     from handpipe.hil.replay import replay
     from handpipe.hil.simdrive import run_drives
-    from handpipe.resolve import load_hand
+    from handpipe.model.resolve import load_hand
 
     logging.getLogger("canopen").setLevel(logging.ERROR)
     hand = load_hand(C.CONFIGS / "paper_hand.yaml")

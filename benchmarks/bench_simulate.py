@@ -69,8 +69,8 @@ def main(argv: list[str] | None = None) -> int:
     if a.quick:
         a.steps, a.repeats = 300, 1
 
-    from handpipe.build import build
-    from handpipe.resolve import load_hand
+    from handpipe.compile.build import build
+    from handpipe.model.resolve import load_hand
     from handpipe.simulate.engine import import_pybullet, simulate
     from handpipe.simulate.experiment import load_experiment
 
@@ -135,7 +135,7 @@ def main(argv: list[str] | None = None) -> int:
     grasp_mj = dataclasses.replace(grasp, engine="mujoco")
 
     def raw_mujoco(e, model) -> float:  # type: ignore[no-untyped-def]
-        from handpipe.build import MJCF_NAME
+        from handpipe.compile.build import MJCF_NAME
         from handpipe.simulate.mujoco_world import MujocoWorld
 
         world = MujocoWorld(e, Path(model).parent / MJCF_NAME)

@@ -43,9 +43,9 @@ def main(argv: list[str] | None = None) -> int:
 
     import pinocchio as pin
 
-    from handpipe.resolve import load_hand
-    from handpipe.statics import Statics
-    from handpipe.tendons import TendonKinematics
+    from handpipe.model.resolve import load_hand
+    from handpipe.model.statics import Statics
+    from handpipe.model.tendons import TendonKinematics
 
     human = TendonKinematics(load_hand(C.CONFIGS / "human_hand.yaml"))
     grip = TendonKinematics(load_hand(C.CONFIGS / "gripper3.yaml"))
@@ -93,7 +93,7 @@ def main(argv: list[str] | None = None) -> int:
 
     import mujoco
 
-    from handpipe.build import build
+    from handpipe.compile.build import build
 
     fing = TendonKinematics(load_hand(C.CONFIGS / "friction_finger.yaml"))
     Qf = postures(fing)

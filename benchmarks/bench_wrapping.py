@@ -1,4 +1,4 @@
-"""Tendon wrapping (handpipe.wrapping.wrap) per call and per row, against baselines timed in the same run.
+"""Tendon wrapping (handpipe.model.wrapping.wrap) per call and per row, against baselines timed in the same run.
 
     .venv/bin/python benchmarks/bench_wrapping.py                      # 200 segments x 15 repeats
     .venv/bin/python benchmarks/bench_wrapping.py --quick              # smoke run
@@ -14,7 +14,7 @@ Cases (segments around a radius-20 mm surface, in its frame; the N = 1 cases onl
   (e), (f) wrap() at N = 1000, per row: one call holding 1000 different wraps (three radii, a third
           with a side point, random endpoints, about half of them wrapping), cylinder / sphere
   (n1000) baseline: np.linalg.norm of the (1000, 3) segments, per row
-  (a*)... with --against REV: the same cases with handpipe/wrapping.py as of REV (from git)
+  (a*)... with --against REV: the same cases with handpipe/model/wrapping.py as of REV (from git)
 """
 
 from __future__ import annotations
@@ -105,9 +105,9 @@ def mujoco_per_call_us(place, tendon, segments, repeats: int) -> list[float]:  #
 
 
 def load_at(rev: str):  # type: ignore[no-untyped-def]
-    """handpipe/wrapping.py as of git revision `rev`, as a module."""
+    """handpipe/model/wrapping.py as of git revision `rev`, as a module."""
     src = subprocess.run(
-        ["git", "show", f"{rev}:handpipe/wrapping.py"], cwd=C.ROOT, capture_output=True, text=True, check=True
+        ["git", "show", f"{rev}:handpipe/model/wrapping.py"], cwd=C.ROOT, capture_output=True, text=True, check=True
     ).stdout
     path = Path(tempfile.mkdtemp(prefix="handpipe-bench-wrapping-")) / "wrapping_at_rev.py"
     path.write_text(src)
@@ -122,14 +122,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--segments", type=int, default=200, help="segments per N = 1 case (default 200)")
     p.add_argument("--rows", type=int, default=1000, help="rows of the batched cases (default 1000)")
     p.add_argument("--repeats", type=int, default=15)
-    p.add_argument("--against", metavar="REV", help="also time handpipe/wrapping.py as of this git revision")
+    p.add_argument("--against", metavar="REV", help="also time handpipe/model/wrapping.py as of this git revision")
     p.add_argument("--quick", action="store_true")
     p.add_argument("--json", metavar="PATH")
     a = p.parse_args(argv)
     if a.quick:
         a.segments, a.repeats = 30, 3
 
-    from handpipe import wrapping
+    from handpipe.model import wrapping
 
     impls = [("", wrapping)] + ([(f" at {a.against}", load_at(a.against))] if a.against else [])
     rng = np.random.default_rng(0)

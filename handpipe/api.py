@@ -22,8 +22,8 @@ import numpy as np
 
 from handpipe.config.hand import FingerConfig, HandConfig, PalmConfig, Pose
 from handpipe.errors import ConfigError
-from handpipe.resolve import FingerSpec, HandSpec, resolve_hand
-from handpipe.templates import LENGTH_SCALE
+from handpipe.model.resolve import FingerSpec, HandSpec, resolve_hand
+from handpipe.model.templates import LENGTH_SCALE
 
 Posture = Union[str, Sequence[float], np.ndarray]
 
@@ -41,7 +41,7 @@ class FrameTrajectory:
     frames: dict[str, np.ndarray]
 
 
-def _validated(model, build):  # type: ignore[no-untyped-def]
+def _validated(model, build):
     """Run ``build`` (which validates a ``model``); pydantic errors become a ConfigError."""
     from pydantic import ValidationError
 
@@ -175,7 +175,7 @@ class Finger:
 
     def dh_frames(self, q: Optional[Sequence[float]] = None) -> list[np.ndarray]:
         """The paper's DH frames T(0)..T(n) in the hand frame at ``q`` [rad]."""
-        from handpipe.kinematics import dh_chain
+        from handpipe.model.kinematics import dh_chain
 
         qq = self._q if q is None else np.asarray(q, dtype=float)
         return [self._spec.base.copy(), *dh_chain(self._spec.dh, qq, self._spec.base)]
@@ -302,9 +302,9 @@ class Hand:
         self._q = qs[-1]
         return out
 
-    def build(self, out_dir: Path | str):  # type: ignore[no-untyped-def]
+    def build(self, out_dir: Path | str):
         """Compile the hand (URDF, meshes, resolved.yaml, build.json) into ``out_dir``."""
-        from handpipe.build import build
+        from handpipe.compile.build import build
 
         return build(self._spec, Path(out_dir))
 
@@ -350,7 +350,7 @@ def _check_q(q: np.ndarray, limits: np.ndarray, names: Sequence[str]) -> np.ndar
     return q.copy()
 
 
-def _drive(qs: list[np.ndarray], steps: int, fk) -> FrameTrajectory:  # type: ignore[no-untyped-def]
+def _drive(qs: list[np.ndarray], steps: int, fk) -> FrameTrajectory:
     if not qs:
         raise ValueError("drive needs at least one posture")
     if steps < 1:

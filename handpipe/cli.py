@@ -68,8 +68,8 @@ def build(
     out: Optional[Path] = typer.Option(None, "-o", "--out", help="Output folder. Default: outputs/<hand>/build."),
 ) -> None:
     """Compile a hand into hand.urdf, meshes/, resolved.yaml and build.json."""
-    from handpipe.build import build as build_stage
-    from handpipe.resolve import load_hand
+    from handpipe.compile.build import build as build_stage
+    from handpipe.model.resolve import load_hand
 
     spec = load_hand(hand)
     out_dir = out if out is not None else Path("outputs") / spec.name / "build"
@@ -77,8 +77,16 @@ def build(
     c = art.summary["counts"]
     _echo(f"built hand {spec.name!r}: {c['fingers']} fingers, {c['joints']} joints, {c['links']} links, "
           f"{art.summary['mass_kg']['total'] * 1e3:.1f} g")
-    for f in spec.fingers:
+    for f in spec.dh_fingers:
         _echo(f"  {f.name:<10} {f.type:<8} {f.n_joints} joints  length {f.size[0] * 1e3:.1f} mm  style {f.style}")
+    if spec.imported is not None:
+        for cf in spec.imported.fingers:
+            _echo(f"  {cf.name:<10} {cf.n_joints} joints {', '.join(cf.joint_names)}  tip {cf.tip_name}")
+        notes = spec.imported.notes
+        _echo(f"  imported from {spec.imported.model.source} ({spec.imported.model.format}); {len(notes)} notes "
+              "on what was changed or left out (build.json 'import'):")
+        for n in notes:
+            _echo(f"    {n}")
     for st in art.summary["tendons"]["structure"]:
         if not st["tendons"]:
             continue
@@ -170,7 +178,7 @@ class _LazyBar:
             self.bar = None
 
 
-def _progress_bar(total: int, desc: str):  # type: ignore[no-untyped-def]
+def _progress_bar(total: int, desc: str):
     """A tqdm bar on stderr when it is a terminal (none in CI logs)."""
     if not sys.stderr.isatty() or total < 5000:
         return None
@@ -435,7 +443,7 @@ def tendons(
     steps: int = typer.Option(21, "--steps", min=2, help="Pull-in steps per actuator sweep."),
 ) -> None:
     """Tendon table, excursion map, structure report and plots (moment arms, pull-in sweeps)."""
-    from handpipe.resolve import load_hand
+    from handpipe.model.resolve import load_hand
     from handpipe.tendon_report import write_report
 
     spec = load_hand(hand)
@@ -465,7 +473,7 @@ def fk(
 
     import numpy as np
 
-    from handpipe.resolve import load_hand
+    from handpipe.model.resolve import load_hand
 
     spec = load_hand(hand)
     names = list(posture) or list(spec.postures) or []
@@ -532,7 +540,7 @@ def _validate_one(path: Path) -> str:
 
             text += f"; sweep of {len(load_sweep(path).points)} points"
         return text
-    from handpipe.resolve import load_hand
+    from handpipe.model.resolve import load_hand
 
     spec = load_hand(path)
     return f"hand {spec.name!r}: {len(spec.fingers)} fingers, {spec.n_joints} joints, {len(spec.tendons)} tendons"
@@ -557,7 +565,7 @@ def schema(kind: str = typer.Argument("hand", help="Which config: hand, experime
 @list_app.command("finger-types")
 def list_finger_types() -> None:
     """Built-in finger types (the paper's Table I)."""
-    from handpipe.templates import builtin_finger_types
+    from handpipe.model.templates import builtin_finger_types
 
     for name, t in builtin_finger_types().items():
         _echo(f"{name:<8} {t.description}")
@@ -566,7 +574,7 @@ def list_finger_types() -> None:
 @list_app.command("styles")
 def list_styles() -> None:
     """Phalanx styles: procedural and shipped STL styles."""
-    from handpipe.templates import BUILTIN_STYLES, shipped_styles
+    from handpipe.model.templates import BUILTIN_STYLES, shipped_styles
 
     for name in BUILTIN_STYLES:
         _echo(f"{name:<10} procedural (trimesh)")

@@ -147,7 +147,7 @@ class Units:
 
     def scale(self, kind: str) -> float:
         """SI per file unit (m per mm, rad per deg, 1 for N)."""
-        from handpipe.templates import ANGLE_SCALE, LENGTH_SCALE
+        from handpipe.model.templates import ANGLE_SCALE, LENGTH_SCALE
 
         return {"length": LENGTH_SCALE[self.length], "angle": ANGLE_SCALE[self.angle], "force": 1.0}[kind]
 

@@ -36,7 +36,7 @@ from pydantic_core import PydanticUndefined
 from handpipe.config.load import Loc, Marks, read_yaml, validate
 from handpipe.config.paths import ConfigRoot, config_root, resolve_reference
 from handpipe.errors import ConfigError, Issue
-from handpipe.resolve import config_to_plain, plain_data
+from handpipe.model.resolve import config_to_plain, plain_data
 
 if TYPE_CHECKING:
     from handpipe.simulate.experiment import ExperimentSpec
@@ -100,7 +100,7 @@ def load_experiment_with(
     """
     from handpipe.config.experiment import ExperimentConfig
     from handpipe.config.hand import HandConfig
-    from handpipe.resolve import resolve_hand
+    from handpipe.model.resolve import resolve_hand
     from handpipe.simulate.experiment import resolve_experiment
 
     path = Path(path)
@@ -362,7 +362,7 @@ class _blame:
     def __enter__(self) -> None:
         return None
 
-    def __exit__(self, kind, err, tb) -> bool:  # type: ignore[no-untyped-def]
+    def __exit__(self, kind, err, tb) -> bool:
         if not isinstance(err, ConfigError) or not self.all:
             return False
         raise ConfigError([self._issue(i) for i in err.issues], more=err.more) from None

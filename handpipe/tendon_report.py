@@ -13,7 +13,7 @@ Output folder:
 * ``plots/sweep_<actuator>.png``: joint angles vs pull-in (the characterisation curve of a
   tendon-driven finger) and tensions vs pull-in.
 
-Hands with tendon friction (:mod:`handpipe.tendon_friction`) also get:
+Hands with tendon friction (:mod:`handpipe.model.tendon_friction`) also get:
 
 * ``friction.csv``: every contact of every route at the reference posture, from the motor to
   the insertion: ``tendon, k, contact, mu, theta_rad, mu_theta, exponent, capstan_factor,
@@ -25,7 +25,7 @@ Hands with tendon friction (:mod:`handpipe.tendon_friction`) also get:
   factor, insertion over motor tension when pulling and releasing), and the route's exponent
   and capstan factor at each named posture.
 * ``hysteresis.csv``: the quasi-static friction loop of every actuator with a tendon with
-  friction, :meth:`handpipe.statics.Statics.hysteresis` sweeping its pull-in 0 -> range -> 0
+  friction, :meth:`handpipe.model.statics.Statics.hysteresis` sweeping its pull-in 0 -> range -> 0
   in :data:`HYSTERESIS_STEPS` steps each way (range as for the sweeps; the other actuators
   hold 0, their inextensible tendons paying out):
   ``actuator, step, branch, pull_m, converged, q/<joint>..., tension_motor/<tendon>...,
@@ -51,10 +51,10 @@ import numpy as np
 
 from handpipe import atomic
 from handpipe.compile.tendon_table import CSV_NAME, JSON_NAME, tendon_csv, tendon_json
-from handpipe.resolve import HandSpec
-from handpipe.statics import Statics
-from handpipe.tendon_friction import capstan
-from handpipe.tendons import TendonKinematics
+from handpipe.model.resolve import HandSpec
+from handpipe.model.statics import Statics
+from handpipe.model.tendon_friction import capstan
+from handpipe.model.tendons import TendonKinematics
 
 #: Pull range [m] swept for an actuator without a max_pull.
 DEFAULT_SWEEP_M = 0.02
@@ -114,7 +114,7 @@ def hysteresis_pulls(statics: Statics, actuator: str, steps: int = HYSTERESIS_ST
     return np.concatenate([up, up[-2::-1]])
 
 
-def hysteresis_loop(statics: Statics, actuator: str, steps: int = HYSTERESIS_STEPS):  # type: ignore[no-untyped-def]
+def hysteresis_loop(statics: Statics, actuator: str, steps: int = HYSTERESIS_STEPS):
     """The quasi-static friction loop of ``actuator`` (:meth:`Statics.hysteresis` over
     :func:`hysteresis_pulls`); the other actuators hold 0, their inextensible tendons slack."""
     hand = statics.hand
@@ -139,7 +139,7 @@ def route_contacts(kin: TendonKinematics, q: np.ndarray) -> list[list[dict]]:
     return out
 
 
-def _friction_files(plt, hand: HandSpec, kin: TendonKinematics, statics: Statics, hysteresis_steps: int) -> dict[str, bytes]:  # type: ignore[no-untyped-def]
+def _friction_files(plt, hand: HandSpec, kin: TendonKinematics, statics: Statics, hysteresis_steps: int) -> dict[str, bytes]:
     """The friction files of the module docstring."""
     import json
 
@@ -267,7 +267,7 @@ def write_report(hand: HandSpec, out_dir: Path, steps: int = 21, hysteresis_step
     return TendonReport(out_dir=out_dir, files=tuple(sorted(out_dir / r for r in files)), structure=structure)
 
 
-def _png(fig) -> bytes:  # type: ignore[no-untyped-def]
+def _png(fig) -> bytes:
     buf = io.BytesIO()
     # No timestamps in the PNG, so the same hand gives the same bytes.
     fig.savefig(buf, format="png", dpi=110, metadata={"Software": None})
@@ -277,7 +277,7 @@ def _png(fig) -> bytes:  # type: ignore[no-untyped-def]
     return buf.getvalue()
 
 
-def _sweep_plot(plt, hand: HandSpec, actuator: str, pulls, qs, fs) -> bytes:  # type: ignore[no-untyped-def]
+def _sweep_plot(plt, hand: HandSpec, actuator: str, pulls, qs, fs) -> bytes:
     tendons = [i for i, t in enumerate(hand.tendons) if t.actuator == actuator]
     moved = [j for j in range(hand.n_joints) if np.ptp(qs[:, j]) > 1e-6]
     carrying = [i for i in range(len(hand.tendons)) if fs[:, i].max() > 1e-9]
@@ -300,14 +300,14 @@ def _sweep_plot(plt, hand: HandSpec, actuator: str, pulls, qs, fs) -> bytes:  # 
     return _png(fig)
 
 
-def _panel_grid(plt, count: int, max_cols: int, panel_in: tuple[float, float]):  # type: ignore[no-untyped-def]
+def _panel_grid(plt, count: int, max_cols: int, panel_in: tuple[float, float]):
     """A figure of ``count`` panels, at most ``max_cols`` a row, each ``panel_in`` (w, h) inches."""
     cols = min(count, max_cols)
     rows = math.ceil(count / cols)
     return plt.subplots(rows, cols, figsize=(panel_in[0] * cols, panel_in[1] * rows), squeeze=False)
 
 
-def _moment_arm_plot(plt, hand: HandSpec, kin: TendonKinematics, finger: str) -> bytes | None:  # type: ignore[no-untyped-def]
+def _moment_arm_plot(plt, hand: HandSpec, kin: TendonKinematics, finger: str) -> bytes | None:
     f = hand.finger(finger)
     joints = [hand.joint_names.index(j) for j in f.joint_names]
     R0 = kin.moment_arms(hand.tendon_set.reference)
@@ -336,7 +336,7 @@ def _moment_arm_plot(plt, hand: HandSpec, kin: TendonKinematics, finger: str) ->
     return _png(fig)
 
 
-def _hysteresis_plot(plt, hand: HandSpec, h) -> bytes:  # type: ignore[no-untyped-def]
+def _hysteresis_plot(plt, hand: HandSpec, h) -> bytes:
     """A friction loop: joint angles, and the motor (solid) / insertion (dashed) tension of each
     shown tendon, vs pull-in; red pulling in, blue paying out (the colours of the run plots)."""
     from matplotlib.lines import Line2D
@@ -377,7 +377,7 @@ def _hysteresis_plot(plt, hand: HandSpec, h) -> bytes:  # type: ignore[no-untype
     return _png(fig)
 
 
-def _tension_along_plot(plt, hand: HandSpec, per_posture: dict[str, list[list[dict]]]) -> bytes | None:  # type: ignore[no-untyped-def]
+def _tension_along_plot(plt, hand: HandSpec, per_posture: dict[str, list[list[dict]]]) -> bytes | None:
     """Local over motor tension along each tendon with friction, a step at every contact."""
     tendons = [i for i, t in enumerate(hand.tendons) if t.has_friction]
     if not tendons:

@@ -32,8 +32,8 @@ def shipped_configs_root():
 @pytest.fixture(scope="session")
 def built(tmp_path_factory):
     """name -> (HandSpec, BuildArtifacts) for every shipped hand, built on first use."""
-    from handpipe.build import build
-    from handpipe.resolve import load_hand
+    from handpipe.compile.build import build
+    from handpipe.model.resolve import load_hand
 
     cache: dict[str, tuple] = {}
 

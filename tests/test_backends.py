@@ -46,7 +46,7 @@ def test_check_urdf_accepts(built, hand):
 
 @pytest.mark.parametrize("hand", SHIPPED_HANDS)
 def test_pinocchio_fk_matches_dh(built, hand):
-    from handpipe.kinematics import PinocchioHand
+    from handpipe.model.kinematics import PinocchioHand
 
     spec, art = built(hand)
     ph = PinocchioHand.from_urdf(art.urdf, spec.joint_names, spec.frame_names)
@@ -124,7 +124,7 @@ def test_mujoco_loads_urdf_and_matches(built, hand):
 
 
 def test_pinocchio_jacobian_matches_finite_differences_of_dh(built):
-    from handpipe.kinematics import PinocchioHand
+    from handpipe.model.kinematics import PinocchioHand
 
     spec, art = built("human_hand")
     ph = PinocchioHand.from_urdf(art.urdf, spec.joint_names, spec.frame_names)
@@ -152,7 +152,7 @@ def test_pinocchio_jacobian_matches_finite_differences_of_dh(built):
 
 
 def test_mass_matrix_is_symmetric_and_matches_rnea(built):
-    from handpipe.kinematics import PinocchioHand
+    from handpipe.model.kinematics import PinocchioHand
 
     spec, art = built("human_hand")
     ph = PinocchioHand.from_urdf(art.urdf, spec.joint_names, spec.frame_names)

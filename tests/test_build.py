@@ -12,9 +12,9 @@ import trimesh
 import yaml
 
 from conftest import HANDS_DIR, SHIPPED_HANDS
-from handpipe.build import build
+from handpipe.compile.build import build
 from handpipe.errors import BuildError
-from handpipe.resolve import load_hand
+from handpipe.model.resolve import load_hand
 
 
 def tree_digest(folder: Path) -> dict[str, str]:
@@ -88,7 +88,7 @@ def test_box_inertia_in_urdf_is_analytic(built):
 
 def test_failed_build_leaves_no_output(tmp_path, monkeypatch):
     spec = load_hand(HANDS_DIR / "paper_hand.yaml")
-    import handpipe.build as b
+    import handpipe.compile.build as b
 
     def boom(*args, **kwargs):
         raise BuildError("injected failure while writing the URDF")
@@ -117,7 +117,7 @@ def test_rebuild_replaces_previous_build_but_refuses_foreign_folder(tmp_path):
 
 def test_palm_adapts_to_fingers(tmp_path):
     from handpipe import Finger, Hand, translation
-    from handpipe.geometry import palm_mesh
+    from handpipe.model.geometry import palm_mesh
 
     base = Finger([0.03, 0.03, 0.02]).base
     two = Hand([Finger([0.03, 0.03, 0.02], base=translation("x", x) @ base) for x in (-0.01, 0.01)])

@@ -41,7 +41,7 @@ def test_schema_is_json_schema_with_field_docs(capsys):
     assert finger["additionalProperties"] is False
     assert "phalanx lengths" in finger["properties"]["lengths"]["description"].lower()
     assert schema["properties"]["units"]["enum"] == ["mm", "cm", "m"]
-    assert set(schema["required"]) == {"name", "units", "angles", "fingers"}
+    assert set(schema["required"]) == {"name", "units", "angles"}  # fingers, or a model to import
 
 
 def test_schema_validates_the_shipped_hands_and_rejects_typos(capsys):
@@ -105,7 +105,7 @@ def test_unknown_command_is_a_usage_error():
 
 
 def test_fk_command_json_matches_dh(capsys):
-    from handpipe.resolve import load_hand
+    from handpipe.model.resolve import load_hand
     import numpy as np
 
     assert main(["fk", str(HANDS_DIR / "human_hand.yaml"), "-p", "fist", "--json"]) == 0

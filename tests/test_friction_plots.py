@@ -117,7 +117,7 @@ def test_frictionless_runs_get_no_hysteresis_plot_and_the_same_report(tmp_path):
 # ------------------------------------------------------------------ handpipe tendons
 @pytest.fixture(scope="module")
 def tendon_report(tmp_path_factory):
-    from handpipe.resolve import load_hand
+    from handpipe.model.resolve import load_hand
     from handpipe.tendon_report import write_report
 
     hand = load_hand(HAND)
@@ -152,7 +152,7 @@ def test_tendons_report_writes_the_friction_loop(tendon_report):
 
 
 def test_tendons_report_contacts_carry_the_capstan_factor_of_the_route(tendon_report):
-    from handpipe.tendons import TendonKinematics
+    from handpipe.model.tendons import TendonKinematics
 
     hand, out, _ = tendon_report
     kin = TendonKinematics(hand)
@@ -181,7 +181,7 @@ def test_tendons_report_contacts_carry_the_capstan_factor_of_the_route(tendon_re
 
 
 def test_frictionless_tendon_report_has_no_friction_files(tmp_path):
-    from handpipe.resolve import load_hand
+    from handpipe.model.resolve import load_hand
     from handpipe.tendon_report import write_report
 
     rep = write_report(load_hand(ROOT / "configs" / "hands" / "gripper3.yaml"), tmp_path / "g", steps=3)
@@ -198,7 +198,7 @@ def _flexed_sample(run) -> int:
 
 def _world_routes(hand, traj, k):
     from handpipe.render.rerun_log import palm_poses
-    from handpipe.tendons import TendonKinematics
+    from handpipe.model.tendons import TendonKinematics
 
     T = palm_poses(hand, traj)[k]
     q = traj.matrix("q", hand.joint_names)[k]

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from handpipe.geometry import Solid, canonical_shape, inertial, link_mesh
-from handpipe.templates import BUILTIN_STYLES, shipped_styles
+from handpipe.model.geometry import Solid, canonical_shape, inertial, link_mesh
+from handpipe.model.templates import BUILTIN_STYLES, shipped_styles
 
 L, W, H = 0.04, 0.018, 0.015
 
@@ -49,8 +49,8 @@ def test_solid_plus_resize_and_change_of_frame(tmp_path):
 
 
 def test_user_stl_style_from_one_yaml_entry(tmp_path):
-    from handpipe.build import build
-    from handpipe.resolve import load_hand
+    from handpipe.compile.build import build
+    from handpipe.model.resolve import load_hand
 
     # A CAD part modelled in millimetres along its y axis: 10 x 50 x 8 mm.
     part = trimesh.creation.box(extents=[10, 50, 8])

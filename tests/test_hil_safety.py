@@ -20,7 +20,7 @@ from handpipe.hil.safety import (
     stopping_velocity,
     violations_table,
 )
-from handpipe.resolve import load_hand
+from handpipe.model.resolve import load_hand
 
 ROOT = Path(__file__).resolve().parents[1]
 HW = ROOT / "configs" / "hardware"

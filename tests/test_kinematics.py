@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from handpipe.kinematics import matrix_to_rpy, rotation, rpy_to_matrix
+from handpipe.model.kinematics import matrix_to_rpy, rotation, rpy_to_matrix
 
 
 def test_rpy_matches_scipy_extrinsic_xyz():

@@ -15,11 +15,11 @@ import pytest
 import yaml
 
 from conftest import HANDS_DIR, SHIPPED_HANDS
-from handpipe.build import MJCF_NAME, build
+from handpipe.compile.build import MJCF_NAME, build
 from handpipe.compile.mjcf import coupling_name, length_offset, mjcf_text, site_name, wrap_name
-from handpipe.kinematics import PinocchioHand
-from handpipe.resolve import load_hand
-from handpipe.tendons import TendonKinematics
+from handpipe.model.kinematics import PinocchioHand
+from handpipe.model.resolve import load_hand
+from handpipe.model.tendons import TendonKinematics
 
 import mujoco  # noqa: E402
 
@@ -360,7 +360,7 @@ def _coupling_settles(hand, mj, steps=500):
 
 def test_couplings_are_joint_equalities(exported):
     coupled = [n for n in SHIPPED_HANDS if exported(n)[0].tendon_set.couplings]
-    assert coupled == ["paper_hand"]
+    assert coupled == ["aero_hand", "paper_hand"]  # the Aero hand's PIP = DIP, thumb MCP = IP
     for name in SHIPPED_HANDS:
         hand, art, mj = exported(name)
         _check_coupling_equalities(hand, mj)
@@ -379,8 +379,8 @@ def test_coupling_with_offset(tmp_path):
 def test_exported_hand_has_no_self_contact_at_rest(tmp_path):
     import mujoco
 
-    from handpipe.build import build
-    from handpipe.resolve import load_hand
+    from handpipe.compile.build import build
+    from handpipe.model.resolve import load_hand
 
     for name in ("paper_hand", "human_hand", "thumb_index"):
         spec = load_hand(HANDS_DIR / f"{name}.yaml")

@@ -9,8 +9,8 @@ import pytest
 
 pytest.importorskip("mujoco")
 
-from handpipe.build import build, kinematic_model  # noqa: E402
-from handpipe.resolve import load_hand  # noqa: E402
+from handpipe.compile.build import build  # noqa: E402
+from handpipe.model.resolve import load_hand  # noqa: E402
 from handpipe.simulate.experiment import load_experiment  # noqa: E402
 from handpipe.simulate.mujoco_world import MujocoWorld  # noqa: E402
 
@@ -86,7 +86,7 @@ def test_tips_and_palm_match_pinocchio_fk(builds, experiment, hand):
     world = _world(exp, builds(hand))
     try:
         spec = exp.hand
-        kin = kinematic_model(spec)
+        kin = spec.kinematics()
         lim = spec.joint_limits
         rng = np.random.default_rng(0)
         postures = [lim[:, 0], lim[:, 1], 0.5 * (lim[:, 0] + lim[:, 1])] + [
@@ -142,7 +142,7 @@ def test_driven_base_moves_the_palm(builds):
         assert np.linalg.norm(after[:3] - target) < 0.2e-3
         assert np.linalg.norm(after[:3] - before[:3]) == pytest.approx(np.linalg.norm(target - before[:3]), abs=0.2e-3)
         assert _same_quat(after[3:], before[3:]) < 1e-3
-        kin = kinematic_model(exp.hand)
+        kin = exp.hand.kinematics()
         T = _palm_T(tuple(after))
         qn, _ = world.state()
         frames = kin.fk(qn)
@@ -228,7 +228,7 @@ def test_coupling_holds_under_torque_gravity_and_springs(builds, tmp_path, tau_l
         (cpl,) = hand.tendon_set.couplings
         ts = hand.tendon_set
         k, rest, c = np.asarray(ts.joint_stiffness), np.asarray(ts.joint_rest), np.asarray(ts.joint_damping)
-        pin = kinematic_model(hand)
+        pin = hand.kinematics()
         pin.set_gravity(exp.world_T_hand[:3, :3].T @ exp.gravity)
         dt = exp.dt
         q0 = np.array(hand.postures["open"], dtype=float)
@@ -265,7 +265,7 @@ def test_applied_torque_gives_pinocchio_acceleration(builds, tmp_path):
     try:
         hand = exp.hand
         lim = hand.joint_limits
-        kin = kinematic_model(hand)
+        kin = hand.kinematics()
         rng = np.random.default_rng(1)
         for _ in range(3):
             q = rng.uniform(lim[:, 0] + 0.3 * (lim[:, 1] - lim[:, 0]), lim[:, 1] - 0.3 * (lim[:, 1] - lim[:, 0]))

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from handpipe import Finger, Hand, translation
-from handpipe.kinematics import dh_transform, rotation
+from handpipe.model.kinematics import dh_transform, rotation
 
 PI = np.pi
 
@@ -114,7 +114,7 @@ def test_hand_stores_copies_and_names_unnamed_fingers():
 
 def test_human_hand_pinch_brings_thumb_and_index_tips_together():
     from conftest import HANDS_DIR
-    from handpipe.resolve import load_hand
+    from handpipe.model.resolve import load_hand
 
     spec = load_hand(HANDS_DIR / "human_hand.yaml")
     T = spec.fk(spec.postures["pinch"])

@@ -232,12 +232,11 @@ def test_no_energy_from_nowhere_in_free_motion(free_run):
     """Kinetic plus gravitational energy (Pinocchio, from the recorded states) changes by the
     work of the recorded torques: the largest gain beyond that over any stretch is what the
     health reports, and it is small (the engine's integration error)."""
-    from handpipe.build import kinematic_model
 
     exp, art = free_run
     tr = read_parquet(art.trajectory)
     q, qd, tau = tr.matrix("q"), tr.matrix("qd"), tr.matrix("tau")
-    pin = kinematic_model(exp.hand)
+    pin = exp.hand.kinematics()
     pin.set_gravity(exp.world_T_hand[:3, :3].T @ exp.gravity)
     energy = np.array([0.5 * v @ pin.mass_matrix(x) @ v + pin.potential_energy(x) for x, v in zip(q, qd)])
     work = np.einsum("ij,ij->i", tau[:-1], np.diff(q, axis=0))

@@ -77,7 +77,7 @@ def test_render_command_on_a_hand_writes_postures_and_sheet(tmp_path):
     from PIL import Image
 
     from handpipe.cli import main
-    from handpipe.resolve import load_hand
+    from handpipe.model.resolve import load_hand
 
     assert main(["render", str(HANDS_DIR / "paper_hand.yaml"), "-o", str(tmp_path / "r")]) == 0
     spec = load_hand(HANDS_DIR / "paper_hand.yaml")

@@ -65,7 +65,6 @@ def test_cubic_schedule_passes_through_keyframes_with_zero_end_velocity():
 # ------------------------------------------------------------------ dynamics
 def test_free_motion_torques_match_pinocchio_rnea(tmp_path):
     """PyBullet's applied torques vs RNEA on the recorded (q, qd, qdd), gravity on, no contacts."""
-    from handpipe.build import kinematic_model
 
     exp = experiment(
         tmp_path, name="free", hand="human_hand.yaml",
@@ -78,7 +77,7 @@ def test_free_motion_torques_match_pinocchio_rnea(tmp_path):
     tr = art.result.trajectory
     q, qd, tau = tr.matrix("q"), tr.matrix("qd"), tr.matrix("tau")
     dt = exp.dt
-    model = kinematic_model(exp.hand)
+    model = exp.hand.kinematics()
     model.set_gravity(exp.world_T_hand[:3, :3].T @ exp.gravity)
     worst = 0.0
     scale = np.abs(tau).max()
@@ -95,8 +94,8 @@ def test_free_motion_torques_match_pinocchio_rnea(tmp_path):
 
 @pytest.mark.parametrize("substeps", [1, 4])
 def test_slow_flexor_pull_ends_at_forward_statics(tmp_path, substeps):
-    from handpipe.statics import Statics
-    from handpipe.tendons import TendonKinematics
+    from handpipe.model.statics import Statics
+    from handpipe.model.tendons import TendonKinematics
 
     text = (EXPERIMENTS / "tendon_sweep.yaml").read_text().replace("seed: 0}", f"seed: 0, substeps: {substeps}}}")
     text = text.replace("hand: ../hands/gripper3.yaml", f"hand: {HANDS_DIR / 'gripper3.yaml'}")
@@ -224,8 +223,8 @@ def test_engines_agree_on_the_free_posture_sequence(shipped_runs, mujoco_runs):
 
 
 def test_both_engines_end_the_slow_pull_at_forward_statics(shipped_runs, mujoco_runs):
-    from handpipe.statics import Statics
-    from handpipe.tendons import TendonKinematics
+    from handpipe.model.statics import Statics
+    from handpipe.model.tendons import TendonKinematics
 
     exp = load_experiment(EXPERIMENTS / "tendon_sweep.yaml")
     pull = exp.targets(exp.duration)[0]
@@ -438,7 +437,7 @@ def test_actuator_first_order_response_and_limits():
     from types import SimpleNamespace
 
     from handpipe.simulate.engine import _Actuators
-    from handpipe.resolve_tendons import ActuatorSpec
+    from handpipe.model.resolve_tendons import ActuatorSpec
 
     spec = SimpleNamespace(hand=SimpleNamespace(tendon_set=SimpleNamespace(actuators={
         "slow": ActuatorSpec("slow", ("a",), 0.0, 0.02, float("inf"), 100.0, 0.05),
@@ -490,7 +489,7 @@ def test_schedule_sample_equals_pointwise_evaluation(kind):
 def test_trajectory_records_the_palm_pose(shipped_runs):
     from scipy.spatial.transform import Rotation
 
-    from handpipe.resolve import load_hand
+    from handpipe.model.resolve import load_hand
 
     _, out = shipped_runs["power_grasp"]
     tr = read_parquet(out / "trajectory.parquet")

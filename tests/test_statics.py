@@ -7,9 +7,9 @@ import pytest
 
 from conftest import HANDS_DIR
 from handpipe.config.hand import HandConfig
-from handpipe.resolve import load_hand, resolve_hand
-from handpipe.statics import Statics
-from handpipe.tendons import TendonKinematics
+from handpipe.model.resolve import load_hand, resolve_hand
+from handpipe.model.statics import Statics
+from handpipe.model.tendons import TendonKinematics
 
 
 def planar_hand(tendons, springs=(0.3, 0.1), n=2, limits=(-90, 170), extra=None):

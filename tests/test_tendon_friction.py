@@ -14,9 +14,9 @@ from scipy.optimize import brentq
 
 from conftest import HANDS_DIR
 from handpipe.config.hand import HandConfig
-from handpipe.resolve import load_hand, resolve_hand
-from handpipe.statics import Statics
-from handpipe.tendons import TendonKinematics
+from handpipe.model.resolve import load_hand, resolve_hand
+from handpipe.model.statics import Statics
+from handpipe.model.tendons import TendonKinematics
 
 
 def one_joint_hand(tendons, stiffness=0.3, extra=None):
@@ -205,7 +205,7 @@ def test_sheath_transmits_exp_minus_mu_bend_in_dynamics(tmp_path):
     (tmp_path / "exp.yaml").write_text(yaml.safe_dump(exp))
     from handpipe.simulate.experiment import load_experiment
     from handpipe.simulate.engine import simulate
-    from handpipe.build import build
+    from handpipe.compile.build import build
 
     spec = load_experiment(tmp_path / "exp.yaml")
     art = build(spec.hand, tmp_path / "build")
@@ -269,7 +269,7 @@ def test_sheath_bend_must_be_finite_and_given_once(tmp_path):
 def _friction_finger_run(tmp_path, scale):
     """The shipped friction_hysteresis experiment with every friction coefficient x scale:
     (experiment spec, simulation result)."""
-    from handpipe.build import build
+    from handpipe.compile.build import build
     from handpipe.simulate.engine import simulate
     from handpipe.simulate.experiment import load_experiment
 
@@ -291,8 +291,7 @@ def _friction_finger_run(tmp_path, scale):
 
 
 def _energy_balance_closes(spec, result) -> None:  # type: ignore[no-untyped-def]
-    from handpipe.build import kinematic_model
-    from handpipe.tension_law import TensionLaw
+    from handpipe.model.tension_law import TensionLaw
 
     hand, tr = spec.hand, result.trajectory
     t, q, qd = tr.time, tr.matrix("q"), tr.matrix("qd")
@@ -302,7 +301,7 @@ def _energy_balance_closes(spec, result) -> None:  # type: ignore[no-untyped-def
     work = float(np.sum(0.5 * (f[1:] + f[:-1]) * np.diff(u, axis=0)))
     damping = float(np.trapezoid((qd**2) @ np.asarray(hand.tendon_set.joint_damping), t))
     law = TensionLaw.for_dynamics(hand, spec.inextensible_stiffness)
-    pin = kinematic_model(hand)
+    pin = hand.kinematics()
     pin.set_gravity(spec.world_T_hand[:3, :3].T @ spec.gravity)
     k, rest = np.asarray(hand.tendon_set.joint_stiffness), np.asarray(hand.tendon_set.joint_rest)
 
@@ -367,7 +366,7 @@ def test_exported_wraps_reproduce_lengths_and_moment_arms_in_mujoco(tmp_path):
     # by central differences, at 100 random postures.
     import mujoco
 
-    from handpipe.build import build
+    from handpipe.compile.build import build
 
     def wrap_tendon(name, surface, before, after):
         return {"name": name, "path": [{"link": "f_l1", "xyz": before}, surface, {"link": "f_l2", "xyz": after}]}

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from conftest import HANDS_DIR, SHIPPED_HANDS
-from handpipe.resolve import load_hand
-from handpipe.resolve_tendons import link_frames, path_length
-from handpipe.tendons import TendonKinematics, tension
+from handpipe.model.resolve import load_hand
+from handpipe.model.resolve_tendons import link_frames, path_length
+from handpipe.model.tendons import TendonKinematics, tension
 
 
 @pytest.fixture(scope="module")

@@ -1,10 +1,10 @@
-"""handpipe.wrapping against MuJoCo itself: tendon lengths, tangent points and wrap activity.
+"""handpipe.model.wrapping against MuJoCo itself: tendon lengths, tangent points and wrap activity.
 
 Small MJCF models: a wrap geom (a rotated, offset cylinder; separately a sphere) on a fixed
 body with side sites, and the two tendon end sites on bodies with three slide joints each, so
 that random qpos put p0 and p1 anywhere in a box around the surface. Each tendon is
 site - geom (with or without a side site) - site; mjData.ten_length, ten_wrapnum and wrap_xpos
-are compared with handpipe.wrapping on the same points, transformed into the geom's frame from
+are compared with handpipe.model.wrapping on the same points, transformed into the geom's frame from
 site_xpos, geom_xpos and geom_xmat.
 """
 
@@ -18,7 +18,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from handpipe.wrapping import MINVAL, WrapResult, arc_points, wrap
+from handpipe.model.wrapping import MINVAL, WrapResult, arc_points, wrap
 
 R = 0.02  # wrap radius [m]
 TOL = 1e-9  # required agreement with MuJoCo [m]

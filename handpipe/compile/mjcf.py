@@ -33,19 +33,19 @@ say, and ``MjSpec.to_xml`` writes it out:
   pulley tendon that could reach a negative length within the joint limits).
 * inextensible tendons: no spring (the same dead band, stiffness 0); a length
   limit ``range = (floor, rest_length)``, the longest length an inextensible
-  tendon allows at zero pull-in (as in :mod:`handpipe.statics`).
+  tendon allows at zero pull-in (as in :mod:`handpipe.model.statics`).
 * tension limits (min, max) [N]: ``actfrcrange = (-max, 0)``, which clamps
   the force of actuators that a later stage puts on the tendon (a MuJoCo
   tendon force is positive when it lengthens the tendon, a tension pulls).
   The lowest tension is not a clamp: MuJoCo requires a force range that holds
   0 (an idle actuator), and handpipe's dynamics do not enforce it either
-  (:func:`handpipe.tendons.tension`); it bounds the tensions that statics
+  (:func:`handpipe.model.tendons.tension`); it bounds the tensions that statics
   may choose.
 * tendon damping [N s/m] goes into ``damping``.
 * wrap surfaces: a geom ``<tendon>_w<k>`` (cylinder or sphere, the wrap's
   radius, at its pose on its link's body; no contacts, no mass, group 3) after
   the site it follows, and its side point as a site ``<tendon>_w<k>_side``:
-  MuJoCo's wrapping is handpipe's (:mod:`handpipe.wrapping`), so lengths and
+  MuJoCo's wrapping is handpipe's (:mod:`handpipe.model.wrapping`), so lengths and
   moment arms agree.
 * tendon friction (capstan along the route, Dahl's stick band) has no MuJoCo
   equivalent: MuJoCo's tendon ``frictionloss`` is a dry friction force [N]
@@ -57,7 +57,7 @@ say, and ``MjSpec.to_xml`` writes it out:
   loss along the route (insertion vs motor tension). handpipe's own MuJoCo
   engine does not use it (it applies handpipe's law and zeroes frictionloss).
 
-What MuJoCo does differently from :func:`handpipe.tendons.tension`: its
+What MuJoCo does differently from :func:`handpipe.model.tendons.tension`: its
 tendon damping acts in both directions and outside the dead band too, and the
 passive spring force is not clipped at the upper tension limit.
 
@@ -83,8 +83,8 @@ from handpipe.errors import BuildError
 if TYPE_CHECKING:
     import mujoco
 
-    from handpipe.resolve import HandSpec
-    from handpipe.resolve_tendons import TendonSpec
+    from handpipe.model.resolve import HandSpec
+    from handpipe.model.resolve_tendons import TendonSpec
 
 #: How MuJoCo's XML writer is told to print exact numbers (0 = the shortest text that reads back the same).
 EXACT_PRECISION = 0
@@ -244,7 +244,13 @@ def mjcf_spec(
 
     # The palm is welded to the world, so MuJoCo's parent-child filter does not spare the first
     # phalanges, which overlap it at rest: exclude palm contacts up to the first link with length.
-    for f in hand.fingers:
+    if hand.imported is not None:
+        # An imported hand: its own excludes, and the palm against each finger's first link.
+        pairs = [(a, b) for a, b in hand.imported.model.excludes if a in bodies and b in bodies]
+        pairs += [(hand.palm_link, f.link_names[0]) for f in hand.fingers if (hand.palm_link, f.link_names[0]) not in pairs]
+        for a, b in pairs:
+            spec.add_exclude(bodyname1=a, bodyname2=b)
+    for f in hand.dh_fingers:
         for k, link in enumerate(f.link_names):
             spec.add_exclude(bodyname1=hand.palm_link, bodyname2=link)
             if f.phalanx_types[k] != "base":
@@ -327,8 +333,8 @@ def _add_wrap(spec, bodies, tendon, name: str, k: int, w) -> None:  # type: igno
 
 def route_exponents(hand: "HandSpec", urdf_text: str) -> dict[str, float]:
     """Per tendon with friction, its route's capstan exponent ``sum mu theta`` at the reference posture."""
-    from handpipe.kinematics import PinocchioHand
-    from handpipe.tendons import TendonKinematics
+    from handpipe.model.kinematics import PinocchioHand
+    from handpipe.model.tendons import TendonKinematics
 
     kin = TendonKinematics(hand, PinocchioHand.from_urdf_text(urdf_text, hand.joint_names, hand.link_names))
     _, _, fr = kin.friction(hand.tendon_set.reference, np.ones(len(hand.tendons)))
@@ -343,7 +349,7 @@ def friction_force(hand: "HandSpec", t: "TendonSpec", exponent: float) -> float:
     act = hand.tendon_set.actuators.get(t.actuator)
     if act is not None and np.isfinite(act.max_force):
         nominal = min(nominal, act.max_force)
-    from handpipe.tendon_friction import capstan
+    from handpipe.model.tendon_friction import capstan
 
     return float(nominal * (1.0 - capstan(1.0, exponent)))
 

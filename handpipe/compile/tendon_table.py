@@ -30,9 +30,9 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 if TYPE_CHECKING:
-    from handpipe.resolve_tendons import TendonSpec
-    from handpipe.resolve import HandSpec
-    from handpipe.statics import FingerStructure
+    from handpipe.model.resolve_tendons import TendonSpec
+    from handpipe.model.resolve import HandSpec
+    from handpipe.model.statics import FingerStructure
 
 CSV_NAME = "tendons.csv"
 JSON_NAME = "tendons.json"

@@ -1,41 +1,26 @@
-"""HandSpec -> URDF text, with ElementTree, deterministic bytes.
+"""KinematicTree -> URDF text, with ElementTree, deterministic bytes.
 
-Tree: root link ``palm``; per finger a revolute chain ``<f>_j1..<f>_jn``
-over links ``<f>_l1..<f>_ln`` and a fixed joint to the tip link ``<f>_tip``.
-Coupled joints carry ``<mimic>``; joint damping goes into ``<dynamics>``
-(joint springs have no URDF element and live in the tendon table). Every
-link, the tip included, has a real ``<inertial>`` (PyBullet would
-give a link without one a mass of 1 kg). A ``<mujoco><compiler/></mujoco>``
-block lets MuJoCo load the URDF as it is.
+Links and joints in tree order (each joint right after its child link), so a
+DH hand reads palm, then finger by finger ``<f>_l1, <f>_j1, ..., <f>_tip,
+<f>_tip_joint``. Coupled joints carry ``<mimic>``; joint damping goes into
+``<dynamics>`` (joint springs have no URDF element and live in the tendon
+table). Every link has a real ``<inertial>`` (PyBullet would give a link
+without one a mass of 1 kg). Shapes: meshes (with ``scale``), boxes, spheres,
+cylinders; a capsule, which URDF lacks, is written as its cylinder and two end
+spheres. A ``<mujoco><compiler/></mujoco>`` block lets MuJoCo load the URDF as
+it is.
 """
 
 from __future__ import annotations
 
 import xml.etree.ElementTree as ET
-from dataclasses import dataclass
+from typing import Mapping, Optional
 
 import numpy as np
 
-from handpipe.geometry import Inertial
-from handpipe.kinematics import fixed_part, joint_origin, matrix_to_rpy, snap
-from handpipe.resolve import HandSpec
-
-#: Tip links carry this tiny inertia: a real one, far below any phalanx's.
-TIP_MASS_KG = 1e-6
-TIP_INERTIA_KG_M2 = 1e-12
-
-#: Placeholder actuation limits until the tendon and hardware configs set them.
-DEFAULT_EFFORT_NM = 10.0
-DEFAULT_VELOCITY_RAD_S = 10.0
-
-
-@dataclass(frozen=True)
-class LinkGeometry:
-    """What the URDF says about one link's geometry and mass."""
-
-    visual: str  # mesh path relative to the URDF
-    collision: str
-    inertial: Inertial
+from handpipe.model.geometry import Inertial
+from handpipe.model.kinematics import matrix_to_rpy, snap
+from handpipe.model.tree import Geom, KinematicTree, Link
 
 
 def fmt(x: float) -> str:
@@ -46,6 +31,13 @@ def fmt(x: float) -> str:
 
 def _vec(v: np.ndarray) -> str:
     return " ".join(fmt(x) for x in v)
+
+
+def _axis(v: np.ndarray) -> str:
+    # Coordinate axes as integers ("0 0 1"), others as exact decimals.
+    if all(float(a) in (-1.0, 0.0, 1.0) for a in v):
+        return " ".join(str(int(a)) for a in v)
+    return _vec(v)
 
 
 def _origin(parent: ET.Element, T: np.ndarray) -> None:
@@ -72,57 +64,73 @@ def _inertial(link: ET.Element, inertia: Inertial) -> None:
     )
 
 
-def _link(robot: ET.Element, name: str, geom: LinkGeometry | None) -> None:
-    link = ET.SubElement(robot, "link", name=name)
-    if geom is None:
-        tip = Inertial(TIP_MASS_KG, np.zeros(3), np.eye(3) * TIP_INERTIA_KG_M2)
-        _inertial(link, tip)
-        return
-    _inertial(link, geom.inertial)
-    for tag, path in (("visual", geom.visual), ("collision", geom.collision)):
-        el = ET.SubElement(link, tag)
-        _origin(el, np.eye(4))
-        g = ET.SubElement(el, "geometry")
-        ET.SubElement(g, "mesh", filename=path)
+def _shapes(g: Geom) -> list[tuple[np.ndarray, str, dict[str, str]]]:
+    """(pose, URDF geometry tag, attributes) of one geom; a capsule becomes three shapes."""
+    if g.kind == "box":
+        return [(g.pose, "box", {"size": _vec(np.asarray(g.size))})]
+    if g.kind == "sphere":
+        return [(g.pose, "sphere", {"radius": fmt(g.size[0])})]
+    if g.kind == "cylinder":
+        return [(g.pose, "cylinder", {"radius": fmt(g.size[0]), "length": fmt(g.size[1])})]
+    if g.kind == "capsule":
+        r, length = g.size[0], g.size[1]
+        out = [(g.pose, "cylinder", {"radius": fmt(r), "length": fmt(length)})]
+        for s in (-1.0, 1.0):
+            T = g.pose.copy()
+            T[:3, 3] = g.pose[:3, 3] + g.pose[:3, 2] * s * length / 2
+            out.append((T, "sphere", {"radius": fmt(r)}))
+        return out
+    return [(g.pose, "mesh", {})]
 
 
-def urdf_text(hand: HandSpec, geometry: dict[str, LinkGeometry]) -> str:
-    """The URDF of ``hand``; ``geometry`` maps every palm and finger link to its meshes."""
-    robot = ET.Element("robot", name=hand.name)
+def _link(robot: ET.Element, link: Link, mesh_names: Mapping[str, str]) -> None:
+    el = ET.SubElement(robot, "link", name=link.name)
+    if link.inertial is not None:
+        _inertial(el, link.inertial)
+    for role in ("visual", "collision"):
+        for g in link.geoms:
+            if not getattr(g, role):
+                continue
+            for pose, tag, attrs in _shapes(g):
+                e = ET.SubElement(el, role)
+                _origin(e, pose)
+                geo = ET.SubElement(e, "geometry")
+                if tag == "mesh":
+                    assert g.mesh is not None
+                    attrs = {"filename": mesh_names.get(g.mesh, g.mesh)}
+                    if tuple(g.scale) != (1.0, 1.0, 1.0):
+                        attrs["scale"] = _vec(np.asarray(g.scale))
+                ET.SubElement(geo, tag, **attrs)
+
+
+def urdf_text(tree: KinematicTree, mesh_names: Optional[Mapping[str, str]] = None) -> str:
+    """The URDF of ``tree``; ``mesh_names`` maps a geom's mesh path to the filename to write
+    (default: the path as it is)."""
+    names = dict(mesh_names or {})
+    robot = ET.Element("robot", name=tree.name)
     mj = ET.SubElement(robot, "mujoco")
     ET.SubElement(
         mj, "compiler", meshdir="meshes", strippath="true", fusestatic="false", discardvisual="false", balanceinertia="false"
     )
-    _link(robot, hand.palm_link, geometry[hand.palm_link])
-    ts = hand.tendon_set
-    index = {j: k for k, j in enumerate(hand.joint_names)}
-    mimic = {c.follower: c for c in ts.couplings}
-    for f in hand.fingers:
-        parent = hand.palm_link
-        for k, (joint, link) in enumerate(zip(f.joint_names, f.link_names)):
-            _link(robot, link, geometry[link])
-            j = ET.SubElement(robot, "joint", name=joint, type="revolute")
-            _origin(j, joint_origin(f.dh, k, f.base))
-            ET.SubElement(j, "parent", link=parent)
-            ET.SubElement(j, "child", link=link)
-            ET.SubElement(j, "axis", xyz="0 0 1")
-            lo, hi = f.joint_limits[k]
-            ET.SubElement(
-                j, "limit", lower=fmt(lo), upper=fmt(hi), effort=fmt(DEFAULT_EFFORT_NM), velocity=fmt(DEFAULT_VELOCITY_RAD_S)
-            )
-            qi = index[joint]
-            if ts.joint_damping[qi] > 0:
-                ET.SubElement(j, "dynamics", damping=fmt(ts.joint_damping[qi]), friction="0")
-            if qi in mimic:
-                c = mimic[qi]
-                ET.SubElement(
-                    j, "mimic", joint=hand.joint_names[c.leader], multiplier=fmt(c.ratio), offset=fmt(c.offset)
-                )
-            parent = link
-        _link(robot, f.tip_name, None)
-        tip = ET.SubElement(robot, "joint", name=f"{f.name}_tip_joint", type="fixed")
-        _origin(tip, fixed_part(f.dh, f.n_joints - 1))
-        ET.SubElement(tip, "parent", link=parent)
-        ET.SubElement(tip, "child", link=f.tip_name)
+    links = {l.name: l for l in tree.links}
+    _link(robot, links[tree.root], names)
+    for j in tree.joints:
+        _link(robot, links[j.child], names)
+        el = ET.SubElement(robot, "joint", name=j.name, type=j.type)
+        _origin(el, j.origin)
+        ET.SubElement(el, "parent", link=j.parent)
+        ET.SubElement(el, "child", link=j.child)
+        if j.type == "fixed":
+            continue
+        ET.SubElement(el, "axis", xyz=_axis(j.axis))
+        assert j.limits is not None, f"joint {j.name} has no limits"
+        ET.SubElement(
+            el, "limit", lower=fmt(j.limits[0]), upper=fmt(j.limits[1]), effort=fmt(j.effort), velocity=fmt(j.velocity)
+        )
+        if j.damping > 0:
+            ET.SubElement(el, "dynamics", damping=fmt(j.damping), friction="0")
+        if j.mimic is not None:
+            leader, mult, off = j.mimic
+            ET.SubElement(el, "mimic", joint=leader, multiplier=fmt(mult), offset=fmt(off))
     ET.indent(robot, space="  ")
     return '<?xml version="1.0"?>\n' + ET.tostring(robot, encoding="unicode") + "\n"

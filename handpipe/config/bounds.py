@@ -4,7 +4,7 @@ A bound is SI. It rides along a model field as ``Annotated[float, BOUND]``
 metadata (pydantic ignores it); :func:`bound_problems` walks a validated
 config and reports every value outside its bound, converting lengths and
 angles with the file's ``units``/``angles`` first and stating the range in
-those units. The resolvers (:func:`handpipe.resolve.resolve_hand`,
+those units. The resolvers (:func:`handpipe.model.resolve.resolve_hand`,
 :func:`handpipe.simulate.experiment.resolve_experiment`) call it before they
 compute anything, so that no later stage sees a value it cannot handle (a
 phalanx 5e-324 mm long, a gravity of 1e308 m/s^2).

@@ -40,7 +40,7 @@ class Physics(Model):
     inextensible_stiffness: Optional[Annotated[Positive, B.TENDON_STIFFNESS]] = None
     """Stiffness [N/m] given to inextensible tendons in dynamics; default: each one's
     largest tension (its limit, or its motor's force limit if lower) over 0.01 mm, so that
-    it stretches at most 0.01 mm (handpipe.tension_law)."""
+    it stretches at most 0.01 mm (handpipe.model.tension_law)."""
     contact_stiffness: Annotated[Positive, B.CONTACT_STIFFNESS] = 1e5
     """Normal stiffness of every contact [N/m] (hand links, objects, table): 0.6 mm of
     overlap carries 60 N. Bullet integrates it implicitly (as its ERP and CFM)."""

@@ -1,7 +1,7 @@
 """Hand config: the YAML a researcher writes, as strict pydantic models.
 
 Values are in the units the file declares (``units`` for lengths, ``angles``
-for angles); :mod:`handpipe.resolve` converts them to SI once. Cross-field
+for angles); :mod:`handpipe.model.resolve` converts them to SI once. Cross-field
 checks that need the registries (finger types, styles) also live there, so
 that this module stays a plain description of the file format.
 """
@@ -11,7 +11,7 @@ from __future__ import annotations
 from typing import Annotated, Literal, Optional
 
 import numpy as np
-from pydantic import Field, field_validator, model_validator
+from pydantic import Field, ValidationInfo, field_validator, model_validator
 
 from handpipe.config import bounds as B
 from handpipe.config.base import NAME_PATTERN, Model, Name, Range  # noqa: F401  (re-exported)
@@ -175,8 +175,35 @@ class PalmConfig(Model):
     lies in the rotated x-z plane, its thickness along the rotated y."""
 
 
+class ModelSource(Model):
+    """A published hand model to import (URDF or MJCF), and what of it makes the hand.
+
+    Names are handpipe names: the file's, lower case, with '_' for any character that is not a
+    letter, digit or '_' (``robot0:FFJ3`` is ``robot0_ffj3``); ``handpipe describe`` lists them.
+    """
+
+    urdf: Optional[str] = None
+    """A URDF file, relative to this YAML."""
+    mjcf: Optional[str] = None
+    """An MJCF file, relative to this YAML (its includes and meshes are found as MuJoCo finds them)."""
+    palm: Optional[Name] = None
+    """The link that is the palm: the hand frame, the root of the hand (what is above it, e.g. a
+    wrist or a mount, is left out with its joints). Default: the file's root link."""
+    fingers: dict[Name, Name] = {}
+    """Finger name -> the link or site at its tip; each finger is the chain of joints from the palm
+    to its tip. Default: one finger per leaf link below the palm, named after the leaf."""
+    drop: tuple[Name, ...] = ()
+    """Imported tendons, actuators or couplings (by the follower joint's name) to leave out."""
+
+    @model_validator(mode="after")
+    def _one_file(self) -> "ModelSource":
+        if (self.urdf is None) == (self.mjcf is None):
+            raise ValueError("give exactly one of 'urdf' or 'mjcf'")
+        return self
+
+
 class HandConfig(Model):
-    """A hand: fingers on a generated palm (the paper's Hand)."""
+    """A hand: fingers on a generated palm (the paper's Hand), or an imported model (``model``)."""
 
     name: Name
     """Hand name; the URDF robot name."""
@@ -189,8 +216,12 @@ class HandConfig(Model):
     frame: Pose = Pose()
     """Pose of the hand frame in the world (hand z along the fingers, palm facing -y)."""
     palm: PalmConfig = PalmConfig()
-    fingers: Annotated[tuple[FingerConfig, ...], Field(min_length=1)]
-    """The fingers, in order."""
+    model: Optional[ModelSource] = None
+    """Import a published URDF or MJCF hand instead of building one from DH fingers; the
+    sections below (postures, joints, couplings, actuators, tendons) then add to or replace
+    what the file has."""
+    fingers: Annotated[tuple[FingerConfig, ...], Field(validate_default=True)] = ()
+    """The fingers (DH chains), in order; a hand without ``model`` needs at least one."""
     postures: dict[Name, dict[Name, tuple[Angle, ...]]] = {}
     """Named postures: posture -> finger -> joint angles [angle unit]; fingers left out stay at 0."""
     finger_types: dict[Name, FingerType] = {}
@@ -210,3 +241,13 @@ class HandConfig(Model):
     """Motors; a tendon names its actuator, several tendons may share one."""
     tendons: tuple[Tendon, ...] = ()
     """Tendons and their routing."""
+
+    @field_validator("fingers")
+    @classmethod
+    def _fingers_or_model(cls, v: tuple[FingerConfig, ...], info: ValidationInfo) -> tuple[FingerConfig, ...]:
+        has_model = info.data.get("model") is not None
+        if not has_model and not v:
+            raise ValueError(f"expected at least 1 finger (a DH chain), got {len(v)}; or give a 'model' to import (urdf or mjcf)")
+        if has_model and v:
+            raise ValueError("give 'fingers' (a DH hand) or 'model' (an imported one), not both")
+        return v

@@ -24,7 +24,7 @@ from handpipe.config.base import Model, Name
 from handpipe.hil.safety import MAX_DURATION_S, RATE_HZ_RANGE
 
 if TYPE_CHECKING:  # pragma: no cover
-    from handpipe.resolve import HandSpec
+    from handpipe.model.resolve import HandSpec
 
 Positive = Annotated[float, Field(gt=0)]
 Loc = tuple[str | int, ...]
@@ -113,7 +113,8 @@ class DriveConfig(Model):
     def _dbc_only(cls, v: Optional[str], info: ValidationInfo) -> Optional[str]:
         protocol = info.data.get("protocol")
         if protocol == "dbc" and not v:
-            raise ValueError(f"required for protocol dbc: the {_DBC_WHAT[info.field_name]} in dbc_file")
+            what = _DBC_WHAT[info.field_name] if info.field_name is not None else "name"
+            raise ValueError(f"required for protocol dbc: the {what} in dbc_file")
         if protocol == "cia402" and v is not None:
             raise ValueError("only for protocol dbc; a cia402 drive uses its object dictionary, remove this key")
         return v
@@ -131,9 +132,16 @@ class DriveConfig(Model):
         """Encoder counts for a position [rad or m] (rounded to the nearest count)."""
         return int(round(self.direction * position / self.units_per_count)) + self.zero_offset
 
-    def from_counts(self, counts: int) -> float:
-        """Position [rad or m] for an encoder reading [counts]."""
+    def from_counts(self, counts: float) -> float:
+        """Position [rad or m] for an encoder reading [counts] (a DBC signal's value may be fractional)."""
         return self.direction * (counts - self.zero_offset) * self.units_per_count
+
+    def dbc_names(self) -> tuple[str, str, str, str]:
+        """(setpoint_message, setpoint_signal, feedback_message, feedback_signal) of a dbc drive (validation requires them)."""
+        sm, ss, fm, fs = self.setpoint_message, self.setpoint_signal, self.feedback_message, self.feedback_signal
+        if sm is None or ss is None or fm is None or fs is None:
+            raise ValueError(f"drive {self.name!r} (protocol {self.protocol}) names no DBC messages and signals")
+        return sm, ss, fm, fs
 
 
 #: The counts a CiA 402 drive takes: target position 0x607A is an int32.
@@ -342,7 +350,7 @@ def load_hardware(path: Path | str) -> Hardware:
     """
     from handpipe.config.load import load_model
     from handpipe.errors import ConfigError
-    from handpipe.resolve import load_hand
+    from handpipe.model.resolve import load_hand
     from handpipe.config.paths import config_root, resolve_reference
 
     path = Path(path)
@@ -397,8 +405,9 @@ def check_dbc(cfg: HardwareConfig, dbc_path: Path) -> tuple[list[tuple[Loc, str]
                 found = False
         if not found:
             continue
-        ranges[d.name] = signal_range(db, d.setpoint_message, d.setpoint_signal)
-        problem = counts_problem(d, ranges[d.name], f"the range of signal {d.setpoint_signal!r} of {d.setpoint_message!r}")
+        setpoint_message, setpoint_signal, _, _ = d.dbc_names()
+        ranges[d.name] = signal_range(db, setpoint_message, setpoint_signal)
+        problem = counts_problem(d, ranges[d.name], f"the range of signal {setpoint_signal!r} of {setpoint_message!r}")
         if problem is not None:
             problems.append((("actuators", i) + problem[0], problem[1]))
     return problems, ranges

@@ -2,7 +2,7 @@
 
 Lengths in the hand file's ``units``, angles in its ``angles``; forces in N,
 stiffnesses in N/m (tendons) and N m/rad (joints). Names of joints, links and
-postures are checked against the hand in :mod:`handpipe.resolve`.
+postures are checked against the hand in :mod:`handpipe.model.resolve`.
 """
 
 from __future__ import annotations

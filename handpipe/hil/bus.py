@@ -22,8 +22,8 @@ if TYPE_CHECKING:
     from handpipe.config.hardware import Bus
 
 
-def open_bus(cfg: "Bus") -> "can.BusABC":
-    """A python-can bus for the config; HardwareError if it cannot be opened."""
+def open_bus(cfg: "Bus") -> "can.BusABC | NoEcho":
+    """A python-can bus for the config (wrapped in :class:`NoEcho` on ``udp_multicast``); HardwareError if it cannot be opened."""
     import can
 
     try:
@@ -43,7 +43,7 @@ class NoEcho:
             def __init__(inner, outer: "NoEcho") -> None:
                 inner._outer = outer
                 inner.channel_info = f"no-echo {bus.channel_info}"
-                super().__init__(channel=None)
+                super().__init__(channel=inner.channel_info)  # BusABC does not keep it
 
             def send(inner, msg: "can.Message", timeout: Optional[float] = None) -> None:
                 outer = inner._outer
@@ -65,8 +65,12 @@ class NoEcho:
                 super().shutdown()
 
             @property
-            def state(inner):  # type: ignore[no-untyped-def]
+            def state(inner) -> "can.BusState":
                 return inner._outer.inner.state
+
+            @state.setter
+            def state(inner, new_state: "can.BusState") -> None:
+                inner._outer.inner.state = new_state
 
         self.inner = bus
         self.sent_ids: set[int] = set()

@@ -23,12 +23,19 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING, Optional
 
 from handpipe.hil.bus import SOCKETCAN_LAYOUT, BusMonitor
 from handpipe.hil.loop_common import (NO_ANSWER, ReplayResult, _ChannelFreeLog, _classify, _EnableFailed, _finish, _open_own_bus,
                                       _plan_start, _run_cycles, _stop_report, _summary, _urgent, came_to_rest)
 from handpipe.hil.protocols import cia402 as p402
 from handpipe.hil.simdrive import EDS_PATH
+
+if TYPE_CHECKING:
+    import can
+
+    from handpipe.config.hardware import Hardware
+    from handpipe.hil.safety import Preflight
 
 
 @dataclass
@@ -41,7 +48,7 @@ class _Watch:
     lock: threading.Lock = field(default_factory=threading.Lock)
 
 
-def _run(hw, pre, out_dir: Path, bus, log_path: Path, stop: threading.Event, enable_timeout_s: float, move_to_start: bool = False) -> ReplayResult:  # type: ignore[no-untyped-def]
+def _run(hw: "Hardware", pre: "Preflight", out_dir: Path, bus: "Optional[can.BusABC]", log_path: Path, stop: threading.Event, enable_timeout_s: float, move_to_start: bool = False) -> ReplayResult:
     """The replay loop for CiA 402 drives: enable, then RPDO setpoints and a SYNC each cycle, TPDO feedback back."""
     import can
     import canopen
@@ -52,7 +59,7 @@ def _run(hw, pre, out_dir: Path, bus, log_path: Path, stop: threading.Event, ena
     timeout = cfg.loop.feedback_timeout_s
     hb_timeout = max(timeout, 2.5 * cfg.loop.heartbeat_ms / 1000.0)
     own_bus = bus is None
-    if own_bus:
+    if bus is None:
         bus = _open_own_bus(cfg)
     logger = _ChannelFreeLog(can.Logger(str(log_path)))
     # canopen's own listener drops error frames: the monitor hears them beside it.
@@ -60,7 +67,8 @@ def _run(hw, pre, out_dir: Path, bus, log_path: Path, stop: threading.Event, ena
     watch = _Watch()
     net = canopen.Network(bus)
     net.NOTIFIER_CYCLE = 0.05
-    net.listeners.extend([logger, monitor])
+    # canopen infers Network.listeners as list[MessageListener] (unannotated); can.Notifier takes any listener.
+    net.listeners.extend([logger, monitor])  # type: ignore[list-item]
     send = net.send_message
 
     def logged_send(can_id: int, data: bytes, remote: bool = False) -> None:
@@ -73,8 +81,8 @@ def _run(hw, pre, out_dir: Path, bus, log_path: Path, stop: threading.Event, ena
     answered: set[str] = set()
     t_start = time.perf_counter()
     reason, detail, failure = "completed", "", None
-    commanded = {d.name: [] for d in drives}
-    measured = {d.name: [] for d in drives}
+    commanded: dict[str, list[float]] = {d.name: [] for d in drives}
+    measured: dict[str, list[float]] = {d.name: [] for d in drives}
     starts: list[float] = []
     syncs: list[float] = []
     stream, end = None, None
@@ -107,7 +115,8 @@ def _run(hw, pre, out_dir: Path, bus, log_path: Path, stop: threading.Event, ena
             starts.append(now)
             for d in drives:
                 commanded[d.name].append(stream.setpoints[d.name][k])
-                measured[d.name].append(d.from_counts(fbs[d.name][2]) if fbs[d.name] else math.nan)
+                fb = fbs[d.name]
+                measured[d.name].append(d.from_counts(fb[2]) if fb else math.nan)
 
         end = _run_cycles(stream, t0, period, stop, monitor, bus, check, send_cycle)
         reason, detail = end.reason, end.detail
@@ -138,7 +147,7 @@ def _run(hw, pre, out_dir: Path, bus, log_path: Path, stop: threading.Event, ena
     return _finish(out_dir, hw, summary, starts, commanded, measured, failure)
 
 
-def _add_402_nodes(net, drives, nodes: dict, watch: _Watch, timeout_s: float) -> None:  # type: ignore[no-untyped-def]
+def _add_402_nodes(net, drives, nodes: dict, watch: _Watch, timeout_s: float) -> None:
     """A canopen BaseNode402 per drive, with heartbeat and EMCY callbacks into ``watch``."""
     import canopen
 
@@ -149,11 +158,18 @@ def _add_402_nodes(net, drives, nodes: dict, watch: _Watch, timeout_s: float) ->
         node.TIMEOUT_SWITCH_STATE_FINAL = 2 * timeout_s
         net.add_node(node)
         nodes[d.name] = node
-        node.nmt.add_heartbeat_callback(lambda state, nid=d.node_id: _beat(watch, nid))
-        node.emcy.add_callback(lambda err, nid=d.node_id: _emcy(watch, nid, err))
+
+        def on_beat(state: int, nid: int = d.node_id) -> None:
+            _beat(watch, nid)
+
+        def on_emcy(err: "canopen.emcy.EmcyError", nid: int = d.node_id) -> None:
+            _emcy(watch, nid, err)
+
+        node.nmt.add_heartbeat_callback(on_beat)
+        node.emcy.add_callback(on_emcy)
 
 
-def _enable_402(net, drives, nodes: dict, watch: _Watch, period: float, timeout_s: float, answered: set) -> None:  # type: ignore[no-untyped-def]
+def _enable_402(net, drives, nodes: dict, watch: _Watch, period: float, timeout_s: float, answered: set) -> None:
     """Every drive to OPERATION ENABLED in CSP [period, timeout_s: s]; _EnableFailed names the first that does not.
 
     Every drive is configured (SDO) before any is enabled, so a drive that does
@@ -190,7 +206,7 @@ def _enable_402(net, drives, nodes: dict, watch: _Watch, period: float, timeout_
     net.sync.stop()
 
 
-def _actual_positions(drives, nodes: dict) -> dict[str, int]:  # type: ignore[no-untyped-def]
+def _actual_positions(drives, nodes: dict) -> dict[str, int]:
     """Each enabled drive's position actual value (0x6064) [counts], read by SDO: where it holds now."""
     out = {}
     for d in drives:
@@ -206,14 +222,14 @@ def _beat(watch: _Watch, nid: int) -> None:
         watch.heartbeat[nid] = time.perf_counter()
 
 
-def _emcy(watch: _Watch, nid: int, err) -> None:  # type: ignore[no-untyped-def]
+def _emcy(watch: _Watch, nid: int, err) -> None:
     if getattr(err, "code", 0) == 0:  # an EMCY reset (no error) is not a fault
         return
     with watch.lock:
         watch.emcy.append((nid, int(err.code), time.perf_counter()))
 
 
-def _feedback(watch: _Watch, nid: int, pdo) -> None:  # type: ignore[no-untyped-def]
+def _feedback(watch: _Watch, nid: int, pdo) -> None:
     with watch.lock:
         watch.feedback[nid] = (time.perf_counter(), int(pdo["Statusword"].raw), int(pdo["Position actual value"].raw))
 
@@ -228,7 +244,7 @@ def _unanswered_for(syncs: list[float], answered_at: float, now: float) -> float
     return now - syncs[i] if i < len(syncs) else 0.0
 
 
-def _check(watch, cfg, drives, commanded, syncs: list[float], now: float, timeout: float, hb_timeout: float) -> tuple[str, str]:  # type: ignore[no-untyped-def]
+def _check(watch, cfg, drives, commanded, syncs: list[float], now: float, timeout: float, hb_timeout: float) -> tuple[str, str]:
     """The CiA 402 watchdog: the first reason to stop, or ("", "").
 
     ``syncs``: when each SYNC went out, ``now``: perf_counter [s]; timeouts [s].
@@ -254,7 +270,7 @@ def _check(watch, cfg, drives, commanded, syncs: list[float], now: float, timeou
     return "", ""
 
 
-def _hold(net, nodes, drives, counts, period: float, seconds: float, stop, monitor: BusMonitor, bus) -> tuple[str, str]:  # type: ignore[no-untyped-def]
+def _hold(net, nodes, drives, counts, period: float, seconds: float, stop, monitor: BusMonitor, bus) -> tuple[str, str]:
     """Keep sending the last setpoints for ``seconds`` [s]; ("completed", "") or why the hold ended early."""
     for _ in range(int(seconds / period)):
         monitor.poll(bus)
@@ -269,7 +285,7 @@ def _hold(net, nodes, drives, counts, period: float, seconds: float, stop, monit
     return "completed", ""
 
 
-def _controlled_stop(net, nodes, period: float, quick: bool, not_before: float | None = None) -> int:  # type: ignore[no-untyped-def]
+def _controlled_stop(net, nodes, period: float, quick: bool, not_before: float | None = None) -> int:
     """Quick stop (after a fault), then disable every drive [period: s]; the number of sends that failed.
 
     ``not_before`` [perf_counter s]: the first command waits until then (the next cycle after a stop
@@ -293,7 +309,7 @@ def _controlled_stop(net, nodes, period: float, quick: bool, not_before: float |
     return failures
 
 
-def _states_by_tpdo(nodes) -> dict[str, str]:  # type: ignore[no-untyped-def]
+def _states_by_tpdo(nodes) -> dict[str, str]:
     """Each drive's state from its last TPDO (sent on the stop's SYNCs)."""
     out = {}
     for name, node in nodes.items():
@@ -304,7 +320,7 @@ def _states_by_tpdo(nodes) -> dict[str, str]:  # type: ignore[no-untyped-def]
     return out
 
 
-def _states_by_sdo(nodes, answered: set) -> dict[str, str]:  # type: ignore[no-untyped-def]
+def _states_by_sdo(nodes, answered: set) -> dict[str, str]:
     """Each drive's state read by SDO (no TPDOs flow before NMT OPERATIONAL); NO_ANSWER for the silent ones."""
     out = {}
     for name, node in nodes.items():
@@ -318,7 +334,7 @@ def _states_by_sdo(nodes, answered: set) -> dict[str, str]:  # type: ignore[no-u
     return out
 
 
-def _beating(watch: _Watch, drives) -> set[str]:  # type: ignore[no-untyped-def]
+def _beating(watch: _Watch, drives) -> set[str]:
     """The drives heard from by heartbeat."""
     with watch.lock:
         return {d.name for d in drives if d.node_id in watch.heartbeat}

@@ -50,7 +50,7 @@ import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, NamedTuple, Optional
+from typing import TYPE_CHECKING, Callable, NamedTuple, Optional
 
 import numpy as np
 
@@ -60,7 +60,12 @@ from handpipe.hil.bus import BusMonitor
 from handpipe.config.hardware import INT32_RANGE
 from handpipe.hil.protocols import cia402 as p402
 from handpipe.hil.records import cycle_stats, tracking
-from handpipe.hil.safety import holds, limits_from_config, plan_start, plan_stop, start_table
+from handpipe.hil.safety import Preflight, holds, limits_from_config, plan_start, plan_stop, start_table
+
+if TYPE_CHECKING:
+    import can
+
+    from handpipe.config.hardware import Hardware, HardwareConfig
 
 
 HIL_JSON = "hil.json"
@@ -84,7 +89,7 @@ class _StartRefused(Exception):
         self.report = report
 
 
-def _plan_start(hw, pre, actual_counts: dict[str, int], move: bool) -> tuple["_Stream", dict]:  # type: ignore[no-untyped-def]
+def _plan_start(hw: "Hardware", pre: Preflight, actual_counts: dict[str, int], move: bool) -> tuple["_Stream", dict]:
     """(the stream of setpoints to send, hil.json's "start") from each drive's actual position [counts].
 
     The setpoints get the limiter's move from where each drive is in front
@@ -93,12 +98,14 @@ def _plan_start(hw, pre, actual_counts: dict[str, int], move: bool) -> tuple["_S
     or outside its limits.
     """
     cfg = hw.config
+    if pre.setpoints is None:  # a refused pre-flight never gets here (replay raises first)
+        raise HardwareError("the pre-flight check refused the setpoints; nothing was sent")
     tol = cfg.loop.start_tolerance
     actual = {d.name: d.from_counts(actual_counts[d.name]) for d in cfg.actuators}
     plan = plan_start(actual, pre.setpoints, limits_from_config(cfg), cfg.loop.rate_hz, tol, move)
     report = {"tolerance": tol, "move_to_start": move, "cycles_added": plan.cycles_added,
               "actual_counts": dict(actual_counts), "drives": {k: dict(v) for k, v in plan.drives.items()}}
-    if not plan.ok:
+    if not plan.ok or plan.setpoints is None:  # refused: no setpoints
         hint = "" if move else " (--move-to-start moves them there at the limits)"
         raise _StartRefused("the drives are not where the trajectory starts; nothing was sent" + hint + ":\n"
                             + start_table(plan, tol), report)
@@ -118,7 +125,7 @@ class _Stream:
             started from [SI/s]); empty before.
     """
 
-    def __init__(self, hw, setpoints: dict[str, np.ndarray], counts: dict[str, np.ndarray], before: dict[str, float]):  # type: ignore[no-untyped-def]
+    def __init__(self, hw, setpoints: dict[str, np.ndarray], counts: dict[str, np.ndarray], before: dict[str, float]):
         self.hw, self.setpoints, self.counts, self.before = hw, setpoints, counts, before
         self.stop: dict = {}
         self.k = 0  # the next sample to send
@@ -167,7 +174,7 @@ class _Stream:
         return cycles
 
 
-def counts_for(hw, setpoints) -> dict[str, np.ndarray]:  # type: ignore[no-untyped-def]
+def counts_for(hw, setpoints) -> dict[str, np.ndarray]:
     """Each drive's setpoints [SI] as encoder counts (int64); HardwareError if one leaves the drive's range.
 
     load_hardware checks that [min, max] fits the protocol's range (int32 for
@@ -202,7 +209,7 @@ def _run_cycles(
     period: float,
     stop: threading.Event,
     monitor: BusMonitor,
-    bus,  # type: ignore[no-untyped-def]
+    bus,
     check: Callable[[float], tuple[str, str]],
     send: Callable[[int, float], None],
 ) -> _Ending:
@@ -300,11 +307,11 @@ def _urgent(stop: Optional[threading.Event], monitor: BusMonitor) -> tuple[str, 
     return "", ""
 
 
-def _open_own_bus(cfg):  # type: ignore[no-untyped-def]
-    from handpipe.hil.bus import open_bus
+def _open_own_bus(cfg: "HardwareConfig") -> "can.BusABC":
+    from handpipe.hil.bus import NoEcho, open_bus
 
     opened = open_bus(cfg.bus)
-    return getattr(opened, "bus", opened)  # the python-can bus itself (NoEcho wraps one)
+    return opened.bus if isinstance(opened, NoEcho) else opened  # the python-can bus itself (NoEcho wraps one)
 
 
 class _ChannelFreeLog:
@@ -315,10 +322,10 @@ class _ChannelFreeLog:
     overflow. The log has one bus anyway.
     """
 
-    def __init__(self, writer):  # type: ignore[no-untyped-def]
+    def __init__(self, writer):
         self.writer = writer
 
-    def __call__(self, msg) -> None:  # type: ignore[no-untyped-def]
+    def __call__(self, msg) -> None:
         import copy
 
         m = copy.copy(msg)
@@ -357,7 +364,7 @@ def _classify(exc: BaseException, monitor: BusMonitor) -> tuple[str, str, Option
     return "interrupted", f"{type(exc).__name__}", exc  # KeyboardInterrupt, SystemExit
 
 
-def _finish(out_dir: Path, hw, summary: dict, starts, commanded, measured, failure: Optional[BaseException]) -> ReplayResult:  # type: ignore[no-untyped-def]
+def _finish(out_dir: Path, hw, summary: dict, starts, commanded, measured, failure: Optional[BaseException]) -> ReplayResult:
     """Write feedback.parquet and hil.json (atomically), then return the result or raise what ended the run."""
     if isinstance(failure, _EnableFailed):
         summary["failed_drive"] = {"name": failure.name, "node_id": failure.node_id}
@@ -376,7 +383,7 @@ def _finish(out_dir: Path, hw, summary: dict, starts, commanded, measured, failu
     return ReplayResult(summary["reason"], summary["ended_after_s"], summary["cycles_planned"], summary)
 
 
-def _summary(reason, detail, ended, cycles, starts, period, commanded, measured, final, hw, monitor: BusMonitor, t_start: float) -> dict:  # type: ignore[no-untyped-def]
+def _summary(reason, detail, ended, cycles, starts, period, commanded, measured, final, hw, monitor: BusMonitor, t_start: float) -> dict:
     """hil.json's content [s]; bus reports get their time since the run started."""
     track = tracking({k: np.array(v) for k, v in commanded.items()}, {k: np.array(v) for k, v in measured.items()})
     bus = monitor.as_dict()
@@ -403,7 +410,7 @@ def _all_disabled(states: dict[str, str]) -> bool:
     return all(s in known_off for s in states.values() if s != NO_ANSWER)
 
 
-def _write_feedback(out_dir: Path, hw, starts, commanded, measured) -> None:  # type: ignore[no-untyped-def]
+def _write_feedback(out_dir: Path, hw, starts, commanded, measured) -> None:
     from handpipe.trajectory import build_trajectory, write_parquet
 
     if len(starts) < 1:

@@ -19,7 +19,7 @@ from __future__ import annotations
 import threading
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Optional
 
 from handpipe.errors import HardwareError
 from handpipe.hil.bus import SOCKETCAN_LAYOUT, BusMonitor
@@ -27,22 +27,23 @@ from handpipe.hil.loop_common import (NO_ANSWER, ReplayResult, _ChannelFreeLog, 
                                       _plan_start, _run_cycles, _stop_report, _summary, came_to_rest)
 
 if TYPE_CHECKING:
+    import can
+
     from handpipe.config.hardware import Hardware
+    from handpipe.hil.safety import Preflight
+    from handpipe.hil.protocols.dbc import DbcProtocol, Feedback
 
 
-def _dbc_protocol(hw: "Hardware"):  # type: ignore[no-untyped-def]
+def _dbc_protocol(hw: "Hardware") -> "DbcProtocol":
     from handpipe.hil.protocols.dbc import DbcChannel, DbcProtocol, load_dbc
 
     if hw.dbc_path is None:
         raise HardwareError("DBC drives need 'dbc_file' in the hardware config")
-    channels = [
-        DbcChannel(d.name, d.setpoint_message, d.setpoint_signal, d.feedback_message, d.feedback_signal)
-        for d in hw.config.actuators
-    ]
+    channels = [DbcChannel(d.name, *d.dbc_names()) for d in hw.config.actuators]
     return DbcProtocol(load_dbc(hw.dbc_path), channels)
 
 
-def _run_dbc(hw, pre, out_dir: Path, bus, log_path: Path, stop: threading.Event, enable_timeout_s: float, move_to_start: bool = False) -> ReplayResult:  # type: ignore[no-untyped-def]
+def _run_dbc(hw: "Hardware", pre: "Preflight", out_dir: Path, bus: "Optional[can.BusABC]", log_path: Path, stop: threading.Event, enable_timeout_s: float, move_to_start: bool = False) -> ReplayResult:
     """The replay loop for DBC drives: setpoint frames each cycle, feedback frames back."""
     import can
 
@@ -51,14 +52,14 @@ def _run_dbc(hw, pre, out_dir: Path, bus, log_path: Path, stop: threading.Event,
     period = 1.0 / cfg.loop.rate_hz
     proto = _dbc_protocol(hw)
     own_bus = bus is None
-    if own_bus:
+    if bus is None:
         bus = _open_own_bus(cfg)
     logger = _ChannelFreeLog(can.Logger(str(log_path)))
     monitor = BusMonitor(socketcan_layout=cfg.bus.interface in SOCKETCAN_LAYOUT)
-    latest: dict[str, tuple[float, object]] = {}
+    latest: dict[str, tuple[float, Feedback]] = {}  # drive -> (perf_counter, its last feedback)
     lock = threading.Lock()
 
-    def on_frame(msg) -> None:  # type: ignore[no-untyped-def]
+    def on_frame(msg) -> None:
         if msg.is_error_frame or msg.is_remote_frame:  # an error frame's id is its class, not a message's
             return
         fb = proto.decode_feedback(msg)
@@ -68,13 +69,13 @@ def _run_dbc(hw, pre, out_dir: Path, bus, log_path: Path, stop: threading.Event,
 
     notifier = can.Notifier(bus, [logger, on_frame, monitor], timeout=0.01)
 
-    def send(frame) -> None:  # type: ignore[no-untyped-def]
+    def send(frame) -> None:
         bus.send(frame)
         frame.timestamp = time.time()  # the bus stamps its own copy; the log's clock is time.time(), as received frames'
         logger(frame)
 
-    commanded = {d.name: [] for d in drives}
-    measured = {d.name: [] for d in drives}
+    commanded: dict[str, list[float]] = {d.name: [] for d in drives}
+    measured: dict[str, list[float]] = {d.name: [] for d in drives}
     starts: list[float] = []
     reason, detail, failure = "completed", "", None
     t_start = time.perf_counter()
@@ -84,9 +85,9 @@ def _run_dbc(hw, pre, out_dir: Path, bus, log_path: Path, stop: threading.Event,
     try:
         _await_dbc_feedback(drives, latest, lock, enable_timeout_s, stop)
         with lock:
-            actual = {d.name: int(round(latest[d.name][1].position)) for d in drives}  # type: ignore[attr-defined]
+            actual = {d.name: int(round(latest[d.name][1].position)) for d in drives}
         stream, start = _plan_start(hw, pre, actual, move_to_start)
-        snapshot: dict = {}
+        snapshot: dict[str, tuple[float, Feedback]] = {}
 
         def check(now: float) -> tuple[str, str]:
             with lock:
@@ -101,7 +102,7 @@ def _run_dbc(hw, pre, out_dir: Path, bus, log_path: Path, stop: threading.Event,
             starts.append(now)
             for d in drives:
                 commanded[d.name].append(stream.setpoints[d.name][k])
-                measured[d.name].append(d.from_counts(snapshot[d.name][1].position))  # type: ignore[attr-defined]
+                measured[d.name].append(d.from_counts(snapshot[d.name][1].position))
 
         end = _run_cycles(stream, time.perf_counter(), period, stop, monitor, bus, check, send_cycle)
         reason, detail = end.reason, end.detail
@@ -118,7 +119,7 @@ def _run_dbc(hw, pre, out_dir: Path, bus, log_path: Path, stop: threading.Event,
             time.sleep(max(0.0, end.next_due - time.perf_counter()))
         stop_failures = 0
         with lock:  # before any setpoint, the disable frame carries where each drive is
-            here = {d.name: int(round(latest[d.name][1].position)) if d.name in latest else 0 for d in drives}  # type: ignore[attr-defined]
+            here = {d.name: int(round(latest[d.name][1].position)) if d.name in latest else 0 for d in drives}
         for _ in range(2):
             for d in drives:
                 last = int(stream.counts[d.name][stream.k - 1]) if stream is not None and stream.k else here[d.name]
@@ -141,14 +142,14 @@ def _run_dbc(hw, pre, out_dir: Path, bus, log_path: Path, stop: threading.Event,
     return _finish(out_dir, hw, summary, starts, commanded, measured, failure)
 
 
-def _dbc_state(got) -> str:  # type: ignore[no-untyped-def]
+def _dbc_state(got) -> str:
     """A DBC drive's final state from its last feedback: enabled, disabled, or no answer."""
     if got is None:
         return NO_ANSWER
     return "enabled" if got[1].enabled else "disabled"
 
 
-def _await_dbc_feedback(drives, latest, lock, timeout_s: float, stop: threading.Event) -> None:  # type: ignore[no-untyped-def]
+def _await_dbc_feedback(drives, latest, lock, timeout_s: float, stop: threading.Event) -> None:
     """Wait [at most timeout_s] until every DBC drive has sent feedback; _EnableFailed names one that has not.
 
     No drive gets an enabled setpoint before all of them answer, as no CiA 402
@@ -166,7 +167,7 @@ def _await_dbc_feedback(drives, latest, lock, timeout_s: float, stop: threading.
         time.sleep(0.005)
 
 
-def _check_dbc(cfg, drives, snapshot, commanded, now: float, period: float) -> tuple[str, str]:  # type: ignore[no-untyped-def]
+def _check_dbc(cfg, drives, snapshot, commanded, now: float, period: float) -> tuple[str, str]:
     """The DBC watchdog [now: perf_counter s]: the first reason to stop, or ("", "")."""
     timeout = cfg.loop.feedback_timeout_s
     for d in drives:

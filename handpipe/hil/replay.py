@@ -34,7 +34,7 @@ from handpipe.hil.loop_cia402 import _run
 from handpipe.hil.loop_common import HIL_JSON, NO_ANSWER, ReplayResult, counts_for  # noqa: F401 - NO_ANSWER: still importable from here
 from handpipe.hil.loop_dbc import _dbc_protocol, _run_dbc
 from handpipe.hil.protocols import cia402 as p402
-from handpipe.hil.safety import BoundsError, Preflight, check_bounds, limits_from_config, preflight, violations_table
+from handpipe.hil.safety import BoundsError, Mode, Preflight, check_bounds, limits_from_config, preflight, violations_table
 
 if TYPE_CHECKING:
     import can
@@ -50,7 +50,7 @@ def replay(
     *,
     bus: "Optional[can.BusABC]" = None,
     log_name: str = "bus.blf",
-    mode: str = "refuse",
+    mode: Mode = "refuse",
     dry_run: bool = False,
     stop: Optional[threading.Event] = None,
     enable_timeout_s: float = 2.0,
@@ -140,7 +140,7 @@ def _refuse(out_dir: Path, summary: dict, error: Exception) -> NoReturn:
     raise HardwareError(summary.get("detail") or str(error)) from error
 
 
-def _preflight(hw: "Hardware", times: np.ndarray, targets: dict[str, np.ndarray], mode: str, out_dir: Path) -> Preflight:
+def _preflight(hw: "Hardware", times: np.ndarray, targets: dict[str, np.ndarray], mode: Mode, out_dir: Path) -> Preflight:
     """The pre-flight check (bounds first, then the move to rest, then limits); hil.json and HardwareError if refused."""
     cfg = hw.config
     try:
@@ -184,6 +184,8 @@ def _no_long_gc_pauses() -> Iterator[None]:
 def _with_move_to_rest(hw: "Hardware", times: np.ndarray, targets: dict[str, np.ndarray]) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """Append a minimum-jerk move from the last setpoints to the rest posture (slow enough for every drive)."""
     cfg = hw.config
+    if cfg.loop.rest_posture is None:  # the config requires it with on_end "rest"
+        raise ConfigError([Issue(("loop", "rest_posture"), "required when on_end is rest")])
     rest_q = dict(zip(hw.hand.joint_names, hw.hand.postures[cfg.loop.rest_posture]))
     # Minimum jerk peaks at 1.875 x the mean speed and 5.77 x distance / T^2 in acceleration.
     duration = 0.2
@@ -210,7 +212,7 @@ def _rpdo_frame(node_id: int, controlword: int, target: int, timestamp: float) -
     return can.Message(arbitration_id=0x200 + node_id, data=data, is_extended_id=False, timestamp=timestamp)
 
 
-def targets_from_trajectory(traj, hw: "Hardware") -> tuple[np.ndarray, dict[str, np.ndarray]]:  # type: ignore[no-untyped-def]
+def targets_from_trajectory(traj, hw: "Hardware") -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """Each drive's targets from a trajectory [s, SI]: joints from q/<joint>, actuators from u/<actuator>."""
     out = {}
     for d in hw.config.actuators:

@@ -30,7 +30,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 from types import MappingProxyType
-from typing import TYPE_CHECKING, Literal, Mapping, NamedTuple, Optional
+from typing import TYPE_CHECKING, Literal, Mapping, Optional
 
 import numpy as np
 
@@ -101,7 +101,8 @@ def limits_from_config(cfg: "HardwareConfig") -> dict[str, ActuatorLimits]:
     }
 
 
-class Violation(NamedTuple):
+@dataclass(frozen=True)
+class Violation:
     """One sample that breaks a limit (refuse) or that clamping changed (clamp).
 
     Attributes:

@@ -39,6 +39,13 @@ EMCY_FOLLOWING_ERROR = 0x8611
 _NMT_RESET_NODE, _NMT_RESET_COMM = 0x81, 0x82
 
 
+def _maps(pdo: canopen.pdo.PdoBase) -> canopen.pdo.PdoMaps:
+    """The maps of a node's RPDO or TPDO (canopen types ``map`` Optional on the base; RPDO and TPDO set it)."""
+    if pdo.map is None:
+        raise RuntimeError(f"{type(pdo).__name__} has no PDO maps")
+    return pdo.map
+
+
 class SimulatedCiA402Drive:
     """One simulated CiA 402 drive hosted on a connected :class:`canopen.Network`."""
 
@@ -71,24 +78,27 @@ class SimulatedCiA402Drive:
         self._last_cw = 0
         self._last_sync_ts: float | None = None
         self._sync_count = 0
-        self._pending_rpdo: dict[int, bytes] = {}
+        self._pending_rpdo: dict[tuple[int, int], bytes] = {}  # (index, subindex) -> data
         self._pdo_dirty = False
         self._closed = False
         self.node.add_write_callback(self._on_write)
         network.add_node(self.node)
         self.node.tpdo.read(from_od=True)
         self.node.rpdo.read(from_od=True)
-        for rpdo in self.node.rpdo.map.values():
+        for rpdo in _maps(self.node.rpdo).values():
             rpdo.add_callback(self._on_rpdo)
         network.subscribe(SYNC_COB_ID, self._on_sync)
         network.subscribe(0, self._on_nmt)
         self._boot()
 
     # --- object dictionary helpers ----------------------------------------------------
-    def _od(self, index, subindex=0):
+    def _od(self, index: int, subindex: int = 0) -> canopen.objectdictionary.ODVariable:
         obj = self.node.object_dictionary[index]
-        return obj if subindex == 0 and isinstance(obj, canopen.objectdictionary.ODVariable) \
-            else obj[subindex]
+        if isinstance(obj, canopen.objectdictionary.ODVariable):
+            if subindex == 0:
+                return obj
+            raise TypeError(f"object 0x{index:04X} is a variable: it has no subindex {subindex}")
+        return obj[subindex]
 
     def _put(self, index, subindex, value):
         """Store a value without triggering write callbacks (drive-internal update)."""
@@ -195,7 +205,7 @@ class SimulatedCiA402Drive:
             self._last_sync_ts = timestamp
             self._sync_count += 1
             self.step(dt)
-            for tpdo in self.node.tpdo.map.values():
+            for tpdo in _maps(self.node.tpdo).values():
                 tt = tpdo.trans_type
                 if not tpdo.enabled or tt is None or not 1 <= tt <= 240:
                     continue
@@ -307,7 +317,7 @@ class SimulatedCiA402Drive:
                 self.network.unsubscribe(cob_id, cb)
             except (KeyError, ValueError):
                 pass
-        for rpdo in self.node.rpdo.map.values():
+        for rpdo in _maps(self.node.rpdo).values():
             if rpdo.enabled and rpdo.cob_id in self.network.subscribers:
                 try:
                     self.network.unsubscribe(rpdo.cob_id, rpdo.on_message)

@@ -44,7 +44,7 @@ def replay_run(
     return {"complete": res.reason == "completed", "reason": res.reason, "detail": res.summary.get("detail", "")}
 
 
-def replay_with_simulated_drives(hw, times, targets, out_dir: Path, **kwargs):  # type: ignore[no-untyped-def]
+def replay_with_simulated_drives(hw, times, targets, out_dir: Path, **kwargs):
     """:func:`handpipe.hil.replay.replay`, with simulated drives hosted here when the bus is virtual.
 
     The simulated drives speak the config's protocol: CiA 402 nodes, or a DBC device.

@@ -175,7 +175,7 @@ def _wanted(stages: Sequence[str], hardware: Optional[Path]) -> list[str]:
     return [s for s in ORDER[: last + 1] if s in ("build", "sim") or s in names]
 
 
-def _load(experiment: Path, overrides: Optional[Mapping[str, Any]], root: Optional[ConfigRoot]):  # type: ignore[no-untyped-def]
+def _load(experiment: Path, overrides: Optional[Mapping[str, Any]], root: Optional[ConfigRoot]):
     if overrides:
         from handpipe.overrides import load_experiment_with
 
@@ -185,9 +185,9 @@ def _load(experiment: Path, overrides: Optional[Mapping[str, Any]], root: Option
     return load_experiment(experiment, root=root)
 
 
-def _header(experiment: Path, exp, overrides, hardware) -> dict[str, Any]:  # type: ignore[no-untyped-def]
+def _header(experiment: Path, exp, overrides, hardware) -> dict[str, Any]:
     """The manifest's description of the run: configs as resolved, input hashes, versions."""
-    from handpipe.resolve import config_to_plain, resolved_config
+    from handpipe.model.resolve import config_to_plain, resolved_config
 
     hand = config_to_plain(resolved_config(exp.hand))
     experiment_doc = config_to_plain(exp.config)

@@ -43,12 +43,12 @@ class Context:
 
 def key(stage: str, ctx: Context) -> dict[str, Any]:
     """The inputs that define ``stage``'s cache key (stored in the manifest as they are)."""
-    from handpipe.resolve import config_to_plain
+    from handpipe.model.resolve import config_to_plain
 
     code = code_version()["code_sha256"]
     exp = ctx.exp
     if stage == "build":
-        from handpipe.build import input_hash
+        from handpipe.compile.build import input_hash
 
         return {"code": code, "hand": input_hash(exp.hand)}
     if stage == "sim":
@@ -86,7 +86,7 @@ def _external_files(exp: Any) -> dict[str, str]:
 def marker(stage: str) -> str:
     """The file that marks ``stage``'s folder as a handpipe output (what its :func:`handpipe.atomic.staged_dir` checks)."""
     if stage == "build":
-        from handpipe.build import BUILD_JSON
+        from handpipe.compile.build import BUILD_JSON
 
         return BUILD_JSON
     if stage == "sim":
@@ -111,7 +111,7 @@ def run_stage(stage: str, ctx: Context, previous: Optional[Path]) -> dict[str, A
     """
     out = ctx.stage_dir(stage)
     if stage == "build":
-        from handpipe.build import build
+        from handpipe.compile.build import build
 
         art = build(ctx.exp.hand, out, reuse_meshes_from=previous)
         return {"meshes": "reused" if art.meshes_reused else "made"}

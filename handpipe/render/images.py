@@ -4,7 +4,7 @@ Cameras are named presets (front, side, top, iso) or free ones (position,
 look-at, field of view). Tendons are drawn along their routes, coloured from
 blue (slack) to red (the run's highest tension); contact forces as arrows.
 A via-point tendon with wrap surfaces follows
-:meth:`handpipe.tendons.TendonKinematics.route_points` (its arcs over the active
+:meth:`handpipe.model.tendons.TendonKinematics.route_points` (its arcs over the active
 wraps), and each wrap surface is drawn translucent on its link: a cylinder of the
 wrap's radius (:data:`WRAP_DRAW_SCALE` of it, so the tendon on it stays in front),
 :data:`WRAP_LENGTH_RADII` radii long along its axis, or a sphere.
@@ -23,7 +23,7 @@ import numpy as np
 from handpipe.render.scene import DrawModel
 
 if TYPE_CHECKING:
-    from handpipe.resolve import HandSpec
+    from handpipe.model.resolve import HandSpec
 
 #: Named cameras: azimuth and elevation [deg] of a free camera looking at the hand.
 PRESETS: dict[str, tuple[float, float]] = {
@@ -57,7 +57,7 @@ class Camera:
     fov: float = 45.0
 
 
-def _free_camera(cam: Camera, center: np.ndarray, extent: float):  # type: ignore[no-untyped-def]
+def _free_camera(cam: Camera, center: np.ndarray, extent: float):
     import mujoco
 
     c = mujoco.MjvCamera()
@@ -164,9 +164,9 @@ class Painter:
         pid = self.dm.body_id[self.hand.palm_link]
         return self.dm.data.xmat[pid].reshape(3, 3), np.asarray(self.dm.data.xpos[pid])
 
-    def _kinematics(self):  # type: ignore[no-untyped-def]
+    def _kinematics(self):
         if self._kin is None:
-            from handpipe.tendons import TendonKinematics
+            from handpipe.model.tendons import TendonKinematics
 
             self._kin = TendonKinematics(self.hand)
         return self._kin
@@ -187,7 +187,7 @@ class Painter:
         """World points of every tendon's route in the current pose.
 
         Via-point tendons: their points; with wrap surfaces, the route of
-        :meth:`~handpipe.tendons.TendonKinematics.route_points` (arcs over the active wraps).
+        :meth:`~handpipe.model.tendons.TendonKinematics.route_points` (arcs over the active wraps).
         Pulley tendons: through each crossed joint's axis, offset by the moment arm to the
         flexor (+y of the link) or extensor side.
         """
@@ -227,7 +227,7 @@ def _heat(x: float) -> np.ndarray:
     return np.array([x, 0.25 * (1 - abs(2 * x - 1)), 1.0 - x, 1.0])
 
 
-def _add_wrap(scn, kind: str, radius: float, T: np.ndarray) -> None:  # type: ignore[no-untyped-def]
+def _add_wrap(scn, kind: str, radius: float, T: np.ndarray) -> None:
     """A translucent wrap surface: a cylinder along the frame's z, or a sphere, at world pose ``T``."""
     import mujoco
 
@@ -244,7 +244,7 @@ def _add_wrap(scn, kind: str, radius: float, T: np.ndarray) -> None:  # type: ig
     scn.ngeom += 1
 
 
-def _add_connector(scn, kind, width: float, a: np.ndarray, b: np.ndarray, rgba: np.ndarray) -> None:  # type: ignore[no-untyped-def]
+def _add_connector(scn, kind, width: float, a: np.ndarray, b: np.ndarray, rgba: np.ndarray) -> None:
     import mujoco
 
     if scn.ngeom >= scn.maxgeom:

@@ -93,7 +93,7 @@ _JOINT_NUMBER = re.compile(r"^(.+)_j\d+$")
 
 
 # ------------------------------------------------------------------- helpers
-def _figure(rows: int, cols: int, width: float, height: float, sharex: bool = True):  # type: ignore[no-untyped-def]
+def _figure(rows: int, cols: int, width: float, height: float, sharex: bool = True):
     """A pyplot-free Figure (no global state, no display) and its (rows, cols) axes."""
     from matplotlib.figure import Figure
 
@@ -139,7 +139,7 @@ def finger_groups(joints: Sequence[str], fingers: Sequence[str] = ()) -> dict[st
     return out
 
 
-def _note(ax, text: str) -> None:  # type: ignore[no-untyped-def]
+def _note(ax, text: str) -> None:
     ax.text(0.5, 0.75, text, transform=ax.transAxes, ha="center", va="center", fontsize=9,
             bbox={"facecolor": "white", "edgecolor": "0.6", "boxstyle": "round"})
 
@@ -149,7 +149,7 @@ def _grid(n: int) -> tuple[int, int]:
     return math.ceil(n / cols), cols
 
 
-def _hide_unused(axes, used: int) -> None:  # type: ignore[no-untyped-def]
+def _hide_unused(axes, used: int) -> None:
     flat = list(axes.flat)
     for ax in flat[used:]:
         ax.set_visible(False)
@@ -162,7 +162,7 @@ def _hide_unused(axes, used: int) -> None:  # type: ignore[no-untyped-def]
             col[-1].xaxis.set_tick_params(labelbottom=True)
 
 
-def _finger_figure(traj: Trajectory, title: str, ylabel: str, draw) -> Any:  # type: ignore[no-untyped-def]
+def _finger_figure(traj: Trajectory, title: str, ylabel: str, draw) -> Any:
     groups = finger_groups(traj.joint_names(), traj.finger_tips())
     rows, cols = _grid(len(groups))
     fig, axes = _figure(rows, cols, max(4.4 * cols, 7.2), 2.9 * rows + 0.6)
@@ -181,14 +181,14 @@ def _finger_figure(traj: Trajectory, title: str, ylabel: str, draw) -> Any:  # t
 
 
 # ------------------------------------------------------------------- figures
-def joints_figure(traj: Trajectory, metrics: Optional[Mapping[str, Any]] = None, mode: Optional[str] = None):  # type: ignore[no-untyped-def]
+def joints_figure(traj: Trajectory, metrics: Optional[Mapping[str, Any]] = None, mode: Optional[str] = None):
     """Joint angles [deg] vs time, one subplot per finger, q_ref dashed (not in tendon mode); None without joints."""
     if not traj.joint_names():
         return None
     tendon = _mode(traj, metrics, mode) == "tendon"
     t = traj.time
 
-    def draw(ax, j, color):  # type: ignore[no-untyped-def]
+    def draw(ax, j, color):
         ax.plot(t, np.degrees(traj.columns[f"q/{j}"]), color=color, lw=1.3, label=j, gid=f"q/{j}")
         ref = f"q_ref/{j}"
         if not tendon and ref in traj.columns:
@@ -203,7 +203,7 @@ def joints_figure(traj: Trajectory, metrics: Optional[Mapping[str, Any]] = None,
     return _finger_figure(traj, _title(traj, metrics, what), "angle [deg]", draw)
 
 
-def tendons_figure(traj: Trajectory, metrics: Optional[Mapping[str, Any]] = None):  # type: ignore[no-untyped-def]
+def tendons_figure(traj: Trajectory, metrics: Optional[Mapping[str, Any]] = None):
     """Tensions [N] and actuator pull-ins u / commands u_ref [mm] vs time; None without tendon columns."""
     tendons, actuators = traj.tendon_names(), traj.actuator_names()
     if not tendons and not actuators:
@@ -251,7 +251,7 @@ def touching_links(traj: Trajectory) -> tuple[str, ...]:
     return tuple(l for l in traj.contact_links() if np.any(traj.columns[f"contact/{l}/force"] > 0))
 
 
-def contacts_figure(traj: Trajectory, metrics: Optional[Mapping[str, Any]] = None):  # type: ignore[no-untyped-def]
+def contacts_figure(traj: Trajectory, metrics: Optional[Mapping[str, Any]] = None):
     """Normal force [N] of every link that ever touches and their total vs time; None if nothing touches."""
     links = touching_links(traj)
     if not links:
@@ -293,7 +293,7 @@ def contacts_figure(traj: Trajectory, metrics: Optional[Mapping[str, Any]] = Non
     return fig
 
 
-def tracking_figure(traj: Trajectory, metrics: Optional[Mapping[str, Any]] = None, mode: Optional[str] = None):  # type: ignore[no-untyped-def]
+def tracking_figure(traj: Trajectory, metrics: Optional[Mapping[str, Any]] = None, mode: Optional[str] = None):
     """Tracking error vs time: q - q_ref [deg] per joint (joint drive) or u - u_ref [mm] (tendon drive); None without the columns."""
     tracking = (metrics or {}).get("tracking") or {}
     t = traj.time
@@ -322,7 +322,7 @@ def tracking_figure(traj: Trajectory, metrics: Optional[Mapping[str, Any]] = Non
     if not joints:
         return None
 
-    def draw(ax, j, color):  # type: ignore[no-untyped-def]
+    def draw(ax, j, color):
         if j in joints:
             err = np.degrees(traj.columns[f"q/{j}"] - traj.columns[f"q_ref/{j}"])
             ax.plot(t, err, color=color, lw=1.1, label=j, gid=f"q-q_ref/{j}")
@@ -362,7 +362,7 @@ def _branch(x: np.ndarray, y: np.ndarray, d: np.ndarray, sign: int) -> tuple[np.
     return np.concatenate(xs)[:-1], np.concatenate(ys)[:-1]
 
 
-def _loop(ax, x: np.ndarray, y: np.ndarray, d: np.ndarray, gid: str, ls: str = "-", lw: float = 1.4) -> None:  # type: ignore[no-untyped-def]
+def _loop(ax, x: np.ndarray, y: np.ndarray, d: np.ndarray, gid: str, ls: str = "-", lw: float = 1.4) -> None:
     """One quantity against the pull-in: the whole trace thin grey, pulling red, paying out blue."""
     ax.plot(x, y, color=TRACE_COLOR, lw=0.8, ls=ls, gid=f"{gid}/trace", zorder=1)
     for sign, color, part in ((1, PULL_COLOR, "pull"), (-1, RELEASE_COLOR, "release")):
@@ -385,7 +385,7 @@ def _motor_column(traj: Trajectory, tendon: str) -> str:
     return key if key in traj.columns else f"tension/{tendon}"
 
 
-def hysteresis_figure(  # type: ignore[no-untyped-def]
+def hysteresis_figure(
     traj: Trajectory,
     metrics: Optional[Mapping[str, Any]] = None,
     tendons_of: Optional[Mapping[str, Sequence[str]]] = None,
@@ -452,7 +452,7 @@ def hysteresis_figure(  # type: ignore[no-untyped-def]
     return fig
 
 
-def figure(name: str, traj: Trajectory, metrics: Optional[Mapping[str, Any]] = None):  # type: ignore[no-untyped-def]
+def figure(name: str, traj: Trajectory, metrics: Optional[Mapping[str, Any]] = None):
     """The Figure of plot ``name`` (one of :data:`ALL_PLOT_NAMES`), or None when this run does not get it."""
     makers = {JOINTS: joints_figure, TENDONS: tendons_figure, CONTACTS: contacts_figure, TRACKING: tracking_figure,
               HYSTERESIS: hysteresis_figure}
@@ -467,7 +467,7 @@ def figures(traj: Trajectory, metrics: Optional[Mapping[str, Any]] = None) -> di
     return {name: fig for name, fig in made.items() if fig is not None}
 
 
-def render_png(fig) -> bytes:  # type: ignore[no-untyped-def]
+def render_png(fig) -> bytes:
     """The PNG bytes of ``fig`` (deterministic: see :func:`handpipe.tendon_report._png`)."""
     return _png(fig)
 

@@ -46,7 +46,7 @@ transform is a world pose (rerun composes transforms down the entity tree).
 
 Tendon routes. A via-point tendon is drawn through the world positions of its
 path points; one with wrap surfaces along
-:meth:`handpipe.tendons.TendonKinematics.route_points` (its via points and
+:meth:`handpipe.model.tendons.TendonKinematics.route_points` (its via points and
 :data:`WRAP_ARC_SAMPLES` points on the arc over each active wrap, so a row's
 point count changes when a wrap lifts off), placed by the palm's world pose.
 A pulley tendon (constant moment arms, no geometry) is drawn,
@@ -87,7 +87,7 @@ from handpipe.errors import RenderError
 from handpipe.render.images import WRAP_ARC_SAMPLES, WRAP_LENGTH_RADII  # drawn as in the frames
 
 if TYPE_CHECKING:
-    from handpipe.resolve import HandSpec
+    from handpipe.model.resolve import HandSpec
     from handpipe.simulate.experiment import ObjectSpec
     from handpipe.trajectory import Trajectory
 
@@ -335,7 +335,7 @@ def wrapped_routes(hand: HandSpec, frames: dict[str, np.ndarray], q: np.ndarray)
     wrapped = [i for i, t in enumerate(hand.tendons) if t.kind == "path" and t.wraps]
     if not wrapped:
         return {}
-    from handpipe.tendons import TendonKinematics
+    from handpipe.model.tendons import TendonKinematics
 
     kin = TendonKinematics(hand)
     palm = frames[hand.palm_link]
@@ -374,7 +374,7 @@ def tension_colors(tension: np.ndarray, reference: float) -> np.ndarray:
     return out
 
 
-def load_mesh(path: Path, scale: float = 1.0):  # type: ignore[no-untyped-def]
+def load_mesh(path: Path, scale: float = 1.0):
     """A triangle mesh from an STL file as loaded (no vertex merging, so faces stay flat), times ``scale``."""
     import trimesh
 
@@ -411,7 +411,7 @@ class _Writer:
     def _static(self, entity: str, *archetypes: Any) -> None:
         self.rec.log(entity, *archetypes, static=True, strict=True)
 
-    def _mesh3d(self, mesh: Any, rgba: Sequence[int]):  # type: ignore[no-untyped-def]
+    def _mesh3d(self, mesh: Any, rgba: Sequence[int]):
         v = np.asarray(mesh.vertices, dtype=np.float32)
         f = np.asarray(mesh.faces, dtype=np.uint32)
         normals = np.zeros_like(v)
@@ -524,7 +524,7 @@ class _Writer:
                 centres.append(np.broadcast_to(T[:3, 3], (n, 3)))
         return centres
 
-    def _object_shape(self, o: ObjectSpec):  # type: ignore[no-untyped-def]
+    def _object_shape(self, o: ObjectSpec):
         rr = self.rr
         if o.shape == "box":
             return rr.Boxes3D(half_sizes=[np.asarray(o.size, dtype=float) / 2], colors=[_OBJECT_RGBA], fill_mode="solid")

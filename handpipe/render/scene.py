@@ -16,7 +16,7 @@ import numpy as np
 if TYPE_CHECKING:
     import mujoco
 
-    from handpipe.resolve import HandSpec
+    from handpipe.model.resolve import HandSpec
     from handpipe.simulate.experiment import ObjectSpec, TableSpec
 
 #: Colours (RGBA) of the hand, the objects and the table.

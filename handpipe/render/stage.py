@@ -25,7 +25,7 @@ from handpipe import atomic
 from handpipe.render.images import Camera, Painter, contact_sheet, png_bytes
 from handpipe.render.scene import draw_model, pose_frame
 from handpipe.render.video import encode_mp4
-from handpipe.resolve import HandSpec
+from handpipe.model.resolve import HandSpec
 
 if TYPE_CHECKING:
     from handpipe.config.experiment import RenderConfig
@@ -43,7 +43,7 @@ class RenderArtifacts:
     seconds: float
 
 
-def _framing(dm, pose: Callable[[int], None], n: int) -> tuple[np.ndarray, float]:  # type: ignore[no-untyped-def]
+def _framing(dm, pose: Callable[[int], None], n: int) -> tuple[np.ndarray, float]:
     """One camera framing (centre, half-extent [m]) that fits the hand in all n poses, so pictures compare."""
     lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
     for k in range(n):
@@ -158,7 +158,7 @@ def render_run(
     return _write(out_dir, files, n_frames, seconds, lambda tmp: _extras(exp, run_dir, traj, metrics, tmp))
 
 
-def _extras(exp, run_dir: Path, traj, metrics: dict, out_dir: Path) -> None:  # type: ignore[no-untyped-def]
+def _extras(exp, run_dir: Path, traj, metrics: dict, out_dir: Path) -> None:
     """rerun log, plots and report, written into the (already complete) render folder."""
     from handpipe.render.plots import run_plots
     from handpipe.render.report import write_report
@@ -172,7 +172,7 @@ def _extras(exp, run_dir: Path, traj, metrics: dict, out_dir: Path) -> None:  # 
     write_report(out_dir, metrics, images, plots)
 
 
-def _keyframe_label(exp, t: float) -> str:  # type: ignore[no-untyped-def]
+def _keyframe_label(exp, t: float) -> str:
     for kf in exp.config.drive.keyframes:
         if abs(kf.t - t) < 1e-9 and kf.posture:
             return f"  {kf.posture}"
@@ -208,13 +208,13 @@ def _render_frames(run_dir: str, cameras: list[Camera], times: list[float], widt
     return out
 
 
-def _pose_at(dm, traj, k: int, exp) -> None:  # type: ignore[no-untyped-def]
+def _pose_at(dm, traj, k: int, exp) -> None:
     palm = traj.matrix("base/palm", ["x", "y", "z", "qx", "qy", "qz", "qw"])[k] if "base/palm/x" in traj.columns else None
     objects = {o.name: traj.matrix(f"object/{o.name}", ["x", "y", "z", "qx", "qy", "qz", "qw"])[k] for o in exp.objects}
     pose_frame(dm, traj.matrix("q")[k], palm, objects)
 
 
-def _arrows(traj, k: int, exp) -> list[tuple[np.ndarray, np.ndarray, float]]:  # type: ignore[no-untyped-def]
+def _arrows(traj, k: int, exp) -> list[tuple[np.ndarray, np.ndarray, float]]:
     """Per touching link: from its mean contact point toward the object's centre, scaled by the force."""
     out = []
     centres = [traj.matrix(f"object/{o.name}", ["x", "y", "z"])[k] for o in exp.objects]
@@ -254,8 +254,8 @@ def render_target(target: Path, out_dir: Path, jobs: int = 1, camera: str = "iso
     """Render one target: a run folder (has trajectory.parquet), a build folder (has hand.urdf) or a hand YAML."""
     import tempfile
 
-    from handpipe.build import build
-    from handpipe.resolve import load_hand, load_recorded_hand
+    from handpipe.compile.build import build
+    from handpipe.model.resolve import load_hand, load_recorded_hand
 
     target = Path(target)
     # What a killed render left next to its output (staging folders, a video's temporary).
@@ -270,7 +270,7 @@ def render_target(target: Path, out_dir: Path, jobs: int = 1, camera: str = "iso
         return render_postures(hand, art.urdf, out_dir, Camera(camera))
 
 
-def render_targets(targets: Sequence[Path], out: Optional[Path], jobs: int = 1, camera: str = "iso", progress=None):  # type: ignore[no-untyped-def]
+def render_targets(targets: Sequence[Path], out: Optional[Path], jobs: int = 1, camera: str = "iso", progress=None):
     """Render several targets; with several jobs, whole targets run in parallel processes.
 
     Yields (target, RenderArtifacts) as each completes. One target: ``out`` is its folder

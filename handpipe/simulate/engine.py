@@ -2,7 +2,7 @@
 
 Each step: read q, qd from the engine's world; compute the drive's joint torques (joint PD
 with inverse-dynamics feedforward, or tendon tensions through R(q)^T f, the tensions by
-:mod:`handpipe.tension_law` at the end of the implicit step: :func:`_tendon_step`), add the
+:mod:`handpipe.model.tension_law` at the end of the implicit step: :func:`_tendon_step`), add the
 passive joint springs and damping, hand the torques to the world, step. The world
 (:class:`handpipe.simulate.world.World`) is PyBullet's (:mod:`handpipe.simulate.pybullet_world`)
 or MuJoCo's (:mod:`handpipe.simulate.mujoco_world`), by ``physics.engine``: it builds the
@@ -28,9 +28,10 @@ from handpipe.simulate.experiment import ExperimentSpec
 from handpipe.simulate.health import HealthRecorder, PhysicsHealth
 from handpipe.simulate.pybullet_world import PybulletWorld, import_pybullet  # noqa: F401 (import_pybullet: re-exported)
 from handpipe.simulate.world import Contact, World
-from handpipe.tendon_friction import dahl_update, dissipation, sliding
-from handpipe.tendons import TendonKinematics
-from handpipe.tension_law import TensionLaw
+from handpipe.model.kinematics import PinocchioHand
+from handpipe.model.tendon_friction import dahl_update, dissipation, sliding
+from handpipe.model.tendons import TendonKinematics
+from handpipe.model.tension_law import TensionLaw
 from handpipe.trajectory import Trajectory, build_trajectory
 
 
@@ -52,7 +53,7 @@ def open_world(exp: ExperimentSpec, urdf: Path) -> World:
     """The world of ``exp`` in its engine (``exp.engine``), from the build whose URDF is ``urdf``
     (MuJoCo reads the MJCF next to it)."""
     if exp.engine == "mujoco":
-        from handpipe.build import MJCF_NAME
+        from handpipe.compile.build import MJCF_NAME
         from handpipe.simulate.mujoco_world import MujocoWorld
 
         return MujocoWorld(exp, Path(urdf).parent / MJCF_NAME)
@@ -116,18 +117,19 @@ def simulate(
     """
     world = open_world(exp, urdf)
     try:
-        return _run(exp, world, progress, health)
+        return _run(exp, world, Path(urdf), progress, health)
     finally:
         world.close()
 
 
-def _run(exp: ExperimentSpec, world: World, progress, measure: bool = True) -> SimResult:  # type: ignore[no-untyped-def]
+def _run(exp: ExperimentSpec, world: World, urdf: Path, progress, measure: bool = True) -> SimResult:  # type: ignore[no-untyped-def]
     hand = exp.hand
     n = hand.n_joints
     ts = hand.tendon_set
     k_spring, q_rest, c_damp = np.asarray(ts.joint_stiffness), np.asarray(ts.joint_rest), np.asarray(ts.joint_damping)
     tendon_mode = exp.mode == "tendon"
-    kin = TendonKinematics(hand) if hand.tendons else None
+    # The built URDF's model (the artifact the world loaded): nothing is meshed again here.
+    kin = TendonKinematics(hand, PinocchioHand.from_urdf(urdf, hand.joint_names, hand.link_names)) if hand.tendons else None
     tendons = hand.tendons
     m = len(tendons)
     law = TensionLaw.for_dynamics(hand, exp.inextensible_stiffness)
@@ -139,11 +141,7 @@ def _run(exp: ExperimentSpec, world: World, progress, measure: bool = True) -> S
     forced = np.zeros(m, dtype=bool)
     forced[list(exp.force_tendons)] = True
 
-    pin = kin.pin if kin is not None else None
-    if pin is None:
-        from handpipe.build import kinematic_model
-
-        pin = kinematic_model(hand)
+    pin = kin.pin if kin is not None else PinocchioHand.from_urdf(urdf, hand.joint_names, hand.link_names)
     pin.set_gravity(exp.world_T_hand[:3, :3].T @ exp.gravity)
     w, zeta = exp.bandwidth, exp.damping_ratio
 
@@ -172,7 +170,7 @@ def _run(exp: ExperimentSpec, world: World, progress, measure: bool = True) -> S
     u_cmd = np.zeros(len(act_names))
     K_joint, C_joint = np.diag(k_spring), np.diag(c_damp)
     zero_n = np.zeros(n)
-    # Tendon friction (handpipe.tendon_friction): one Dahl state per tendon, carried over steps.
+    # Tendon friction (handpipe.model.tendon_friction): one Dahl state per tendon, carried over steps.
     friction = tendon_mode and kin is not None and kin.has_friction
     sigma = np.zeros(m)
     presliding = np.array([t.presliding for t in tendons])

@@ -18,10 +18,10 @@ from handpipe.config.experiment import ExperimentConfig
 from handpipe.config.paths import ConfigRoot, locate, mesh_problem, reference_problem, resolve_reference, root_for
 from handpipe.config.load import Marks, load_model
 from handpipe.errors import ConfigError, Issue
-from handpipe.resolve import HandSpec, load_hand, pose_to_matrix
+from handpipe.model.resolve import HandSpec, load_hand, pose_to_matrix
 from handpipe.simulate.drive import Schedule
 from handpipe.simulate.physics_checks import thresholds
-from handpipe.templates import ANGLE_SCALE, LENGTH_SCALE
+from handpipe.model.templates import ANGLE_SCALE, LENGTH_SCALE
 
 #: Largest w dt accepted (explicit integration of a stiff joint goes unstable near 1).
 MAX_OMEGA_DT = 0.5
@@ -282,7 +282,7 @@ def resolve_experiment(
     return spec
 
 
-def _check_ranges(cfg: ExperimentConfig, add) -> None:  # type: ignore[no-untyped-def]
+def _check_ranges(cfg: ExperimentConfig, add) -> None:
     """Values outside their physical bounds (in the file's units), a time step that does
     not fit the duration, and runs too long to be meant."""
     ls, ang = LENGTH_SCALE[cfg.units], ANGLE_SCALE[cfg.angles]
@@ -309,7 +309,7 @@ def _couple(hand: HandSpec, q: np.ndarray) -> np.ndarray:
     return q
 
 
-def _base_schedule(times, base_rows, world_T_hand, interpolation) -> Optional[Schedule]:  # type: ignore[no-untyped-def]
+def _base_schedule(times, base_rows, world_T_hand, interpolation) -> Optional[Schedule]:
     if all(b is None for b in base_rows):
         return None
     current = world_T_hand[:3, 3].copy()
@@ -321,7 +321,7 @@ def _base_schedule(times, base_rows, world_T_hand, interpolation) -> Optional[Sc
     return Schedule(np.asarray(times), np.asarray(filled), interpolation)
 
 
-def _tension_rows(hand: HandSpec, keyframes, add) -> tuple[tuple[int, ...], list[np.ndarray]]:  # type: ignore[no-untyped-def]
+def _tension_rows(hand: HandSpec, keyframes, add) -> tuple[tuple[int, ...], list[np.ndarray]]:
     """Force-controlled tendons (named in any keyframe's 'tension') and their tension per keyframe [N]."""
     names = hand.tendon_names
     force: list[int] = []
@@ -348,7 +348,7 @@ def _tension_rows(hand: HandSpec, keyframes, add) -> tuple[tuple[int, ...], list
 TRAJECTORY_SUFFIXES = (".csv", ".parquet")
 
 
-def _file_targets(hand: HandSpec, base_dir: Path, value: str, root: ConfigRoot, add) -> tuple[str, list[float], list[np.ndarray], list]:  # type: ignore[no-untyped-def]
+def _file_targets(hand: HandSpec, base_dir: Path, value: str, root: ConfigRoot, add) -> tuple[str, list[float], list[np.ndarray], list]:
     """Targets from a trajectory file: joint space with q/<joint>, tendon space with u/<actuator>."""
     from handpipe import trajectory as tr
 

@@ -231,7 +231,7 @@ class HealthRecorder:
         return w, float(free.sum() * self.dt)
 
 
-def _worst_of(values: np.ndarray, names: Sequence[str], time_of) -> Worst:  # type: ignore[no-untyped-def]
+def _worst_of(values: np.ndarray, names: Sequence[str], time_of) -> Worst:
     """The largest entry of (rows, names) values, with its row's time and its column's name."""
     if values.size == 0:
         return Worst(0.0)

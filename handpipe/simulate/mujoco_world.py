@@ -146,7 +146,7 @@ _OTHER, _HAND, _OBJECT, _TABLE = 0, 1, 2, 3
 _UNSTABLE = ("mjWARN_BADQPOS", "mjWARN_BADQVEL", "mjWARN_BADQACC")
 
 
-def _route_warnings(mujoco) -> None:  # type: ignore[no-untyped-def]
+def _route_warnings(mujoco) -> None:
     """MuJoCo's warnings to Python's ``warnings`` instead of its default handler, which prints
     them and appends them to ``MUJOCO_LOG.TXT`` in the working directory (a user's folder).
     The instability warning is also checked after every step (:meth:`MujocoWorld.step`)."""
@@ -413,7 +413,7 @@ class MujocoWorld:
 
     # -- contacts --------------------------------------------------------------------------
 
-    def _contacts(self):  # type: ignore[no-untyped-def]
+    def _contacts(self):
         """Geom pairs (ncon, 2), distances and normal forces of the current contacts."""
         m, d = self.m, self.d
         n = d.ncon
@@ -459,7 +459,7 @@ class MujocoWorld:
             return self.object_names[self._obj_of[g]]
         return self._geom_body_name[g]
 
-    def _hand_object(self):  # type: ignore[no-untyped-def]
+    def _hand_object(self):
         """Hand-object contacts: (hand geom, object index, point on the object, normal into it, force)."""
         geoms, dist, force = self._contacts()
         out = []

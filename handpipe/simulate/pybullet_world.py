@@ -118,7 +118,7 @@ class PybulletWorld:
         for b in list(self.objects.values()) + ([self.table] if self.table is not None else []):
             p.changeDynamics(b, -1, contactStiffness=kc, contactDamping=dc, physicsClientId=c)
 
-    def _object(self, o) -> int:  # type: ignore[no-untyped-def]
+    def _object(self, o) -> int:
         p, c = self.p, self.cid
         if o.shape == "box":
             shape = p.createCollisionShape(p.GEOM_BOX, halfExtents=(o.size / 2).tolist(), physicsClientId=c)
@@ -235,7 +235,7 @@ class PybulletWorld:
         return "table" if body == self.table else f"body {body}"
 
 
-def import_pybullet():  # type: ignore[no-untyped-def]
+def import_pybullet():
     """Import pybullet without its build banner on stdout (it prints from C on first import)."""
     import sys
 

@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Callable, Optional
 
 from handpipe import atomic
-from handpipe.build import URDF_NAME, build
+from handpipe.compile.build import URDF_NAME, build
 from handpipe.simulate.engine import SimResult, simulate
 from handpipe.simulate.experiment import ExperimentSpec
 from handpipe.simulate.metrics import compute_metrics
@@ -28,7 +28,7 @@ def run_experiment_yaml(exp: ExperimentSpec) -> str:
     """The experiment as run, self-contained: its hand is the run folder's own build/resolved.yaml."""
     import yaml
 
-    from handpipe.resolve import config_to_plain
+    from handpipe.model.resolve import config_to_plain
 
     doc = config_to_plain(exp.config)
     doc["hand"] = f"{BUILD_DIR}/resolved.yaml"

@@ -236,7 +236,7 @@ def _on_dask(tasks: Sequence[dict[str, Any]], scheduler: str, runner: Optional[R
         client.close()
 
 
-def _bar(total: int, label: str, progress: Optional[bool]):  # type: ignore[no-untyped-def]
+def _bar(total: int, label: str, progress: Optional[bool]):
     show = sys.stderr.isatty() if progress is None else progress
     if not show:
         return None

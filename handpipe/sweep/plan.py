@@ -164,7 +164,7 @@ class _Within(Marks):
         self.__dict__.update(marks.__dict__)
         self._marks, self._prefix = marks, tuple(prefix)
 
-    def issue(self, loc, message: str, *, at_key: bool = False) -> Issue:  # type: ignore[no-untyped-def]
+    def issue(self, loc, message: str, *, at_key: bool = False) -> Issue:
         return self._marks.issue(self._prefix + tuple(loc), message, at_key=at_key)
 
 

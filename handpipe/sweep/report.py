@@ -80,7 +80,7 @@ def write_plot(path: Path, rows: Sequence[Mapping[str, Any]], params: Sequence[s
     atomic.write_bytes(path, buf.getvalue())
 
 
-def summary_figure(rows: Sequence[Mapping[str, Any]], params: Sequence[str], metrics: Sequence[str], title: str):  # type: ignore[no-untyped-def]
+def summary_figure(rows: Sequence[Mapping[str, Any]], params: Sequence[str], metrics: Sequence[str], title: str):
     """The matplotlib Figure of :func:`write_plot` (pyplot-free: no global state)."""
     from matplotlib.figure import Figure
 

@@ -242,7 +242,7 @@ def _check_int32(value: int, what: str) -> int:
     return value
 
 
-def counts_to_si(counts: int, units_per_count: float, direction: int = 1,
+def counts_to_si(counts: int | float, units_per_count: float, direction: int = 1,
                  zero_offset: int = 0) -> float:
     """SI value of an encoder reading: ``direction * (counts - zero_offset) * units_per_count``.
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Optional
+from typing import TYPE_CHECKING, Mapping, Optional
 
 from handpipe.errors import HardwareError
 
@@ -56,12 +56,15 @@ def load_dbc(path: Path) -> "cantools.database.Database":
     import cantools
 
     try:
-        return cantools.database.load_file(str(path), database_format="dbc")
+        db = cantools.database.load_file(str(path), database_format="dbc")
     except Exception as e:  # cantools raises parser-specific errors
         # cantools quotes the offending text; a file that is not a DBC may hold anything (secrets too).
         where = re.search(r"line (\d+), column (\d+)", str(e))
         at = f" (invalid syntax at line {where[1]}, column {where[2]})" if where else f" ({type(e).__name__})"
         raise HardwareError(f"{path} is not a DBC file cantools can read{at}") from None
+    if not isinstance(db, cantools.database.Database):  # a "dbc" file is a CAN database (not a diagnostics one)
+        raise HardwareError(f"{path} is not a CAN database")
+    return db
 
 
 def signal_range(db: "cantools.database.Database", message: str, signal: str) -> tuple[int, int]:
@@ -77,13 +80,18 @@ def signal_range(db: "cantools.database.Database", message: str, signal: str) ->
     return math.ceil(lo), math.floor(hi)
 
 
+def _signal(values: Mapping[str, float], name: Optional[str], default: float) -> float:
+    """The value of signal ``name`` in ``values``; ``default`` when the channel has no such signal (None) or the frame lacks it."""
+    return values[name] if name is not None and name in values else default
+
+
 class DbcProtocol:
     """Encode setpoints and decode feedback for a set of actuators of one DBC."""
 
     def __init__(self, db: "cantools.database.Database", channels: list[DbcChannel]):
         self.db = db
         self.channels = {c.actuator: c for c in channels}
-        self._by_feedback_id = {}
+        self._by_feedback_id: dict[int, DbcChannel] = {}
         for c in channels:
             for kind, msg_name, sig in (("setpoint", c.setpoint_message, c.setpoint_signal), ("feedback", c.feedback_message, c.feedback_signal)):
                 try:
@@ -105,7 +113,7 @@ class DbcProtocol:
 
         c = self.channels[actuator]
         msg = self.db.get_message_by_name(c.setpoint_message)
-        values = {s.name: 0 for s in msg.signals}
+        values: dict[str, float] = {s.name: 0 for s in msg.signals}
         values[c.setpoint_signal] = position
         if c.enable_signal in values:
             values[c.enable_signal] = int(enable)
@@ -122,13 +130,13 @@ class DbcProtocol:
         c = self._by_feedback_id.get(frame.arbitration_id)
         if c is None:
             return None
-        values = self.db.decode_message(frame.arbitration_id, frame.data, decode_choices=False)
+        values = self._signals(frame)
         return Feedback(
             actuator=c.actuator,
             position=float(values[c.feedback_signal]),
-            enabled=bool(values.get(c.enabled_signal, 1)),
-            fault=bool(values.get(c.fault_signal, 0)),
-            counter=int(values[c.counter_signal]) if c.counter_signal in values else None,
+            enabled=bool(_signal(values, c.enabled_signal, 1)),
+            fault=bool(_signal(values, c.fault_signal, 0)),
+            counter=int(values[c.counter_signal]) if c.counter_signal is not None and c.counter_signal in values else None,
         )
 
     def decode_setpoint(self, frame: "can.Message") -> Optional[tuple[str, float, bool, int]]:
@@ -136,9 +144,21 @@ class DbcProtocol:
         for c in self.channels.values():
             msg = self.db.get_message_by_name(c.setpoint_message)
             if msg.frame_id == frame.arbitration_id:
-                v = self.db.decode_message(frame.arbitration_id, frame.data, decode_choices=False)
-                return c.actuator, float(v[c.setpoint_signal]), bool(v.get(c.enable_signal, 1)), int(v.get(c.counter_signal, 0))
+                v = self._signals(frame)
+                return c.actuator, float(v[c.setpoint_signal]), bool(_signal(v, c.enable_signal, 1)), int(_signal(v, c.counter_signal, 0))
         return None
+
+    def _signals(self, frame: "can.Message") -> dict[str, float]:
+        """The signal values of ``frame`` (a message of the DBC), as numbers (no choice names)."""
+        decoded = self.db.decode_message(frame.arbitration_id, bytes(frame.data), decode_choices=False)
+        if not isinstance(decoded, dict):  # a list only for a container message decoded with decode_containers
+            raise HardwareError(f"frame 0x{frame.arbitration_id:X} is a container message; handpipe decodes no containers")
+        values: dict[str, float] = {}
+        for name, value in decoded.items():
+            if not isinstance(value, (int, float)):  # choices are not decoded: every value is a number
+                raise HardwareError(f"signal {name!r} of frame 0x{frame.arbitration_id:X} decoded to {value!r}, not a number")
+            values[name] = value
+        return values
 
     def encode_feedback(self, actuator: str, position: float, enabled: bool, fault: bool, counter: int) -> "can.Message":
         """A feedback frame (what a device sends)."""
@@ -146,7 +166,7 @@ class DbcProtocol:
 
         c = self.channels[actuator]
         msg = self.db.get_message_by_name(c.feedback_message)
-        values = {s.name: 0 for s in msg.signals}
+        values: dict[str, float] = {s.name: 0 for s in msg.signals}
         values[c.feedback_signal] = position
         for sig, v in ((c.enabled_signal, int(enabled)), (c.fault_signal, int(fault)), (c.counter_signal, counter % 256)):
             if sig in values:

@@ -21,8 +21,8 @@ from handpipe.errors import BuildError
 if TYPE_CHECKING:
     import trimesh
 
-    from handpipe.resolve import FingerSpec, HandSpec
-    from handpipe.templates import StyleEntry
+    from handpipe.model.resolve import FingerSpec, HandSpec
+    from handpipe.model.templates import StyleEntry
 
 #: Knuckle (zero-length link) diameter as a fraction of min(width, height).
 KNUCKLE_FRACTION = 0.9

@@ -1,5 +1,5 @@
 """The tendon tension law, in one place: the engine, the statics and the scalar
-:func:`handpipe.tendons.tension` all evaluate it here.
+:func:`handpipe.model.tendons.tension` all evaluate it here.
 
 An elastic tendon of stiffness ``k`` [N/m], damping ``c`` [N s/m], pretension
 ``f0`` [N] and rest length ``l0`` [m], pulled in by ``u`` [m] (its actuator's
@@ -24,8 +24,8 @@ from typing import TYPE_CHECKING, Optional, Sequence
 import numpy as np
 
 if TYPE_CHECKING:
-    from handpipe.resolve import HandSpec
-    from handpipe.resolve_tendons import TendonSpec
+    from handpipe.model.resolve import HandSpec
+    from handpipe.model.resolve_tendons import TendonSpec
 
 #: Stretch [m] of an inextensible tendon at the most tension it can carry, in dynamics:
 #: 10x below the 0.1 mm the physics health calls negligible.

@@ -1,6 +1,6 @@
 """Tendons, actuators, joint springs and couplings: config -> SI specs.
 
-Called by :func:`handpipe.resolve.resolve_hand` once the fingers and
+Called by :func:`handpipe.model.resolve.resolve_hand` once the fingers and
 postures are resolved, so that every joint, link and posture name can be
 checked and listed when it is wrong.
 """
@@ -9,14 +9,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Callable, Optional
+from typing import TYPE_CHECKING, Callable, Optional, Sequence
 
 import numpy as np
 
 from handpipe.config.hand import HandConfig
 
 if TYPE_CHECKING:
-    from handpipe.resolve import FingerSpec
+    from handpipe.model.resolve import FingerSpec
 
 Loc = tuple[str | int, ...]
 AddIssue = Callable[[Loc, str], None]
@@ -218,7 +218,7 @@ def path_length(
     path: tuple[tuple[str, np.ndarray], ...], frames: dict[str, np.ndarray], wraps: tuple[WrapSpec, ...] = ()
 ) -> float:
     """Length [m] of a via-point path (wrapping round its wrap surfaces) for given link frames."""
-    from handpipe.wrapping import wrap
+    from handpipe.model.wrapping import wrap
 
     pts = [frames[link][:3, :3] @ xyz + frames[link][:3, 3] for link, xyz in path]
     around = {w.after: w for w in wraps}
@@ -242,11 +242,18 @@ def resolve_tendons(
     ang: float,
     palm: str,
     add: AddIssue,
+    links: Optional[Sequence[str]] = None,
+    frames: Optional[Callable[[np.ndarray], dict[str, np.ndarray]]] = None,
 ) -> TendonSet:
-    """Resolve the tendon-related sections of ``cfg``; problems go to ``add(loc, message)``."""
+    """Resolve the tendon-related sections of ``cfg``; problems go to ``add(loc, message)``.
+
+    ``links`` and ``frames`` (link frames for a hand joint vector): the hand's links, for a hand
+    whose links are not only its fingers' (an imported one); default: the fingers' DH frames.
+    """
     joints = [j for f in fingers for j in f.joint_names]
     index = {j: k for k, j in enumerate(joints)}
-    links = [palm] + [n for f in fingers for n in (*f.link_names, f.tip_name)]
+    links = list(links) if links is not None else [palm] + [n for f in fingers for n in (*f.link_names, f.tip_name)]
+    frames_at = frames if frames is not None else (lambda q: link_frames(fingers, q, palm))
     n = len(joints)
     limits = np.concatenate([f.joint_limits for f in fingers]) if fingers else np.zeros((0, 2))
 
@@ -379,7 +386,7 @@ def resolve_tendons(
         elif R is not None:
             rest_length = free_length - float(R @ taut_q)
         else:
-            rest_length = path_length(path, link_frames(fingers, taut_q, palm), tuple(wraps))
+            rest_length = path_length(path, frames_at(taut_q), tuple(wraps))
         if not rest_length > 0:
             add(loc, f"rest length {rest_length:.6g} m is not positive; raise free_length or give rest_length")
             continue

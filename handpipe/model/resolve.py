@@ -12,7 +12,7 @@ from __future__ import annotations
 import functools
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Optional
+from typing import TYPE_CHECKING, Any, Optional
 
 import numpy as np
 
@@ -22,10 +22,10 @@ from handpipe.config.hand import DHRow, FingerConfig, FingerType, HandConfig, Pa
 from handpipe.config.tendon import Actuator, JointProps, ViaPoint
 from handpipe.config.load import Marks, load_model
 from handpipe.errors import ConfigError, Issue
-from handpipe.resolve_tendons import TendonSet, TendonSpec, resolve_tendons
-from handpipe.geometry import palm_problem
-from handpipe.kinematics import finger_link_frames, pose_matrix, rpy_to_matrix, snap
-from handpipe.templates import (
+from handpipe.model.resolve_tendons import TendonSet, TendonSpec, resolve_tendons
+from handpipe.model.geometry import palm_problem
+from handpipe.model.kinematics import finger_link_frames, pose_matrix, rpy_to_matrix, snap
+from handpipe.model.templates import (
     ANGLE_SCALE,
     BUILTIN_STYLES,
     LENGTH_SCALE,
@@ -39,6 +39,11 @@ from handpipe.templates import (
     style_from_config,
     template_from_config,
 )
+
+if TYPE_CHECKING:
+    from handpipe.model.import_hand import ChainSpec, ImportedHand
+    from handpipe.model.kinematics import PinocchioHand
+    from handpipe.model.tree import KinematicTree
 
 Loc = tuple[str | int, ...]
 
@@ -119,13 +124,14 @@ class HandSpec:
     density: float
     world_T_hand: np.ndarray
     palm: PalmSpec
-    fingers: tuple[FingerSpec, ...]
+    fingers: "tuple[FingerSpec | ChainSpec, ...]"
     postures: dict[str, np.ndarray]
     styles: dict[str, StyleEntry]
     tendon_set: TendonSet
     config: HandConfig
     source: Optional[Path] = None
     palm_link: str = field(default=PALM_LINK)
+    imported: "Optional[ImportedHand]" = None
 
     @property
     def tendons(self) -> tuple[TendonSpec, ...]:
@@ -151,7 +157,9 @@ class HandSpec:
 
     @property
     def frame_names(self) -> tuple[str, ...]:
-        """Every link frame and tip frame that ``fk`` returns."""
+        """Every link frame and tip frame that ``fk`` returns (an imported hand: every link below the palm)."""
+        if self.imported is not None:
+            return self.imported.tree.link_names[1:]
         return tuple(n for f in self.fingers for n in (*f.link_names, f.tip_name))
 
     @property
@@ -162,6 +170,30 @@ class HandSpec:
     def joint_limits(self) -> np.ndarray:
         """(n, 2) limits of every joint [rad], in :attr:`joint_names` order."""
         return np.concatenate([f.joint_limits for f in self.fingers], axis=0)
+
+    @property
+    def dh_fingers(self) -> tuple[FingerSpec, ...]:
+        """The fingers made from DH templates (all of a DH hand's)."""
+        return tuple(f for f in self.fingers if isinstance(f, FingerSpec))
+
+    @functools.cached_property
+    def tree(self) -> "KinematicTree":
+        """The hand's kinematic tree, with link inertias (made once per hand: a DH hand's
+        come from its generated meshes, :mod:`handpipe.model.dh_tree`)."""
+        from handpipe.model.dh_tree import dh_tree
+
+        if self.imported is not None:
+            return with_tendon_set(self.imported.tree, self)
+        return dh_tree(self)
+
+    def kinematics(self) -> "PinocchioHand":
+        """The hand's Pinocchio model (real inertias), made from :attr:`tree` in memory, once."""
+        cached = self.__dict__.get("_pinocchio")
+        if cached is None:
+            from handpipe.model.kinematics import PinocchioHand
+
+            cached = self.__dict__["_pinocchio"] = PinocchioHand.from_tree(self.tree, self.joint_names, self.link_names)
+        return cached
 
     def finger(self, name: str) -> FingerSpec:
         """The finger called ``name``."""
@@ -183,10 +215,28 @@ class HandSpec:
 
     def fk(self, q: np.ndarray) -> dict[str, np.ndarray]:
         """Every link and tip frame (4x4, hand frame) for the hand joint vector ``q`` [rad], by DH."""
+        if self.imported is not None:
+            frames = self.imported.fk(np.asarray(q, dtype=float))
+            frames.pop(self.palm_link)
+            return frames
         out = {}
-        for f, qf in zip(self.fingers, self.split(q).values()):
+        for f, qf in zip(self.dh_fingers, self.split(q).values()):
             out.update(f.frames(qf))
         return out
+
+
+def with_tendon_set(tree: "KinematicTree", hand: HandSpec) -> "KinematicTree":
+    """``tree`` with the joint damping and couplings (as mimics) of ``hand``'s tendon set."""
+    from dataclasses import replace
+
+    ts = hand.tendon_set
+    index = {j: k for k, j in enumerate(hand.joint_names)}
+    mimic = {hand.joint_names[c.follower]: (hand.joint_names[c.leader], float(c.ratio), float(c.offset)) for c in ts.couplings}
+    joints = tuple(
+        replace(j, damping=float(ts.joint_damping[index[j.name]]), mimic=mimic.get(j.name)) if j.name in index else j
+        for j in tree.joints
+    )
+    return replace(tree, joints=joints)
 
 
 class _Sink:
@@ -242,6 +292,9 @@ def resolve_hand(
     for loc, problem in bound_problems(cfg, ls, ang, cfg.units, cfg.angles):
         sink.add(loc, problem)
     sink.raise_if_any()
+
+    if cfg.model is not None:
+        return _resolve_imported(cfg, sink, base_dir, source, ls, ang)
 
     types = dict(builtin_finger_types())
     for name, ft in cfg.finger_types.items():
@@ -302,6 +355,49 @@ def resolve_hand(
         sink.add(("palm",), problem)
     sink.raise_if_any()
     return spec
+
+
+def _resolve_imported(cfg: HandConfig, sink: _Sink, base_dir: Path, source: Optional[Path], ls: float, ang: float) -> HandSpec:
+    """The HandSpec of an imported model (``cfg.model``), see :mod:`handpipe.model.import_hand`."""
+    from handpipe.model.import_hand import imported_issue, import_hand
+
+    got = import_hand(cfg, base_dir, sink.add, ls, ang)
+    sink.raise_if_any()
+    assert got is not None
+    merged, ih = got
+
+    def add(loc: Loc, message: str) -> None:
+        at_xml = imported_issue(ih, loc, message)
+        if at_xml is not None:
+            sink.issues.append(at_xml)
+        else:
+            sink.add(loc, message)
+
+    fingers = list(ih.fingers)
+    postures = {name: _resolve_posture(name, p, fingers, ang, sink) for name, p in cfg.postures.items()}
+    sink.raise_if_any()
+    links = ih.tree.link_names
+    # ``merged`` is in SI (see import_hand._merge): unit scales 1.
+    tendons = resolve_tendons(merged, fingers, postures, 1.0, 1.0, ih.tree.root, add, links=links, frames=ih.fk)
+    sink.raise_if_any()
+    frames = ih.fk(tendons.reference)
+    reach = max(0.0, -min(float(T[2, 3]) for T in frames.values()))
+    model_src = cfg.model.model_copy(update={k: str((base_dir / v).resolve()) for k in ("urdf", "mjcf") if (v := getattr(cfg.model, k))})  # type: ignore[union-attr]
+    return HandSpec(
+        name=cfg.name,
+        density=cfg.density,
+        world_T_hand=pose_to_matrix(cfg.frame, ls, ang),
+        # An imported hand has no generated palm: only its reach below the palm frame (for the floor of pictures).
+        palm=PalmSpec(margin=0.0, length=reach, thickness=0.0, rotation=np.eye(3)),
+        fingers=tuple(fingers),
+        postures=postures,
+        styles={},
+        tendon_set=tendons,
+        config=cfg.model_copy(update={"model": model_src}),
+        source=source,
+        palm_link=ih.tree.root,
+        imported=ih,
+    )
 
 
 def _style_file(style: str, base_dir: Path, root: ConfigRoot, sink: _Sink, field: str, value: str) -> Optional[Path]:
@@ -485,8 +581,21 @@ def resolved_config(spec: HandSpec) -> HandConfig:
     """
     cfg = spec.config
     ls, ang = LENGTH_SCALE[cfg.units], ANGLE_SCALE[cfg.angles]
+    postures = {
+        name: {f.name: tuple(float(v) for v in q) for f, q in zip(spec.fingers, spec.split(qq).values())}
+        for name, qq in spec.postures.items()
+    }
+    if spec.imported is not None:
+        # The model path is absolute already; only the config's own sections (the file's are
+        # imported again when this is read back).
+        from handpipe.model.import_hand import sections_si
+
+        return HandConfig(
+            name=cfg.name, units="m", angles="rad", density=cfg.density, frame=_pose_si(cfg.frame, ls, ang),
+            model=cfg.model, postures=postures, reference_posture=cfg.reference_posture, **sections_si(cfg, ls, ang),
+        )
     fingers = []
-    for fc, f in zip(cfg.fingers, spec.fingers):
+    for fc, f in zip(cfg.fingers, spec.dh_fingers):
         fingers.append(
             FingerConfig(
                 name=f.name,
@@ -500,10 +609,6 @@ def resolved_config(spec: HandSpec) -> HandConfig:
                 style=f.style,
             )
         )
-    postures = {
-        name: {f.name: tuple(float(v) for v in q) for f, q in zip(spec.fingers, spec.split(qq).values())}
-        for name, qq in spec.postures.items()
-    }
     styles = {
         n: PhalanxStyle(
             axis=s.axis, **{("stl" if k == "*" else k): str(p) for k, p in s.files.items()}

@@ -16,12 +16,12 @@ from typing import TYPE_CHECKING, Mapping, Optional, Sequence
 import numpy as np
 
 from handpipe.errors import HandpipeError
-from handpipe.tendon_friction import branch_sigma, dahl_update, sliding
-from handpipe.tension_law import TensionLaw
-from handpipe.tendons import TendonKinematics, tendon_pull_ins
+from handpipe.model.tendon_friction import branch_sigma, dahl_update, sliding
+from handpipe.model.tension_law import TensionLaw
+from handpipe.model.tendons import TendonKinematics, tendon_pull_ins
 
 if TYPE_CHECKING:
-    from handpipe.resolve import HandSpec
+    from handpipe.model.resolve import HandSpec
 
 #: Standard gravity [m/s^2], along the world's -z.
 GRAVITY = 9.80665
@@ -218,7 +218,7 @@ class Statics:
         their tensions are the constraint forces, recovered by non-negative
         least squares on the joints that are not on a limit.
 
-        With friction along the routes (:mod:`handpipe.tendon_friction`) the tendons' torques
+        With friction along the routes (:mod:`handpipe.model.tendon_friction`) the tendons' torques
         ``R_eff^T f`` are not a potential's gradient: the equilibrium is found by a fixed-point
         iteration, the friction's part ``(R_eff - R)^T f`` of the last iterate held as an
         external torque while the energy is minimised, until posture and tensions stop changing.
@@ -366,7 +366,7 @@ class Statics:
         sigma0: float = 0.0,
     ) -> Hysteresis:
         """Sweep ``actuator`` through ``pull_ins`` [m] (others at 0), friction states carried from
-        step to step by Dahl's law (:func:`handpipe.tendon_friction.dahl_update`): pulling in then
+        step to step by Dahl's law (:func:`handpipe.model.tendon_friction.dahl_update`): pulling in then
         paying out traces the pull branch, a dead band at the reversal, and the release branch.
 
         Each step's sliding depends on its own equilibrium (``dx = (du - dl)/2``): the state and

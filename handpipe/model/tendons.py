@@ -18,18 +18,18 @@ from typing import TYPE_CHECKING, Optional, Sequence
 
 import numpy as np
 
-from handpipe.tendon_friction import capstan
+from handpipe.model.tendon_friction import capstan
 
 if TYPE_CHECKING:
-    from handpipe.kinematics import PinocchioHand
-    from handpipe.resolve import HandSpec
-    from handpipe.resolve_tendons import TendonSpec
+    from handpipe.model.kinematics import PinocchioHand
+    from handpipe.model.resolve import HandSpec
+    from handpipe.model.resolve_tendons import TendonSpec
 
 
 @dataclass(frozen=True)
 class Friction:
     """Tendon friction at one posture, for tendons in friction states ``sigma`` (see
-    :mod:`handpipe.tendon_friction`).
+    :mod:`handpipe.model.tendon_friction`).
 
     Attributes:
         R_eff: (m, n) moment arms weighted by the local tension [m]: the joint torques of motor
@@ -55,9 +55,7 @@ class TendonKinematics:
 
     def __init__(self, hand: "HandSpec", pin: "Optional[PinocchioHand]" = None):
         if pin is None:
-            from handpipe.build import kinematic_model
-
-            pin = kinematic_model(hand)
+            pin = hand.kinematics()
         self.hand, self.pin = hand, pin
         tendons = hand.tendons
         self._path_tendons = [i for i, t in enumerate(tendons) if t.kind == "path"]
@@ -192,7 +190,7 @@ class TendonKinematics:
     def _solve_wraps(self, pts: np.ndarray, rot_f: np.ndarray, origin_f: np.ndarray) -> tuple[np.ndarray, np.ndarray, list]:
         """Every wrap's frame in the hand frame (rotations (W, 3, 3), centres (W, 3) [m]) and the
         wrap geometry of the segment it sits on, one call per kind: [(kind, rows, WrapResult)]."""
-        from handpipe.wrapping import wrap
+        from handpipe.model.wrapping import wrap
 
         f = self._wrap_frame
         Rw = rot_f[f] @ self._wrap_rot
@@ -243,7 +241,7 @@ class TendonKinematics:
         """Per tendon, its route as a polyline (P, 3) in the hand frame [m] at ``q`` [rad]: via
         points, and along each active wrap ``arc_samples`` points on the surface; None for a
         pulley tendon (no geometry)."""
-        from handpipe.wrapping import arc_points
+        from handpipe.model.wrapping import arc_points
 
         out: list[Optional[np.ndarray]] = [None] * len(self.hand.tendons)
         if not self._path_tendons:
@@ -416,7 +414,7 @@ class TendonKinematics:
 
 
 def tension(t: "TendonSpec", length: float, velocity: float, pull_in: float) -> float:
-    """Tension [N] of an elastic tendon by :mod:`handpipe.tension_law`: pull only, clipped to its upper limit.
+    """Tension [N] of an elastic tendon by :mod:`handpipe.model.tension_law`: pull only, clipped to its upper limit.
 
     ``pull_in`` is the tendon's own pull-in [m] (actuator pull-in times gain).
 
@@ -425,7 +423,7 @@ def tension(t: "TendonSpec", length: float, velocity: float, pull_in: float) -> 
     """
     if t.stiffness is None:
         raise ValueError(f"tendon {t.name!r} is inextensible: its tension is a constraint force, not a law")
-    from handpipe.tension_law import TensionLaw
+    from handpipe.model.tension_law import TensionLaw
 
     return float(TensionLaw([t]).tension(np.array([length]), np.array([pull_in]), np.array([velocity]))[0])
 

@@ -4,7 +4,7 @@
 Both are data: the built-in finger types are Table I of the paper, stored in
 ``handpipe/data/finger_types.yaml``; STL styles are YAML entries found in
 ``handpipe/data/styles/`` or in a hand config's ``styles`` section. The
-procedural styles (box, capsule, cylinder) are made by :mod:`handpipe.geometry`.
+procedural styles (box, capsule, cylinder) are made by :mod:`handpipe.model.geometry`.
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ from handpipe.config.paths import locate
 from handpipe.config.hand import LENGTH_EXPR_PATTERN, DHRow, FingerType, Model, PhalanxStyle
 from handpipe.config.hand import AngleUnit, LengthUnit, Name
 
-DATA_DIR = Path(__file__).parent / "data"
+DATA_DIR = Path(__file__).resolve().parent.parent / "data"
 
 LENGTH_SCALE: dict[str, float] = {"mm": 1e-3, "cm": 1e-2, "m": 1.0}
 ANGLE_SCALE: dict[str, float] = {"deg": math.pi / 180.0, "rad": 1.0}
@@ -106,7 +106,7 @@ class DHTable:
     @functools.cached_property
     def fixed(self) -> np.ndarray:
         """(n, 4, 4): the constant part Tz(d) Tx(a) Rx(alpha) of each row."""
-        from handpipe.kinematics import dh_transform
+        from handpipe.model.kinematics import dh_transform
 
         out = np.array([dh_transform(a, al, d, 0.0) for a, al, d in zip(self.a, self.alpha, self.d)]).reshape(-1, 4, 4)
         out.setflags(write=False)
@@ -284,7 +284,7 @@ def default_mount_rotation(table: DHTable) -> np.ndarray:
     toward the palm side (-y). Types whose first flexion axis is z0 (index1,
     index2) and y0 (index3, thumb1) are both mounted upright this way.
     """
-    from handpipe.kinematics import dh_chain, snap
+    from handpipe.model.kinematics import dh_chain, snap
 
     frames = dh_chain(table, np.zeros(table.n_joints))
     axis = np.array([0.0, 0.0, 1.0])

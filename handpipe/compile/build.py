@@ -24,17 +24,17 @@ import yaml
 from handpipe import __version__, atomic
 from handpipe.compile.mjcf import mjcf_text
 from handpipe.compile.tendon_table import CSV_NAME, JSON_NAME, structure_report, tendon_csv, tendon_json
-from handpipe.compile.urdf import LinkGeometry, urdf_text
+from handpipe.compile.urdf import urdf_text
 from handpipe.errors import BuildError
-from handpipe.resolve import HandSpec, config_to_plain, resolved_config
+from handpipe.model.dh_tree import MESH_DIR, collision_mesh_path, dh_tree, link_meshes, visual_mesh
+from handpipe.model.geometry import Inertial
+from handpipe.model.resolve import FingerSpec, HandSpec, config_to_plain, resolved_config
 
 if TYPE_CHECKING:
-    from handpipe.kinematics import PinocchioHand
-    from handpipe.statics import FingerStructure
+    from handpipe.model.statics import FingerStructure
 
 URDF_NAME = "hand.urdf"
 MJCF_NAME = "hand.mjcf.xml"
-MESH_DIR = "meshes"
 RESOLVED_NAME = "resolved.yaml"
 BUILD_JSON = "build.json"
 LINKS_JSON = "links.json"
@@ -59,16 +59,13 @@ class BuildArtifacts:
         return self.out_dir / MESH_DIR
 
 
-def link_meshes(hand: HandSpec) -> dict[str, "object"]:
-    """Visual mesh of every palm and finger link, in its link frame [m]."""
-    from handpipe.geometry import link_mesh, palm_mesh
+@dataclass(frozen=True)
+class LinkGeometry:
+    """What the build records about one link's generated meshes and mass (``links.json``)."""
 
-    meshes: dict[str, object] = {hand.palm_link: palm_mesh(hand)}
-    for f in hand.fingers:
-        entry = hand.styles.get(f.style)
-        for k, link in enumerate(f.link_names):
-            meshes[link] = link_mesh(f, k, entry)
-    return meshes
+    visual: str  # mesh path relative to the build folder
+    collision: str
+    inertial: Inertial
 
 
 def input_hash(hand: HandSpec) -> str:
@@ -79,7 +76,12 @@ def input_hash(hand: HandSpec) -> str:
 
 
 def _add_style_files(h: "hashlib._Hash", hand: HandSpec) -> None:
-    """Feed the bytes of every STL the hand's styles use into ``h``."""
+    """Feed the bytes of every STL the hand's styles use (an imported hand: every file its model
+    read) into ``h``."""
+    if hand.imported is not None:
+        for path in hand.imported.model.files:
+            h.update(str(path).encode())
+            h.update(path.read_bytes())
     for name in sorted(hand.styles):
         for key, path in sorted(hand.styles[name].files.items()):
             h.update(f"{name}/{key}".encode())
@@ -112,8 +114,6 @@ def reuse_links(previous: Path, key: str) -> "Optional[tuple[dict[str, LinkGeome
     None as well when that build is incomplete or a mesh file no longer matches
     the hash build.json recorded for it: a reused mesh is never one that changed.
     """
-    from handpipe.geometry import Inertial
-
     try:
         doc = json.loads((previous / LINKS_JSON).read_text())
         recorded = json.loads((previous / BUILD_JSON).read_text())["files_sha256"]
@@ -145,30 +145,22 @@ def compile_links(hand: HandSpec) -> tuple[dict[str, LinkGeometry], dict[str, by
     Returns:
         geometry per link (for the URDF), STL bytes per relative path, mass per link [kg].
     """
-    from handpipe.geometry import collision_mesh, inertial, stl_bytes
+    from handpipe.model.geometry import collision_mesh, inertial, stl_bytes
 
     geometry: dict[str, LinkGeometry] = {}
     files: dict[str, bytes] = {}
     masses = {}
     for link, mesh in link_meshes(hand).items():
-        visual, collision = f"{MESH_DIR}/{link}.stl", f"{MESH_DIR}/{link}_collision.stl"
+        visual, collision = visual_mesh(link), collision_mesh_path(link)
         try:
-            props = inertial(mesh, hand.density)  # type: ignore[arg-type]
+            props = inertial(mesh, hand.density)
         except BuildError as e:
             raise BuildError(f"link {link!r}: {e}") from e
         geometry[link] = LinkGeometry(visual=visual, collision=collision, inertial=props)
-        files[visual] = stl_bytes(mesh)  # type: ignore[arg-type]
-        files[collision] = stl_bytes(collision_mesh(mesh))  # type: ignore[arg-type]
+        files[visual] = stl_bytes(mesh)
+        files[collision] = stl_bytes(collision_mesh(mesh))
         masses[link] = props.mass
     return geometry, files, masses
-
-
-def kinematic_model(hand: HandSpec) -> "PinocchioHand":
-    """The hand's Pinocchio model (with real inertias), made in memory without writing files."""
-    from handpipe.kinematics import PinocchioHand
-
-    geometry, _, _ = compile_links(hand)
-    return PinocchioHand.from_urdf_text(urdf_text(hand, geometry), hand.joint_names, hand.link_names)
 
 
 def build(hand: HandSpec, out_dir: Path, reuse_meshes_from: Optional[Path] = None) -> BuildArtifacts:
@@ -183,11 +175,15 @@ def build(hand: HandSpec, out_dir: Path, reuse_meshes_from: Optional[Path] = Non
             holds something that is not an earlier build.
     """
     out_dir = Path(out_dir)
-    key = geometry_hash(hand)
-    reused = reuse_links(Path(reuse_meshes_from), key) if reuse_meshes_from is not None else None
-    geometry, files, masses = reused if reused is not None else compile_links(hand)
-    files[LINKS_JSON] = links_json(geometry, key).encode()
-    urdf = urdf_text(hand, geometry)
+    reused = None
+    if hand.imported is not None:
+        urdf, files, masses = _imported_files(hand)
+    else:
+        key = geometry_hash(hand)
+        reused = reuse_links(Path(reuse_meshes_from), key) if reuse_meshes_from is not None else None
+        geometry, files, masses = reused if reused is not None else compile_links(hand)
+        files[LINKS_JSON] = links_json(geometry, key).encode()
+        urdf = urdf_text(dh_tree(hand, {name: g.inertial for name, g in geometry.items()}))
     files[URDF_NAME] = urdf.encode()
     structure = _tendon_tables(hand, urdf, files)
     files[MJCF_NAME] = mjcf_text(hand, urdf, {rel: data for rel, data in files.items() if rel.startswith(MESH_DIR)}).encode()
@@ -205,6 +201,7 @@ def build(hand: HandSpec, out_dir: Path, reuse_meshes_from: Optional[Path] = Non
     files[BUILD_JSON] = (json.dumps(summary, indent=2) + "\n").encode()
     try:
         with atomic.staged_dir(out_dir, BUILD_JSON) as tmp:
+            (tmp / MESH_DIR).mkdir()  # also for a hand without meshes (primitive shapes only)
             for rel, data in files.items():
                 path = tmp / rel
                 path.parent.mkdir(parents=True, exist_ok=True)
@@ -222,11 +219,33 @@ def build(hand: HandSpec, out_dir: Path, reuse_meshes_from: Optional[Path] = Non
     )
 
 
+def _imported_files(hand: HandSpec) -> tuple[str, dict[str, bytes], dict[str, float]]:
+    """URDF text, mesh files (copied from the imported model, by unique base name) and link
+    masses of an imported hand."""
+    from handpipe.model.tree import mesh_files, tree_masses
+
+    tree = hand.tree
+    names: dict[str, str] = {}
+    files: dict[str, bytes] = {}
+    for path in mesh_files(tree):
+        stem, n = path.name, 1
+        while f"{MESH_DIR}/{stem}" in files:  # two files of one name in different folders
+            n += 1
+            stem = f"{path.stem}_{n}{path.suffix}"
+        rel = f"{MESH_DIR}/{stem}"
+        try:
+            files[rel] = path.read_bytes()
+        except OSError as e:
+            raise BuildError(f"cannot read the mesh {path} of the imported model: {e}") from e
+        names[str(path)] = rel
+    return urdf_text(tree, names), files, tree_masses(tree)
+
+
 def _tendon_tables(hand: HandSpec, urdf: str, files: dict[str, bytes]) -> "list[FingerStructure]":
     """Add tendons.csv and tendons.json (moment arms at the reference posture) to ``files``."""
-    from handpipe.kinematics import PinocchioHand
-    from handpipe.statics import Statics
-    from handpipe.tendons import TendonKinematics
+    from handpipe.model.kinematics import PinocchioHand
+    from handpipe.model.statics import Statics
+    from handpipe.model.tendons import TendonKinematics
 
     kin = TendonKinematics(hand, PinocchioHand.from_urdf_text(urdf, hand.joint_names, hand.link_names))
     lengths, R = kin.evaluate(hand.tendon_set.reference)
@@ -239,7 +258,7 @@ def _tendon_tables(hand: HandSpec, urdf: str, files: dict[str, bytes]) -> "list[
 def _summary(hand: HandSpec, masses: dict[str, float], files: dict[str, bytes]) -> dict:
     import trimesh
 
-    n_links = 1 + sum(f.n_joints + 1 for f in hand.fingers)
+    n_links = len(hand.link_names)
     return {
         "hand": hand.name,
         "handpipe_version": __version__,
@@ -263,8 +282,16 @@ def _summary(hand: HandSpec, masses: dict[str, float], files: dict[str, bytes]) 
                 "size_m": f.size.tolist(),
                 "joint_limits_rad": f.joint_limits.tolist(),
             }
-            for f in hand.fingers
+            for f in hand.dh_fingers
+        } | {
+            f.name: {"type": "imported", "joints": list(f.joint_names), "tip": f.tip_name, "joint_limits_rad": f.joint_limits.tolist()}
+            for f in hand.fingers if not isinstance(f, FingerSpec)
         },
         "postures": sorted(hand.postures),
+        "import": None if hand.imported is None else {
+            "source": str(hand.imported.model.source), "format": hand.imported.model.format,
+            "files": [str(p) for p in hand.imported.model.files],
+            "notes": [{"where": str(n.where) if n.where else None, "message": n.message} for n in hand.imported.notes],
+        },
         "files_sha256": {rel: hashlib.sha256(data).hexdigest() for rel, data in sorted(files.items())},
     }

@@ -8,9 +8,9 @@ motor when the tendon slides toward the motor (``s = +1``, pulling) and rises wh
 toward the insertion (``s = -1``, releasing). Along a route the exponents add, so the piece of
 tendon after contacts ``1..k`` carries ``T_motor exp(-s sum_k mu_k theta_k)`` and the insertion
 ``T_motor exp(-s Theta)``, ``Theta`` the sum over the whole route. The angles come from the
-geometry at the current posture (:class:`handpipe.tendons.TendonKinematics`); joint torques
+geometry at the current posture (:class:`handpipe.model.tendons.TendonKinematics`); joint torques
 use the local tension of each piece (``R_eff``). The tension law
-(:mod:`handpipe.tension_law`) gives the motor-side tension: the stretch is not redistributed
+(:mod:`handpipe.model.tension_law`) gives the motor-side tension: the stretch is not redistributed
 along the tendon (the tensions of its pieces differ by at most the route's loss factor).
 
 **Stick band (Dahl).** The sign ``s`` is a friction state ``sigma`` in [-1, 1] per tendon,

@@ -22,7 +22,8 @@ import numpy as np
 from handpipe.errors import BuildError
 
 if TYPE_CHECKING:
-    from handpipe.templates import DHTable
+    from handpipe.model.templates import DHTable
+    from handpipe.model.tree import KinematicTree
 
 _AXES = {"x": 0, "y": 1, "z": 2}
 
@@ -175,6 +176,13 @@ class PinocchioHand:
         except Exception as e:
             raise BuildError(f"Pinocchio cannot load the URDF: {e}") from e
         return cls._indexed(model, Path("<urdf text>"), joint_names, frame_names)
+
+    @classmethod
+    def from_tree(cls, tree: "KinematicTree", joint_names: Sequence[str], frame_names: Sequence[str]) -> "PinocchioHand":
+        """From a :class:`~handpipe.model.tree.KinematicTree` (through its URDF text; meshes are not read)."""
+        from handpipe.compile.urdf import urdf_text
+
+        return cls.from_urdf_text(urdf_text(tree), joint_names, frame_names)
 
     @classmethod
     def _indexed(cls, model, urdf: Path, joint_names: Sequence[str], frame_names: Sequence[str]) -> "PinocchioHand":  # type: ignore[no-untyped-def]
