@@ -96,7 +96,7 @@ def build(
             line += "; returned only by " + ", ".join(f"{j}: {w}" for j, w in st["returned_by"].items())
         _echo(line)
     _echo(f"  urdf      {art.urdf}")
-    _echo(f"  meshes    {art.mesh_dir}/ ({c['meshes']} STL)")
+    _echo(f"  meshes    {art.mesh_dir}/ ({c['meshes']} files)")
     _echo(f"  tendons   {art.out_dir / 'tendons.csv'}, tendons.json")
     _echo(f"  resolved  {art.resolved}")
     _echo(f"  summary   {art.build_json}")

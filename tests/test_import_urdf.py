@@ -68,13 +68,8 @@ def test_allegro_joints_links_and_notes(allegro):
         assert tree.link(name).inertial.mass == tip_inertial().mass and tree.link(name).geoms == ()
     summary = [n for n in allegro.notes if "pure frames" in n.message]
     assert len(summary) == 1 and all(name in summary[0].message for name in bare)
-    # Their inertia tensors break A + B >= C (MuJoCo refuses them): one note each, at the <inertia> line.
+    # Their 13 non-physical inertias (A + B < C) are refused or balanced by the hand import: tests/test_imported_hands.py.
     text = ALLEGRO.read_text()
-    bad = {n.message.split("'")[1]: n.where.line for n in allegro.notes if "A + B >= C" in n.message}
-    assert "link_1.0" in bad and "link_0.0" not in bad and len(bad) == 13
-    start = line_of(text, '<link name="link_1.0">')
-    assert bad["link_1.0"] == next(k + 1 for k, t in enumerate(text.splitlines()) if k >= start and "<inertia " in t)
-
     # Places, shapes and files.
     assert allegro.place("link", "link_3.0_tip").line == line_of(text, '<link name="link_3.0_tip">')
     assert allegro.place("joint", "joint_12.0").line == line_of(text, '<joint name="joint_12.0"')

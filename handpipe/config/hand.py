@@ -194,6 +194,10 @@ class ModelSource(Model):
     to its tip. Default: one finger per leaf link below the palm, named after the leaf."""
     drop: tuple[Name, ...] = ()
     """Imported tendons, actuators or couplings (by the follower joint's name) to leave out."""
+    balance_inertia: bool = False
+    """Make link inertias that no real body has (a principal moment above the sum of the other two)
+    physical as MuJoCo's ``balanceinertia`` does (moments set to their mean), each with a note;
+    without it such a model is refused (MuJoCo, and so the MJCF build, cannot use it)."""
 
     @model_validator(mode="after")
     def _one_file(self) -> "ModelSource":

@@ -225,17 +225,21 @@ def _compose(text: str, file: Path | None) -> yaml.Node | None:
     stack: list[_Open] = []
     total = aliases = documents = 0
     root: yaml.Node | None = None
-    starts = {yaml.SequenceStartEvent: yaml.SequenceNode, yaml.MappingStartEvent: yaml.MappingNode}
+    starts: dict[type[yaml.CollectionStartEvent], type[yaml.CollectionNode]] = {
+        yaml.SequenceStartEvent: yaml.SequenceNode, yaml.MappingStartEvent: yaml.MappingNode}
+    done: tuple[yaml.Node, int, int]  # the node just completed, its size and height
     try:
         for ev in yaml.parse(text, Loader=_FAST_LOADER):
-            cls = type(ev)
-            if cls is yaml.ScalarEvent:
+            # PyYAML's stubs give a node a str tag and yaml.error.Mark marks: here a plain value has no tag yet
+            # (None: _scalar resolves it) and the C parser's marks are yaml._yaml.Mark (the same line and column).
+            if isinstance(ev, yaml.ScalarEvent):
                 total += 1
                 if total > MAX_NODES:
                     raise refuse(ev.start_mark, f"more than {MAX_NODES} values in one file, the limit for a config")
-                done = (yaml.ScalarNode(_scalar_tag(ev), ev.value, ev.start_mark, ev.end_mark, style=ev.style), 1, 0)
+                scalar = yaml.ScalarNode(_scalar_tag(ev), ev.value, ev.start_mark, ev.end_mark, style=ev.style)  # type: ignore[arg-type]
+                done = (scalar, 1, 0)
                 anchor = ev.anchor
-            elif cls in starts:
+            elif isinstance(ev, yaml.CollectionStartEvent):  # a list or a mapping
                 total += 1
                 if total > MAX_NODES:
                     raise refuse(ev.start_mark, f"more than {MAX_NODES} values in one file, the limit for a config")
@@ -244,29 +248,31 @@ def _compose(text: str, file: Path | None) -> yaml.Node | None:
                                                 "the limit for a config")
                 # An explicit tag is kept, to be refused; the plain kinds carry none.
                 tag = ev.tag if ev.tag not in (None, "!") else None
-                stack.append(_Open(starts[cls](tag, [], ev.start_mark, ev.end_mark, flow_style=ev.flow_style), ev.anchor))
+                opened = starts[type(ev)](tag, [], ev.start_mark, ev.end_mark, flow_style=ev.flow_style)  # type: ignore[arg-type]
+                stack.append(_Open(opened, ev.anchor))
                 continue
-            elif cls is yaml.SequenceEndEvent or cls is yaml.MappingEndEvent:
+            elif isinstance(ev, yaml.CollectionEndEvent):
                 top = stack.pop()
                 top.node.value, top.node.end_mark = top.items, ev.end_mark
                 done, anchor = (top.node, top.size, top.height), top.anchor
-            elif cls is yaml.AliasEvent:
+            elif isinstance(ev, yaml.AliasEvent):
                 aliases += 1
                 if aliases > MAX_ALIASES:
                     raise refuse(ev.start_mark, f"more than {MAX_ALIASES} aliases (*name) in one file")
-                if ev.anchor not in anchors:
-                    raise refuse(ev.start_mark, f"alias *{_cut(ev.anchor)} has no complete anchor "
-                                                f"&{_cut(ev.anchor)} above it")
-                node, size, height, _ = anchors[ev.anchor]
+                name = ev.anchor or ""  # the parser gives every alias a name
+                if name not in anchors:
+                    raise refuse(ev.start_mark, f"alias *{_cut(name)} has no complete anchor "
+                                                f"&{_cut(name)} above it")
+                node, size, height, _ = anchors[name]
                 total += size  # what constructing it will walk: an alias of a list of aliases multiplies
                 if total > MAX_NODES:
-                    raise refuse(ev.start_mark, f"alias *{_cut(ev.anchor)} ({size} values) takes the file over "
+                    raise refuse(ev.start_mark, f"alias *{_cut(name)} ({size} values) takes the file over "
                                                 f"{MAX_NODES} values, the limit for a config")
                 if len(stack) + height > MAX_DEPTH:
-                    raise refuse(ev.start_mark, f"alias *{_cut(ev.anchor)} nests lists and mappings more than "
+                    raise refuse(ev.start_mark, f"alias *{_cut(name)} nests lists and mappings more than "
                                                 f"{MAX_DEPTH} deep, the limit for a config")
                 done, anchor = (node, size, height), None
-            elif cls is yaml.DocumentStartEvent:
+            elif isinstance(ev, yaml.DocumentStartEvent):
                 documents += 1
                 if documents > 1:
                     raise refuse(ev.start_mark, "the file holds more than one YAML document (---); a config is one")
@@ -435,6 +441,8 @@ def _construct(node: yaml.Node, loc: Loc, marks: Marks, issues: list[Issue]) -> 
         return out
     if isinstance(node, yaml.SequenceNode):
         return [_construct(v, loc + (i,), marks, issues) for i, v in enumerate(node.value)]
+    if not isinstance(node, yaml.ScalarNode):  # _compose makes only these three kinds
+        raise TypeError(f"not a YAML node: {node!r}")
     return _scalar(node, loc, marks, issues)
 
 

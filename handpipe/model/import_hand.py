@@ -18,7 +18,7 @@ file's whole tree and, in SI, its tendons, actuators, couplings and joint spring
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Callable, Optional
 
@@ -28,7 +28,7 @@ from handpipe.config.hand import HandConfig
 from handpipe.config.tendon import Actuator, JointProps, Tendon
 from handpipe.errors import ConfigError, Issue
 from handpipe.model.dh_tree import tip_inertial
-from handpipe.model.imported import ImportedModel, ImportNote, xml_issue
+from handpipe.model.imported import ImportedModel, ImportNote, with_handpipe_names, xml_issue
 from handpipe.model.tree import Joint, KinematicTree, Link
 
 Loc = tuple[Any, ...]
@@ -79,6 +79,24 @@ class ImportedHand:
         return self.tree.fk(dict(zip(self.movable_names, (float(x) for x in q))))
 
 
+def _checked_inertia(link: Link, model: ImportedModel, balance: bool, notes: list[ImportNote], refused: list[Issue]) -> Link:
+    """``link``, its inertia balanced (with a note) if it is not physical and ``balance``; else an issue in ``refused``."""
+    from handpipe.model.tree import balanced, physical
+
+    if link.inertial is None or physical(link.inertial):
+        return link
+    where = model.place("link", link.name) or model.place("body", link.name)
+    w = np.sort(np.linalg.eigvalsh(link.inertial.inertia))
+    if not balance:
+        refused.append(xml_issue(where, f"link {link.name!r}: principal moments {w[0]:.4g}, {w[1]:.4g}, {w[2]:.4g} kg m^2 "
+                                        "are no real body's (A + B < C); fix the file, or set model.balance_inertia: true", model.source))
+        return link
+    fixed = balanced(link.inertial)
+    notes.append(ImportNote(where, f"link {link.name!r}: inertia {w[0]:.4g}, {w[1]:.4g}, {w[2]:.4g} kg m^2 (A + B < C) "
+                                   f"balanced to {float(np.mean(w)):.4g} kg m^2 on each axis (model.balance_inertia)"))
+    return replace(link, inertial=fixed)
+
+
 def read_model(cfg: HandConfig, base_dir: Path) -> ImportedModel:
     """Import the file ``cfg.model`` names (relative to ``base_dir``)."""
     assert cfg.model is not None
@@ -95,7 +113,7 @@ def read_model(cfg: HandConfig, base_dir: Path) -> ImportedModel:
     path = (base_dir / cfg.model.urdf).resolve()
     if not path.is_file():
         raise ConfigError([Issue(("model", "urdf"), f"no such URDF file {path}; give a path relative to the hand YAML")])
-    return import_urdf(path, density=cfg.density)
+    return with_handpipe_names(import_urdf(path, density=cfg.density))
 
 
 def import_hand(cfg: HandConfig, base_dir: Path, add: AddIssue, ls: float, ang: float) -> Optional[tuple[HandConfig, ImportedHand]]:
@@ -112,11 +130,20 @@ def import_hand(cfg: HandConfig, base_dir: Path, add: AddIssue, ls: float, ang: 
         return None
     notes = list(model.notes)
     keep = full.subtree(palm)
-    above = [j.name for j in full.joints if j.child not in keep and j.type != "fixed"]
+    above = [j.name for j in full.joints if (j.child not in keep or j.child == palm) and j.type != "fixed"]
     if above:
         notes.append(ImportNote(None, f"above the palm {palm!r}, left out with their links: joints {', '.join(above)}"))
     joints = [j for j in full.joints if j.child in keep and j.child != palm]
-    links = [l for l in full.links if l.name in keep]
+    refused: list[Issue] = []
+    links = [_checked_inertia(l, model, src.balance_inertia, notes, refused) for l in full.links if l.name in keep]
+    if refused:
+        raise ConfigError(refused)
+    kept_joints = {j.name for j in joints}
+    lost = sorted(set(model.joints) - kept_joints) + sorted({c.joint for c in model.couplings if c.joint not in kept_joints or c.follows not in kept_joints})
+    if lost:
+        notes.append(ImportNote(None, f"joint springs, damping and couplings of joints above the palm left out: {', '.join(lost)}"))
+    model = replace(model, joints={n: p for n, p in model.joints.items() if n in kept_joints},
+                    couplings=tuple(c for c in model.couplings if c.joint in kept_joints and c.follows in kept_joints))
     sites = [s for s in full.sites if s.link in keep]
     site_of = {s.name: s for s in sites}
 

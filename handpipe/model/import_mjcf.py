@@ -31,7 +31,6 @@ made handpipe names.
 
 from __future__ import annotations
 
-import re
 from pathlib import Path
 from typing import Any, Optional
 
@@ -40,7 +39,7 @@ import numpy as np
 from handpipe.config.tendon import Actuator, Coupling, JointProps, Tendon, ViaPoint
 from handpipe.errors import ConfigError, Issue
 from handpipe.model.geometry import Inertial
-from handpipe.model.imported import ImportedModel, ImportNote, XmlPlace, element_lines, xml_issue
+from handpipe.model.imported import ImportedModel, ImportNote, XmlPlace, element_lines, handpipe_name, xml_issue
 from handpipe.model.tree import Geom, GeomKind, Joint, KinematicTree, Link, Site
 
 #: MuJoCo geom types handpipe keeps, by mjtGeom value.
@@ -50,12 +49,6 @@ _KINDS = {"body": "body", "joint": "joint", "geom": "geom", "site": "site", "spa
           "position": "actuator", "motor": "actuator", "general": "actuator", "velocity": "actuator",
           "intvelocity": "actuator", "muscle": "actuator", "cylinder": "actuator", "damper": "actuator",
           "adhesion": "actuator", "mesh": "mesh"}
-
-
-def handpipe_name(name: str) -> str:
-    """A MuJoCo name as a handpipe name (lower case, digits, underscores; starts with a letter)."""
-    out = re.sub(r"[^a-z0-9_]", "_", name.lower())
-    return out if re.match(r"^[a-z]", out) else f"m_{out}"
 
 
 def _quat_matrix(q: np.ndarray) -> np.ndarray:
@@ -139,6 +132,7 @@ class _Reader:
         self.notes: list[ImportNote] = []
         self.names: dict[tuple[int, int], str] = {}
         self.lost: dict[str, list[tuple[str, Optional[XmlPlace]]]] = {}
+        self.idle_fixed: list[tuple[str, Optional[XmlPlace]]] = []
 
     # ------------------------------------------------------------------ names and places
     def raw(self, obj: int, i: int) -> str:
@@ -203,6 +197,9 @@ class _Reader:
         self.body_names, self.anchor = body_names, anchor
         couplings = self._equalities(joint_names)
         tendons, actuators, tendon_couplings = self._tendons(joint_names)
+        if self.idle_fixed:
+            self.note(self.idle_fixed[0][1], f"{len(self.idle_fixed)} fixed tendons that no actuator drives and that have no spring left out "
+                      f"(their length ranges only limit joints): {', '.join(r for r, _ in self.idle_fixed)}")
         self._joint_actuators(joint_names)
         excludes = tuple((handpipe_name(e.bodyname1), handpipe_name(e.bodyname2)) for e in self.spec.excludes)
         if self.issues:
@@ -388,7 +385,7 @@ class _Reader:
                                 f"{joint_names[ids[0]]} = {-coef[1] / coef[0]:.6g} {joint_names[ids[1]]}")
                 return None
         if not driven and m.tendon_stiffness[t] == 0:
-            self.note(here, f"fixed tendon {raw!r}: no actuator drives it and it has no spring; left out (its length range only limits joints)")
+            self.idle_fixed.append((raw, here))
             return None
         pulleys = tuple(
             Pulley(joint=joint_names[j], radius=abs(c), side="flexor" if c < 0 else "extensor") for j, c in zip(ids, coef)
@@ -496,11 +493,11 @@ class _Reader:
     def _joint_actuators(self, joint_names: list[str]) -> None:
         m, OBJ = self.m, self.mj.mjtObj
         on_joints = [a for a in range(m.nu) if int(m.actuator_trntype[a]) == 0]
-        for a in on_joints:
-            raw = self.raw(OBJ.mjOBJ_ACTUATOR, a)
-            j = joint_names[int(m.actuator_trnid[a][0])]
-            self.note(self.where("actuator", raw), f"actuator {raw!r} drives joint {j} directly: handpipe drives joints in an "
-                      "experiment's joint mode (or add a tendon for it); left out")
+        if on_joints:
+            raws = [self.raw(OBJ.mjOBJ_ACTUATOR, a) for a in on_joints]
+            joints = [joint_names[int(m.actuator_trnid[a][0])] for a in on_joints]
+            self.note(self.where("actuator", raws[0]), f"{len(raws)} actuators drive joints directly ({', '.join(f'{r} on {j}' for r, j in zip(raws, joints))}): "
+                      "left out; handpipe drives joints in an experiment's joint mode (or add a tendon for a joint)")
         others = [a for a in range(m.nu) if int(m.actuator_trntype[a]) not in (0, 3)]
         for a in others:
             raw = self.raw(OBJ.mjOBJ_ACTUATOR, a)

@@ -281,11 +281,8 @@ def _inertial(el: ET.Element, link: str, r: _Reader) -> Optional[Inertial]:
         return None
     ixx, ixy, ixz, iyy, iyz, izz = (r.number(tensor, a, 0.0) for a in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz"))
     about_com = np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
-    a, b, c = np.linalg.eigvalsh(about_com)
-    if mass > 0 and (a < 0 or a + b < c * (1 - 1e-9)):
-        r.note(tensor if tensor is not None else el, f"link {link!r}: its inertia (principal moments {a:.4g}, {b:.4g}, "
-               f"{c:.4g} kg m^2) is no real body's (each must be >= 0 and A + B >= C); kept as written, but MuJoCo "
-               "refuses it: fix the <inertia>")
+    # A non-physical inertia (A + B < C) is checked, and refused or balanced, by the import of the hand
+    # (handpipe.model.import_hand), for URDF and MJCF alike.
     T = r.origin(el)
     R = T[:3, :3]
     return Inertial(mass=mass, com=T[:3, 3].copy(), inertia=R @ about_com @ R.T)

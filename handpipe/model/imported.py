@@ -12,14 +12,23 @@ never dropped silently.
 
 from __future__ import annotations
 
+import re
 import xml.parsers.expat
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Optional
 
 from handpipe.config.tendon import Actuator, Coupling, JointProps, Tendon
-from handpipe.errors import Issue
+from handpipe.errors import ConfigError, Issue
 from handpipe.model.tree import KinematicTree
+
+
+def handpipe_name(name: str) -> str:
+    """A name from a model file as a handpipe name: lower case, digits and '_' (any other
+    character becomes '_'), starting with a letter (``robot0:FFJ3`` -> ``robot0_ffj3``,
+    ``joint_0.0`` -> ``joint_0_0``)."""
+    out = re.sub(r"[^a-z0-9_]", "_", name.lower())
+    return out if re.match(r"^[a-z]", out) else f"m_{out}"
 
 
 @dataclass(frozen=True)
@@ -100,3 +109,41 @@ def element_lines(path: Path) -> list[tuple[str, dict[str, str], int]]:
     parser.StartElementHandler = start
     parser.Parse(Path(path).read_bytes(), True)
     return out
+
+
+def with_handpipe_names(model: ImportedModel) -> ImportedModel:
+    """``model`` with every link, joint and site named by :func:`handpipe_name` (couplings and
+    places follow); two names that become one are refused at the second's line."""
+    kinds = {"link": [l.name for l in model.tree.links], "joint": [j.name for j in model.tree.joints], "site": [s.name for s in model.tree.sites]}
+    issues, renamed = [], 0
+    maps: dict[str, dict[str, str]] = {}
+    for kind, names in kinds.items():
+        seen: dict[str, str] = {}
+        maps[kind] = {}
+        for n in names:
+            new = handpipe_name(n)
+            if new in seen and seen[new] != n:
+                issues.append(xml_issue(model.place(kind, n), f"{kind}s {seen[new]!r} and {n!r} both become {new!r} as handpipe names; rename one", model.source))
+            seen.setdefault(new, n)
+            maps[kind][n] = new
+            renamed += new != n
+    if issues:
+        raise ConfigError(issues)
+    if not renamed:
+        return model
+    L, J = maps["link"], maps["joint"]
+    tree = model.tree
+    joints = tuple(
+        replace(j, name=J[j.name], parent=L[j.parent], child=L[j.child],
+                mimic=(J[j.mimic[0]], j.mimic[1], j.mimic[2]) if j.mimic is not None else None)
+        for j in tree.joints
+    )
+    tree = replace(
+        tree, root=L[tree.root], links=tuple(replace(l, name=L[l.name]) for l in tree.links), joints=joints,
+        sites=tuple(replace(s, name=maps["site"][s.name], link=L[s.link]) for s in tree.sites),
+    )
+    couplings = tuple(c.model_construct(**{**c.__dict__, "joint": J.get(c.joint, c.joint), "follows": J.get(c.follows, c.follows)}) for c in model.couplings)
+    places = {(k, maps.get(k, {}).get(n, handpipe_name(n))): p for (k, n), p in model.places.items()}
+    examples = [f"{a} -> {b}" for m in maps.values() for a, b in m.items() if a != b][:3]
+    note = ImportNote(None, f"{renamed} names made handpipe names (lower case, '_' for other characters), e.g. {', '.join(examples)}")
+    return replace(model, tree=tree, couplings=couplings, places=places, notes=(note, *model.notes))

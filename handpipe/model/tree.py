@@ -207,6 +207,21 @@ def box_inertial(mass: float, extents: Sequence[float], pose: np.ndarray) -> Ine
     return Inertial(mass=mass, com=pose[:3, 3].copy(), inertia=R @ I @ R.T)
 
 
+def physical(inertial: Inertial, rtol: float = 1e-9) -> bool:
+    """Whether an inertia is a real body's: principal moments >= 0 and each pair's sum >= the third."""
+    a, b, c = np.sort(np.linalg.eigvalsh(inertial.inertia))
+    tol = rtol * max(float(c), 1e-30)
+    return bool(a >= -tol and a + b >= c - tol)
+
+
+def balanced(inertial: Inertial) -> Inertial:
+    """A non-physical inertia made physical as MuJoCo's ``balanceinertia`` does: the principal
+    moments replaced by their mean (the axes and the mass kept)."""
+    w, V = np.linalg.eigh(inertial.inertia)
+    mean = float(np.mean(w))
+    return Inertial(inertial.mass, inertial.com.copy(), V @ np.diag([mean] * 3) @ V.T)
+
+
 def tree_masses(tree: KinematicTree) -> dict[str, float]:
     """Mass of every link [kg] (0 for a link without an inertial)."""
     return {l.name: (l.inertial.mass if l.inertial is not None else 0.0) for l in tree.links}
