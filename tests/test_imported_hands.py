@@ -1,0 +1,184 @@
+"""Imported hands (Aero Hand Open and Shadow from MJCF, Allegro from URDF) against the files they
+came from: link frames, tendon lengths and moment arms at random postures, by MuJoCo and
+Pinocchio on the originals and on what handpipe builds from them."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from handpipe.compile.build import MJCF_NAME, build
+from handpipe.errors import ConfigError
+from handpipe.model.imported import handpipe_name
+from handpipe.model.resolve import load_hand
+from handpipe.model.tendons import TendonKinematics
+
+mujoco = pytest.importorskip("mujoco")
+pin = pytest.importorskip("pinocchio")
+
+HANDS = Path(__file__).resolve().parent.parent / "configs" / "hands"
+MODELS = HANDS / "models"
+ORIGINAL = {
+    "aero_hand": MODELS / "aero_hand_open" / "right_hand.xml",
+    "shadow_hand": MODELS / "shadow_hand" / "hand" / "reach.xml",
+    "allegro_hand": MODELS / "allegro_hand" / "allegro_hand_right.urdf",
+}
+N_POSTURES = 50
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory):
+    cache: dict = {}
+
+    def get(name: str):
+        if name not in cache:
+            hand = load_hand(HANDS / f"{name}.yaml")
+            cache[name] = (hand, build(hand, tmp_path_factory.mktemp(name) / "build"))
+        return cache[name]
+
+    return get
+
+
+def postures(hand, n: int = N_POSTURES, seed: int = 3) -> np.ndarray:
+    lim = hand.joint_limits
+    return np.random.default_rng(seed).uniform(lim[:, 0], lim[:, 1], size=(n, hand.n_joints))
+
+
+class MjFrames:
+    """Body frames relative to one body, from a MuJoCo model, joints set by handpipe name."""
+
+    def __init__(self, model, palm: str):
+        self.m, self.d = model, mujoco.MjData(model)
+        self.body = {handpipe_name(model.body(b).name): b for b in range(model.nbody)}
+        self.qadr = {handpipe_name(model.joint(j).name): model.jnt_qposadr[j] for j in range(model.njnt)}
+        self.palm = self.body[palm]
+
+    def frames(self, joint_names, q) -> dict[str, np.ndarray]:
+        self.d.qpos[:] = self.m.qpos0
+        for name, v in zip(joint_names, q):
+            self.d.qpos[self.qadr[name]] = v
+        mujoco.mj_kinematics(self.m, self.d)
+        mujoco.mj_comPos(self.m, self.d)
+        mujoco.mj_tendon(self.m, self.d)
+
+        def T(b: int) -> np.ndarray:
+            out = np.eye(4)
+            out[:3, :3], out[:3, 3] = self.d.xmat[b].reshape(3, 3), self.d.xpos[b]
+            return out
+
+        inv = np.linalg.inv(T(self.palm))
+        return {name: inv @ T(b) for name, b in self.body.items()}
+
+
+def assert_frames_equal(got: dict, want: dict, names, tol: float = 1e-9) -> None:
+    for n in names:
+        np.testing.assert_allclose(got[n][:3, 3], want[n][:3, 3], atol=tol, err_msg=f"{n} position [m]")
+        np.testing.assert_allclose(got[n][:3, :3], want[n][:3, :3], atol=tol, err_msg=f"{n} rotation")
+
+
+@pytest.mark.parametrize("name", ["aero_hand", "shadow_hand"])
+def test_mjcf_hand_link_frames_equal_mujoco_on_the_original(built, name):
+    hand, art = built(name)
+    original = MjFrames(mujoco.MjModel.from_xml_path(str(ORIGINAL[name])), hand.palm_link)
+    rebuilt = MjFrames(mujoco.MjModel.from_xml_path(str(art.out_dir / MJCF_NAME)), hand.palm_link)
+    pinocchio = hand.kinematics()
+    bodies = [n for n in hand.link_names[1:] if n in original.body]  # tip links from sites are handpipe's own
+    assert len(bodies) >= 20
+    for q in postures(hand):
+        want = original.frames(hand.joint_names, q)
+        assert_frames_equal(hand.fk(q), want, bodies)  # handpipe's own tree FK (numpy)
+        assert_frames_equal(pinocchio.fk(q), want, bodies)  # Pinocchio on the URDF handpipe wrote
+        assert_frames_equal(rebuilt.frames(hand.joint_names, q), want, bodies)  # MuJoCo on the MJCF handpipe wrote
+
+
+def test_site_tips_sit_at_the_original_sites(built):
+    hand, _ = built("aero_hand")
+    m = mujoco.MjModel.from_xml_path(str(ORIGINAL["aero_hand"]))
+    frames = MjFrames(m, hand.palm_link)
+    d = frames.d
+    for q in postures(hand, 10):
+        frames.frames(hand.joint_names, q)
+        T_palm = np.eye(4)
+        T_palm[:3, :3], T_palm[:3, 3] = d.xmat[frames.palm].reshape(3, 3), d.xpos[frames.palm]
+        got = hand.fk(q)
+        for finger in hand.fingers:
+            want = np.linalg.inv(T_palm) @ np.append(d.site_xpos[m.site(finger.tip_name).id], 1.0)
+            np.testing.assert_allclose(got[finger.tip_name][:3, 3], want[:3], atol=1e-9)
+
+
+def test_allegro_link_frames_equal_pinocchio_on_the_original_urdf(built):
+    hand, art = built("allegro_hand")
+    model = pin.buildModelFromUrdf(str(ORIGINAL["allegro_hand"]))
+    data = model.createData()
+    rebuilt = MjFrames(mujoco.MjModel.from_xml_path(str(art.out_dir / MJCF_NAME)), hand.palm_link)
+    by_name = {handpipe_name(f.name): i for i, f in enumerate(model.frames)}
+    qadr = {handpipe_name(model.names[j]): model.joints[j].idx_q for j in range(1, model.njoints)}
+    links = [n for n in hand.link_names[1:] if n in by_name and n in rebuilt.body]
+    assert len(links) >= 20
+    for q in postures(hand):
+        qp = np.zeros(model.nq)
+        for n, v in zip(hand.joint_names, q):
+            qp[qadr[n]] = v
+        pin.framesForwardKinematics(model, data, qp)
+        root = data.oMf[by_name[hand.palm_link]].homogeneous
+        want = {n: np.linalg.inv(root) @ data.oMf[by_name[n]].homogeneous for n in links}
+        assert_frames_equal(hand.fk(q), want, links)
+        assert_frames_equal(hand.kinematics().fk(q), want, links)
+        assert_frames_equal(rebuilt.frames(hand.joint_names, q), want, links)
+
+
+def test_aero_tendon_lengths_and_moment_arms_equal_mujoco_on_the_original(built):
+    """Spatial tendons through sites and around cylinder wraps with side sites: l(q) and R(q) = -dl/dq."""
+    hand, art = built("aero_hand")
+    kin = TendonKinematics(hand)
+    for path, label in ((ORIGINAL["aero_hand"], "original"), (art.out_dir / MJCF_NAME, "rebuilt")):
+        m = mujoco.MjModel.from_xml_path(str(path))
+        frames = MjFrames(m, hand.palm_link)
+        tid = {handpipe_name(m.tendon(t).name): t for t in range(m.ntendon)}
+        dof = [m.jnt_dofadr[m.joint(j).id] for j in range(m.njnt)]
+        jcol = {handpipe_name(m.joint(j).name): dof[j] for j in range(m.njnt)}
+        cols = [jcol[n] for n in hand.joint_names]
+        rows = [tid[t] for t in hand.tendon_names]
+        wraps = sum(1 for t in hand.tendons for w in t.wraps)
+        assert len(rows) == 16 and wraps >= 30, (len(rows), wraps)
+        for q in postures(hand):
+            frames.frames(hand.joint_names, q)
+            L, R = kin.evaluate(q)
+            J = frames.d.ten_J.reshape(m.ntendon, m.nv) if frames.d.ten_J.size == m.ntendon * m.nv else None
+            if J is None:  # sparse tendon Jacobian
+                J = np.zeros((m.ntendon, m.nv))
+                mujoco.mju_sparse2dense(J, frames.d.ten_J, m.ten_J_rownnz, m.ten_J_rowadr, m.ten_J_colind)
+            np.testing.assert_allclose(L, frames.d.ten_length[rows], atol=1e-9, err_msg=f"lengths vs MuJoCo ({label})")
+            np.testing.assert_allclose(R, -J[np.ix_(rows, cols)], atol=1e-9, err_msg=f"moment arms vs MuJoCo ({label})")
+
+
+def test_imported_hand_rebuilds_the_same_from_resolved_yaml(built, tmp_path):
+    for name in ("aero_hand", "allegro_hand"):
+        hand, art = built(name)
+        again = build(load_hand(art.resolved), tmp_path / name)
+        for rel in ("hand.urdf", MJCF_NAME, "tendons.csv", "tendons.json"):
+            assert (again.out_dir / rel).read_bytes() == (art.out_dir / rel).read_bytes(), (name, rel)
+
+
+def test_non_physical_inertias_are_refused_at_their_lines_unless_balanced(tmp_path):
+    text = (HANDS / "allegro_hand.yaml").read_text().replace("balance_inertia: true", "balance_inertia: false")
+    text = text.replace("models/", str(MODELS) + "/")
+    (tmp_path / "h.yaml").write_text(text)
+    with pytest.raises(ConfigError) as e:
+        load_hand(tmp_path / "h.yaml")
+    lines = ORIGINAL["allegro_hand"].read_text().splitlines()
+    assert len(e.value.issues) == 13
+    for issue in e.value.issues:
+        assert issue.file == ORIGINAL["allegro_hand"] and "A + B < C" in issue.message
+        link = issue.message.split("'")[1]
+        opening = next(l for l in reversed(lines[: issue.line]) if "<link name=" in l)  # the element holding the line
+        assert handpipe_name(opening.split('"')[1]) == link
+    hand = load_hand(HANDS / "allegro_hand.yaml")
+    balanced = [n for n in hand.imported.notes if "balanced to" in n.message]
+    assert len(balanced) == 13
+    for link in hand.tree.links:
+        if link.inertial is not None:
+            a, b, c = np.sort(np.linalg.eigvalsh(link.inertial.inertia))
+            assert a + b >= c * (1 - 1e-12)
