@@ -159,7 +159,7 @@ def _mesh_problem(path: str, mtime_ns: int, size: int) -> str:  # keyed by versi
         mesh = trimesh.load(path, file_type="stl", force="mesh")
     except Exception as e:  # noqa: BLE001 - trimesh raises parser-specific errors
         return f"it does not parse as an STL ({type(e).__name__})"
-    if len(getattr(mesh, "faces", ())) == 0:
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:  # e.g. a point cloud
         return "it has no triangles"
     if not np.all(np.isfinite(mesh.vertices)):
         return "it has non-finite vertices"
