@@ -46,7 +46,7 @@ def remove_leftovers(folder: Path, *, untagged: bool) -> list[Path]:
     """
     from handpipe.lifetime import pid_alive
 
-    removed = []
+    removed: list[Path] = []
     try:
         entries = list(Path(folder).iterdir())
     except FileNotFoundError:

@@ -28,7 +28,7 @@ import types
 import typing
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Iterable, Mapping, Optional
+from typing import TYPE_CHECKING, Any, Iterable, Literal, Mapping, Optional
 
 from pydantic import BaseModel
 from pydantic_core import PydanticUndefined
@@ -145,7 +145,7 @@ def check_paths(
     split = _split({k: None for k in keys}, source, sites)
     issues: list[Issue] = []
     exp_data, exp_marks = _read(path)
-    docs = {"experiment": (exp_data, ExperimentConfig)}
+    docs: dict[str, tuple[Any, type[BaseModel]]] = {"experiment": (exp_data, ExperimentConfig)}
     if split["hand"]:
         hand = exp_data.get("hand") if isinstance(exp_data, dict) else None
         if not isinstance(hand, str):
@@ -233,6 +233,7 @@ def _walk(data: Any, model: type[BaseModel], key: str, parts: list[str], value: 
         last = k == len(parts) - 1
         where = ".".join([key.split(".")[0], *parts[:k]])
         kind, arg = _shape(tp)
+        child_key: str | int  # a field or mapping key, or a list index
         if kind in ("model", "dict") and not isinstance(node, dict):
             raise _PathError(f"{where} is not a mapping in the file; override it whole ({where}: {{...}})")
         if kind == "model":
@@ -268,7 +269,7 @@ def _walk(data: Any, model: type[BaseModel], key: str, parts: list[str], value: 
 
 def _index(items: list[Any], part: str, where: str, fixed_len: Optional[int]) -> int:
     """A list item by index or by its ``name``."""
-    names = [it.get("name") for it in items if isinstance(it, dict) and isinstance(it.get("name"), str)]
+    names = [n for n in (it.get("name") for it in items if isinstance(it, dict)) if isinstance(n, str)]
     if part.isdigit():
         i = int(part)
         if i < len(items):
@@ -304,10 +305,10 @@ def _shape(tp: Any) -> tuple[str, Any]:
             tp = typing.get_args(tp)[0]
             continue
         if origin in (typing.Union, types.UnionType):
-            args = [a for a in typing.get_args(tp) if a is not type(None)]
-            walkable = [a for a in args if _shape(a)[0] != "leaf"]
-            if len(args) == 1 or len(walkable) == 1:
-                tp = (walkable or args)[0]
+            members = [a for a in typing.get_args(tp) if a is not type(None)]
+            walkable = [a for a in members if _shape(a)[0] != "leaf"]
+            if len(members) == 1 or len(walkable) == 1:
+                tp = (walkable or members)[0]
                 continue
             return "leaf", tp
         break
@@ -362,7 +363,9 @@ class _blame:
     def __enter__(self) -> None:
         return None
 
-    def __exit__(self, kind, err, tb) -> bool:
+    def __exit__(
+        self, kind: Optional[type[BaseException]], err: Optional[BaseException], tb: Optional[types.TracebackType]
+    ) -> Literal[False]:  # never swallows: a ConfigError is raised again, re-pointed
         if not isinstance(err, ConfigError) or not self.all:
             return False
         raise ConfigError([self._issue(i) for i in err.issues], more=err.more) from None
