@@ -98,7 +98,7 @@ def load_sweep(path: Path, *, render: Optional[bool] = None, check_values: bool 
     _check_point_count(cfg, marks)
     grid_sites = {k: [Site(marks, ("grid", k), ("grid", k, i)) for i in range(len(v))] for k, v in cfg.grid.items()}
     combos = list(itertools.product(*[list(enumerate(v)) for v in cfg.grid.values()])) if cfg.grid else [()]
-    extra = list(enumerate(cfg.points)) or [(None, {})]
+    extra: list[tuple[Optional[int], dict[str, Any]]] = list(enumerate(cfg.points)) or [(None, {})]
     points: list[Point] = []
     first: dict[str, int] = {}
     issues: list[Issue] = []
@@ -108,8 +108,9 @@ def load_sweep(path: Path, *, render: Optional[bool] = None, check_values: bool 
             sites: dict[str, Site] = {}
             for key, (i, value) in zip(cfg.grid, combo):
                 params[key], sites[key] = value, grid_sites[key][i]
-            for key, value in pt.items():
-                params[key], sites[key] = value, Site(marks, ("points", k, key), ("points", k, key))
+            if k is not None:  # an explicit point (the grid alone has no point of its own, k None)
+                for key, value in pt.items():
+                    params[key], sites[key] = value, Site(marks, ("points", k, key), ("points", k, key))
             try:
                 pid = point_id(params)
             except ValueError:
@@ -127,10 +128,10 @@ def load_sweep(path: Path, *, render: Optional[bool] = None, check_values: bool 
     params_order = list(cfg.grid) + [k for _, p in extra for k in p if k not in cfg.grid]
     params_order = list(dict.fromkeys(params_order))
     # One site per parameter for path errors: where it is first written.
-    key_sites = {}
+    key_sites: dict[str, Site] = {}
     for p in points:
-        for k, s in p.sites.items():
-            key_sites.setdefault(k, s)
+        for key, s in p.sites.items():
+            key_sites.setdefault(key, s)
     # With the hand itself swept, hand paths are checked per point, against each point's hand.
     upfront = [k for k in params_order if "experiment.hand" not in params_order or not k.startswith("hand.")]
     check_paths(experiment, upfront, source=path, sites=key_sites, root=root)

@@ -14,7 +14,7 @@ import io
 import json
 import math
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, Mapping, Optional, Sequence
 
 from handpipe import atomic
 
@@ -148,7 +148,7 @@ def summary_figure(rows: Sequence[Mapping[str, Any]], params: Sequence[str], met
     return fig
 
 
-def _number(v: Any) -> Any:
+def _number(v: Any) -> Optional[float]:
     if isinstance(v, bool):
         return float(v)
     if isinstance(v, (int, float)) and math.isfinite(v):
@@ -164,9 +164,9 @@ def _order(v: Any) -> tuple[int, Any]:
 
 def _x_positions(values: list[Any]) -> tuple[list[float], Any]:
     """Numeric x when every value is a number; otherwise category positions and their tick labels."""
-    nums = [_number(v) for v in values]
-    if all(n is not None and not isinstance(v, bool) for n, v in zip(nums, values)):
-        return nums, None  # type: ignore[return-value]
+    nums = [n for n, v in zip(map(_number, values), values) if n is not None and not isinstance(v, bool)]
+    if len(nums) == len(values):
+        return nums, None
     cats = [_fmt(v) for v in sorted(values, key=_order)]
     cats = list(dict.fromkeys(cats))
     return [float(cats.index(_fmt(v))) for v in values], cats

@@ -11,7 +11,7 @@ from __future__ import annotations
 import time
 import traceback
 from pathlib import Path
-from typing import Any, Callable, Optional, Sequence
+from typing import Any, Callable, Mapping, Optional, Sequence
 
 #: A pipeline function with the signature of :func:`handpipe.pipeline.run_pipeline`.
 Runner = Callable[..., Any]
@@ -42,7 +42,9 @@ def run_point(task: dict[str, Any], runner: Optional[Runner] = None) -> dict[str
     }
     try:
         if runner is None:
-            from handpipe.pipeline import run_pipeline as runner
+            from handpipe.pipeline import run_pipeline
+
+            runner = run_pipeline
         from handpipe.config.paths import ConfigRoot
 
         folders = tuple(Path(f) for f in task.get("config_root", ()))
@@ -83,7 +85,7 @@ def has(metrics: Any, path: str) -> bool:
     return pick(metrics, path, _MISSING) is not _MISSING
 
 
-def make_task(point: str, params: dict[str, Any], experiment: Path, run_dir: Path, stages: Sequence[str],
+def make_task(point: str, params: Mapping[str, Any], experiment: Path, run_dir: Path, stages: Sequence[str],
               force: bool, metrics: Sequence[str], root_folders: Sequence[Path] = ()) -> dict[str, Any]:
     """A task for :func:`run_point`, with absolute paths (a worker may run in another folder).
 
