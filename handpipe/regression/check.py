@@ -133,7 +133,7 @@ class Tolerances:
         group = column.split("/")[0]
         for label, reg in self.layers:
             if group in reg.trajectory:
-                return reg.trajectory[group], f"{label} trajectory[{group!r}]"  # type: ignore[index]
+                return reg.trajectory[group], f"{label} trajectory[{group!r}]"
         return self.default()
 
     def ignored(self, name: str) -> bool:

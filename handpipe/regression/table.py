@@ -5,10 +5,10 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from handpipe.regression.check import CheckReport, Row
+from handpipe.regression.check import CheckReport, Row, Status
 
 #: Rows are listed worst first.
-_ORDER = {"regression": 0, "missing": 1, "moved": 2, "new": 3, "ok": 4}
+_ORDER: dict[Status, int] = {"regression": 0, "missing": 1, "moved": 2, "new": 3, "ok": 4}
 _HEADER = ("STATUS", "NAME", "BASELINE", "RUN", "DIFF", "TOLERANCE")
 
 
