@@ -224,9 +224,17 @@ def _imported_files(hand: HandSpec) -> tuple[str, dict[str, bytes], dict[str, fl
     masses of an imported hand."""
     from handpipe.model.tree import mesh_files, tree_masses
 
+    from handpipe.model.geometry import link_visual_mesh, stl_bytes
+
     tree = hand.tree
     names: dict[str, str] = {}
     files: dict[str, bytes] = {}
+    # Each link's visual shapes as meshes/<link>.stl in its frame (as a DH build has them): what
+    # the rerun log draws. The URDF and MJCF use the model's own files and primitives.
+    for link in tree.links:
+        mesh = link_visual_mesh(link)
+        if mesh is not None:
+            files[visual_mesh(link.name)] = stl_bytes(mesh)
     for path in mesh_files(tree):
         stem, n = path.name, 1
         while f"{MESH_DIR}/{stem}" in files:  # two files of one name in different folders

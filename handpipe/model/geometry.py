@@ -23,6 +23,7 @@ if TYPE_CHECKING:
 
     from handpipe.model.resolve import FingerSpec, HandSpec
     from handpipe.model.templates import StyleEntry
+    from handpipe.model.tree import Geom, Link
 
 #: Knuckle (zero-length link) diameter as a fraction of min(width, height).
 KNUCKLE_FRACTION = 0.9
@@ -279,3 +280,36 @@ def stl_bytes(mesh: "trimesh.Trimesh") -> bytes:
     import trimesh
 
     return trimesh.exchange.stl.export_stl(mesh)
+
+
+def shape_mesh(g: "Geom") -> "trimesh.Trimesh":
+    """The triangle mesh of one tree shape, in its link frame [m] (primitives tessellated,
+    a mesh file loaded and scaled)."""
+    import trimesh
+
+    if g.kind == "box":
+        m = trimesh.creation.box(extents=g.size)
+    elif g.kind == "sphere":
+        m = trimesh.creation.icosphere(subdivisions=2, radius=g.size[0])
+    elif g.kind == "cylinder":
+        m = trimesh.creation.cylinder(radius=g.size[0], height=g.size[1], sections=24)
+    elif g.kind == "capsule":
+        m = trimesh.creation.capsule(radius=g.size[0], height=g.size[1], count=[16, 12])
+    else:
+        assert g.mesh is not None
+        loaded = trimesh.load(g.mesh, force="mesh")
+        m = loaded.copy()
+        m.apply_scale(np.asarray(g.scale, dtype=float))
+    m.apply_transform(g.pose)
+    return m
+
+
+def link_visual_mesh(link: "Link") -> "Optional[trimesh.Trimesh]":
+    """A link's visual shapes as one mesh in its frame (its collision shapes when it has no
+    visual one; None for a frame-only link)."""
+    import trimesh
+
+    shapes = [g for g in link.geoms if g.visual] or [g for g in link.geoms if g.collision]
+    if not shapes:
+        return None
+    return _canonical_order(trimesh.util.concatenate([shape_mesh(g) for g in shapes]))

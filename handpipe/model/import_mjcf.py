@@ -197,6 +197,7 @@ class _Reader:
         self.body_names, self.anchor = body_names, anchor
         couplings = self._equalities(joint_names)
         tendons, actuators, tendon_couplings = self._tendons(joint_names)
+        self._springs_that_push()
         if self.idle_fixed:
             self.note(self.idle_fixed[0][1], f"{len(self.idle_fixed)} fixed tendons that no actuator drives and that have no spring left out "
                       f"(their length ranges only limit joints): {', '.join(r for r, _ in self.idle_fixed)}")
@@ -489,6 +490,37 @@ class _Reader:
             return tendon, Actuator(max_force=fmax)
         self.refuse(here, f"actuator {raw!r}: gain {list(gain[:3])} / bias {list(bias[:3])} is neither a position nor a motor actuator")
         return tendon, None
+
+    def _springs_that_push(self, samples: int = 256) -> None:
+        """Note every spring tendon that is shorter than its spring length somewhere in the joint
+        ranges: MuJoCo's spring pushes there, handpipe's tendon goes slack (postures sampled
+        uniformly within the joint ranges, by MuJoCo's own tendon lengths)."""
+        mj, m = self.mj, self.m
+        springs = [t for t in range(m.ntendon) if m.tendon_stiffness[t] > 0]
+        if not springs:
+            return
+        d = mj.MjData(m)
+        rng = np.random.default_rng(0)
+        shorter = np.zeros(len(springs), dtype=int)
+        least = np.full(len(springs), np.inf)
+        lo = np.array([m.tendon_lengthspring[t][0] for t in springs])
+        for _ in range(samples):
+            d.qpos[:] = m.qpos0
+            for j in range(m.njnt):
+                if int(m.jnt_type[j]) in (2, 3) and m.jnt_limited[j]:
+                    d.qpos[m.jnt_qposadr[j]] = rng.uniform(*m.jnt_range[j])
+            mj.mj_kinematics(m, d)
+            mj.mj_comPos(m, d)
+            mj.mj_tendon(m, d)
+            L = d.ten_length[springs]
+            shorter += L < lo
+            least = np.minimum(least, L)
+        for k, t in enumerate(springs):
+            if shorter[k]:
+                raw = self.raw(self.mj.mjtObj.mjOBJ_TENDON, t)
+                self.note(self.where("tendon", raw), f"spring tendon {raw!r} is shorter than its spring length {lo[k]:g} m in "
+                          f"{100 * shorter[k] / samples:.0f} % of postures (down to {least[k]:g} m): MuJoCo's spring pushes there, "
+                          "handpipe's tendon is slack (a tendon only pulls)")
 
     def _joint_actuators(self, joint_names: list[str]) -> None:
         m, OBJ = self.m, self.mj.mjtObj

@@ -159,7 +159,10 @@ def write_rrd(
         raise RenderError(
             f"trajectory lacks the joint columns {', '.join(f'q/{j}' for j in missing)} of hand {hand.name!r}"
         )
-    mesh_links = (hand.palm_link, *(link for f in hand.fingers for link in f.link_names))
+    if hand.imported is not None:  # every link with a shape (meshes/<link>.stl, see compile.build)
+        mesh_links = tuple(l.name for l in hand.tree.links if l.geoms)
+    else:
+        mesh_links = (hand.palm_link, *(link for f in hand.fingers for link in f.link_names))
     mesh_dir = build_dir / "meshes"
     absent = [link for link in mesh_links if not (mesh_dir / f"{link}.stl").is_file()]
     if absent:
@@ -308,6 +311,9 @@ def tendon_strips(hand: HandSpec, frames: dict[str, np.ndarray], tendon: Any, q:
     strips = []
     first = 0  # index of the finger's first joint in the hand joint vector
     for f in hand.fingers:
+        if not hasattr(f, "dh"):  # an imported finger has no DH rows to place a pulley's path on
+            first += f.n_joints
+            continue
         r = arms[first : first + f.n_joints]
         crossed = np.flatnonzero(r != 0.0)
         if crossed.size:
@@ -439,8 +445,8 @@ class _Writer:
         for i, f in enumerate(hand.fingers):
             for link in f.link_names:
                 colour[link] = _FINGER_RGBA[i % len(_FINGER_RGBA)]
-        for link in mesh_links:
-            self._static(f"hand/{link}", self._mesh3d(load_mesh(mesh_dir / f"{link}.stl"), colour[link]))
+        for link in mesh_links:  # links on no finger's chain (an imported hand's fixed parts): the palm's colour
+            self._static(f"hand/{link}", self._mesh3d(load_mesh(mesh_dir / f"{link}.stl"), colour.get(link, _PALM_RGBA)))
         for f in hand.fingers:
             self._static(f"hand/{f.tip_name}", rr.TransformAxes3D(TIP_AXIS_LENGTH))
         for link in hand.link_names:
@@ -529,11 +535,11 @@ class _Writer:
         if o.shape == "box":
             return rr.Boxes3D(half_sizes=[np.asarray(o.size, dtype=float) / 2], colors=[_OBJECT_RGBA], fill_mode="solid")
         if o.shape == "sphere":
-            r = float(o.radius)  # type: ignore[arg-type]
+            r = o.dimension("radius")
             return rr.Ellipsoids3D(half_sizes=[[r, r, r]], colors=[_OBJECT_RGBA], fill_mode="solid")
         if o.shape == "cylinder":
             # rerun's cylinders run along z, centred on the origin, as PyBullet's do.
-            return rr.Cylinders3D(lengths=[o.height], radii=[o.radius], colors=[_OBJECT_RGBA], fill_mode="solid")
+            return rr.Cylinders3D(lengths=[o.dimension("height")], radii=[o.dimension("radius")], colors=[_OBJECT_RGBA], fill_mode="solid")
         if o.shape == "mesh":
             if o.stl is None:
                 raise RenderError(f"mesh object {o.name!r} has no STL file")

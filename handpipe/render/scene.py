@@ -59,15 +59,20 @@ def draw_model(
     spec.visual.global_.offwidth = max(width, 640)
     spec.visual.global_.offheight = max(height, 480)
     spec.visual.quality.shadowsize = 1024
-    for g in spec.geoms:
-        # The URDF gives every link a visual mesh and its convex hull; draw only the visual one.
-        if g.meshname.endswith("_collision"):
-            g.rgba = [0, 0, 0, 0]
-            g.group = 3
-        else:
-            g.rgba = list(HAND_RGBA)
-        g.contype = 0
-        g.conaffinity = 0
+    for body in spec.bodies:
+        # MuJoCo reads a URDF <visual> as a geom of group 1 without contacts, a <collision> as one of
+        # group 0: draw a link's visual shapes (a DH link's mesh, not its convex hull; an imported
+        # link's meshes, not the boxes approximating them), or its collision shapes if it has no other.
+        geoms = list(body.geoms)
+        has_visual = any(g.group == 1 for g in geoms)
+        for g in geoms:
+            if has_visual and g.group != 1:
+                g.rgba = [0, 0, 0, 0]
+                g.group = 3
+            else:
+                g.rgba = list(HAND_RGBA)
+            g.contype = 0
+            g.conaffinity = 0
     spec.body(hand.palm_link).mocap = True
     spec.add_texture(
         name="sky", type=mujoco.mjtTexture.mjTEXTURE_SKYBOX, builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT,
@@ -98,11 +103,11 @@ def draw_model(
         if o.shape == "box":
             body.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=(np.asarray(o.size) / 2).tolist(), **kw)
         elif o.shape == "sphere":
-            body.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[o.radius, 0, 0], **kw)
+            body.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[o.dimension("radius"), 0, 0], **kw)
         elif o.shape == "cylinder":
-            body.add_geom(type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[o.radius, o.height / 2, 0], **kw)
+            body.add_geom(type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[o.dimension("radius"), o.dimension("height") / 2, 0], **kw)
         else:
-            spec.add_mesh(name=f"object_{o.name}_mesh", file=str(o.stl), scale=[o.scale] * 3)
+            spec.add_mesh(name=f"object_{o.name}_mesh", file=str(o.mesh_file()), scale=[o.scale] * 3)
             body.add_geom(type=mujoco.mjtGeom.mjGEOM_MESH, meshname=f"object_{o.name}_mesh", **kw)
     model = spec.compile()
     data = mujoco.MjData(model)
