@@ -182,3 +182,70 @@ def test_non_physical_inertias_are_refused_at_their_lines_unless_balanced(tmp_pa
         if link.inertial is not None:
             a, b, c = np.sort(np.linalg.eigvalsh(link.inertial.inertia))
             assert a + b >= c * (1 - 1e-12)
+
+
+AERO_CURLED = """
+name: aero_release
+units: mm
+angles: deg
+model:
+  mjcf: {mjcf}
+  palm: palm
+  fingers: {{thumb: th_tip, index: if_tip, middle: mf_tip, ring: rf_tip, pinky: pf_tip}}
+reference_posture: curled
+postures:
+  curled: {{thumb: [30, 20, 30, 30], index: [60, 50, 50], middle: [60, 50, 50], ring: [60, 50, 50], pinky: [60, 50, 50]}}
+"""
+
+AERO_RELEASE = """
+name: aero_release
+hand: hand.yaml
+units: mm
+angles: deg
+physics: {dt: 0.001, substeps: 2, duration: 1.0, gravity: [0, 0, 0], seed: 0}
+scene:
+  hand_pose: {xyz: [0, 0, 300]}
+drive:
+  mode: tendon
+  keyframes:
+    - {t: 0.0, pull: {}}
+outputs: {rate: 200}
+"""
+
+
+def test_aero_springs_open_the_released_hand_and_its_couplings_hold(tmp_path):
+    """Curled, motors slack, no gravity: the spring tendons extend the PIP and DIP joints to their
+    stops (MuJoCo's own model does the same), PIP = DIP and thumb MCP = IP hold at every sample,
+    every physics check passes, and the springs pull with k (l - springlength) at MuJoCo's
+    tendon lengths of the final posture."""
+    from handpipe.simulate.experiment import load_experiment
+    from handpipe.simulate.stage import run_simulation
+    from handpipe.trajectory import read_parquet
+
+    (tmp_path / "hand.yaml").write_text(AERO_CURLED.format(mjcf=ORIGINAL["aero_hand"]))
+    (tmp_path / "exp.yaml").write_text(AERO_RELEASE)
+    exp = load_experiment(tmp_path / "exp.yaml")
+    art = run_simulation(exp, tmp_path / "run")
+    checks = art.metrics["physics"]["checks"]
+    assert all(c["passed"] for c in checks.values() if c["threshold"] is not None), checks
+    assert art.passed
+    traj = read_parquet(art.trajectory)
+    q = {j: np.asarray(traj.columns[f"q/{j}"]) for j in exp.hand.joint_names}
+    for f in ("index", "middle", "ring", "pinky"):
+        pip, dip = q[f"right_{f}_pip"], q[f"right_{f}_dip"]
+        assert np.degrees(pip[0]) == pytest.approx(50.0) and np.degrees(abs(pip[-1])) < 1.0  # opened to the stop
+        assert np.degrees(np.abs(pip - dip)).max() < 0.5  # the PIP = DIP equality
+    assert np.degrees(np.abs(q["right_thumb_mcp"] - q["right_thumb_ip"])).max() < 0.5
+    assert np.degrees(q["right_thumb_mcp"][-1]) < 1.0
+
+    m = mujoco.MjModel.from_xml_path(str(ORIGINAL["aero_hand"]))
+    frames = MjFrames(m, "palm")
+    frames.frames(exp.hand.joint_names, [q[j][-1] for j in exp.hand.joint_names])
+    for name in ("if_spring0", "mf_spring0", "rf_spring0", "pf_spring0", "th_spring1"):
+        t = m.tendon(name).id
+        want = m.tendon_stiffness[t] * (frames.d.ten_length[t] - m.tendon_lengthspring[t][1])
+        assert want > 10.0  # the preloaded distal springs hold the open finger against its stops
+        # The reported tension is the one the implicit step applies, k (l + dt dl/dt') at the step's
+        # end velocity (the spring pressing the phalanx on its stop): 0.1 % off for the fingers'
+        # 8 mg middle phalanges, 0.4 % for the thumb's.
+        assert traj.columns[f"tension/{name}"][-1] == pytest.approx(want, rel=1e-2)
