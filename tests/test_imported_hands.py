@@ -246,6 +246,128 @@ def test_aero_springs_open_the_released_hand_and_its_couplings_hold(tmp_path):
         want = m.tendon_stiffness[t] * (frames.d.ten_length[t] - m.tendon_lengthspring[t][1])
         assert want > 10.0  # the preloaded distal springs hold the open finger against its stops
         # The reported tension is the one the implicit step applies, k (l + dt dl/dt') at the step's
-        # end velocity (the spring pressing the phalanx on its stop): 0.1 % off for the fingers'
-        # 8 mg middle phalanges, 0.4 % for the thumb's.
+        # end velocity (the spring pressing the phalanx on its stop): measured 0.08 % off for the
+        # fingers' distal springs, 0.4 % for the thumb's.
         assert traj.columns[f"tension/{name}"][-1] == pytest.approx(want, rel=1e-2)
+
+
+BAD_MJCF = """<mujoco model="bad">
+  <worldbody>
+    <body name="palm">
+      <geom type="box" size="0.02 0.02 0.01"/>
+      <body name="l1" pos="0 0 0.03">
+        <joint name="j1" type="ball"/>
+        <geom type="capsule" size="0.005 0.01"/>
+        <body name="l2" pos="0 0 0.03">
+          <joint name="j2" axis="1 0 0" range="0 1.5"/>
+          <joint name="j3" axis="0 1 0" range="0 1.5"/>
+          <geom type="capsule" size="0.005 0.01"/>
+          <body name="l3" pos="0 0 0.03">
+            <joint name="j4" axis="1 0 0" range="0 1.5"/>
+            <geom type="capsule" size="0.005 0.01"/>
+          </body>
+        </body>
+      </body>
+    </body>
+  </worldbody>
+  <equality>
+    <weld body1="palm" body2="l3"/>
+    <joint joint1="j4" joint2="j2" polycoef="0 1 0.5 0 0"/>
+  </equality>
+</mujoco>
+"""
+
+
+def _line(text: str, marker: str) -> int:
+    return next(k + 1 for k, l in enumerate(text.splitlines()) if marker in l)
+
+
+def test_what_cannot_be_imported_is_refused_at_its_lines_in_one_pass(tmp_path, capsys):
+    from handpipe.cli import main
+
+    (tmp_path / "bad.xml").write_text(BAD_MJCF)
+    (tmp_path / "hand.yaml").write_text("name: bad\nunits: mm\nangles: deg\nmodel: {mjcf: bad.xml}\n")
+    assert main(["build", str(tmp_path / "hand.yaml"), "-o", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    xml = tmp_path / "bad.xml"
+    for marker, words in (('name="j1" type="ball"', "ball joint"), ('<body name="l2"', "2 joints"),
+                          ("<weld", "joint equalities"), ('polycoef="0 1 0.5', "not linear")):
+        assert f"{xml}:{_line(BAD_MJCF, marker)}: " in err and words in err, (marker, err)
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("edits, words, marker", [
+    ([('<site site="s1"/>', '<site site="nosuch"/>')], "site 'nosuch' not found", '<site site="nosuch"/>'),
+    ([("<worldbody>", '<asset><mesh name="m" file="m.stl"/></asset>\n  <worldbody>'),
+      ('<geom type="box" size="0.02 0.02 0.01"/>', '<geom type="mesh" mesh="m"/>')], "m.stl", 'file="m.stl"'),
+])
+def test_a_model_mujoco_refuses_is_an_error_at_its_line(tmp_path, capsys, edits, words, marker):
+    from handpipe.cli import main
+
+    text = """<mujoco model="m">
+  <worldbody>
+    <body name="palm">
+      <geom type="box" size="0.02 0.02 0.01"/>
+      <site name="s0"/>
+      <body name="l1" pos="0 0 0.03">
+        <joint name="j1" axis="1 0 0" range="0 1"/>
+        <geom type="capsule" size="0.005 0.01"/>
+        <site name="s1" pos="0 0 0.01"/>
+      </body>
+    </body>
+  </worldbody>
+  <tendon><spatial name="t"><site site="s0"/><site site="s1"/></spatial></tendon>
+</mujoco>
+"""
+    for edit in edits:
+        text = text.replace(*edit)
+    (tmp_path / "m.xml").write_text(text)
+    (tmp_path / "hand.yaml").write_text("name: m\nunits: mm\nangles: deg\nmodel: {mjcf: m.xml}\n")
+    assert main(["build", str(tmp_path / "hand.yaml"), "-o", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert f"{tmp_path / 'm.xml'}:{_line(text, marker)}: " in err and words in err and "Traceback" not in err, err
+    assert not (tmp_path / "out").exists()
+
+
+def test_joint_anchors_off_the_body_origin_move_the_link_frame_onto_the_axis(tmp_path):
+    """A hinge with pos != 0: the link frame sits on the axis; body frames (frame @ T(-pos))
+    equal MuJoCo's, and so do the tendon length and moment arm through a site on that body."""
+    text = """<mujoco model="offset">
+  <worldbody>
+    <body name="palm">
+      <geom type="box" size="0.02 0.02 0.01"/>
+      <site name="s0" pos="0.01 -0.01 0"/>
+      <body name="l1" pos="0 0 0.03" euler="0.1 0.2 0.3">
+        <joint name="j1" pos="0.004 -0.002 0.01" axis="1 0.2 0" range="-1 1.5"/>
+        <geom type="capsule" size="0.005 0.01" pos="0 0 0.01"/>
+        <site name="s1" pos="0.003 -0.008 0.02"/>
+        <body name="l2" pos="0 0 0.03">
+          <joint name="j2" pos="0 0.003 -0.004" axis="1 0 0" range="0 1.5"/>
+          <geom type="capsule" size="0.005 0.01"/>
+          <site name="tip" pos="0 -0.006 0.02"/>
+        </body>
+      </body>
+    </body>
+  </worldbody>
+  <tendon><spatial name="t" stiffness="100" springlength="0.05"><site site="s0"/><site site="s1"/><site site="tip"/></spatial></tendon>
+</mujoco>
+"""
+    (tmp_path / "o.xml").write_text(text)
+    (tmp_path / "hand.yaml").write_text("name: o\nunits: mm\nangles: deg\nmodel: {mjcf: o.xml, fingers: {f: tip}}\n")
+    hand = load_hand(tmp_path / "hand.yaml")
+    m = mujoco.MjModel.from_xml_path(str(tmp_path / "o.xml"))
+    frames = MjFrames(m, "palm")
+    kin = TendonKinematics(hand)
+    anchor = {"l1": m.jnt_pos[0], "l2": m.jnt_pos[1]}
+    for q in postures(hand, 20):
+        want = frames.frames(hand.joint_names, q)
+        got = hand.fk(q)
+        for link, p in anchor.items():
+            back = np.eye(4)
+            back[:3, 3] = -p
+            assert_frames_equal({link: got[link] @ back}, want, [link])
+        L, R = kin.evaluate(q)
+        J = np.zeros((m.ntendon, m.nv))
+        mujoco.mju_sparse2dense(J, frames.d.ten_J, m.ten_J_rownnz, m.ten_J_rowadr, m.ten_J_colind)
+        np.testing.assert_allclose(L, frames.d.ten_length, atol=1e-12)
+        np.testing.assert_allclose(R, -J, atol=1e-12)

@@ -31,6 +31,7 @@ made handpipe names.
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 from typing import Any, Optional
 
@@ -115,8 +116,21 @@ def import_mjcf(path: Path) -> ImportedModel:
     try:
         spec = mujoco.MjSpec.from_file(str(path))
         m = spec.compile()
-    except Exception as e:  # MuJoCo raises ValueError with its own "Error: ... line N" text
-        raise ConfigError([Issue(("model", "mjcf"), f"MuJoCo cannot load this MJCF: {e}".strip(), file=path)]) from e
+    except Exception as e:  # MuJoCo raises ValueError with its own "Error: ...\nElement ..., line N" text
+        text = " ".join(str(e).split())
+        line = re.search(r"line (\d+)", text)
+        where = re.search(r"file '?([^',]+\.xml)'?", text)
+        file = Path(where.group(1)) if where and Path(where.group(1)).is_file() else path
+        at = int(line.group(1)) if line else None
+        opened = re.search(r"opening file '([^']+)'", text)
+        if at is None and opened:  # a missing asset: the element that names it
+            for f in _included(path):
+                hit = next((ln for _, attrs, ln in element_lines(f) if attrs.get("file") == opened.group(1)), None)
+                if hit is not None:
+                    file, at = f, hit
+                    break
+            text += "; the path is relative to the file's meshdir (or its folder)"
+        raise ConfigError([Issue(("model", "mjcf"), f"MuJoCo cannot load this MJCF: {text}", file=file, line=at)]) from e
     files = _included(path)
     places = _Places(files)
     return _Reader(m, spec, path, files, places).read()
