@@ -9,9 +9,13 @@ target holds; after the last, the last.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Optional
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from scipy.interpolate import CubicSpline
 
 
 @dataclass(frozen=True)
@@ -21,6 +25,7 @@ class Schedule:
     times: np.ndarray
     values: np.ndarray
     interpolation: str = "min_jerk"
+    _spline: Optional[CubicSpline] = field(default=None, init=False, repr=False, compare=False)  # cubic: set from the knots
 
     def __post_init__(self) -> None:
         t = np.asarray(self.times, dtype=float)
@@ -52,8 +57,8 @@ class Schedule:
             return values[0].copy(), zero, zero.copy()
         if t >= times[-1]:
             return values[-1].copy(), zero, zero.copy()
-        if self._spline is not None:  # type: ignore[attr-defined]
-            sp = self._spline  # type: ignore[attr-defined]
+        if self._spline is not None:
+            sp = self._spline
             return sp(t), sp(t, 1), sp(t, 2)
         k = int(np.searchsorted(times, t, side="right")) - 1
         t0, t1 = times[k], times[k + 1]
@@ -79,8 +84,8 @@ class Schedule:
         x = np.where(t[:, None] <= knots[0], values[0], values[-1]).astype(float)
         v, a = np.zeros((T, d)), np.zeros((T, d))
         ti = t[inside]
-        if self._spline is not None:  # type: ignore[attr-defined]
-            sp = self._spline  # type: ignore[attr-defined]
+        if self._spline is not None:
+            sp = self._spline
             x[inside], v[inside], a[inside] = sp(ti), sp(ti, 1), sp(ti, 2)
             return x, v, a
         k = np.searchsorted(knots, ti, side="right") - 1

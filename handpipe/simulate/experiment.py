@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Optional
+from typing import Literal, Optional
 
 import numpy as np
 
@@ -42,6 +42,19 @@ class ObjectSpec:
     friction: float
     pose: np.ndarray
     held_until: Optional[float] = None
+
+    def dimension(self, name: Literal["radius", "height"]) -> float:
+        """``radius`` or ``height`` [m] of a sphere or cylinder (the config requires them for those shapes)."""
+        value = self.radius if name == "radius" else self.height
+        if value is None:
+            raise ValueError(f"object {self.name!r} ({self.shape}) has no {name}")
+        return value
+
+    def mesh_file(self) -> Path:
+        """The STL file of a mesh object (the config requires it for that shape)."""
+        if self.stl is None:
+            raise ValueError(f"object {self.name!r} ({self.shape}) has no STL file")
+        return self.stl
 
 
 @dataclass(frozen=True)
@@ -203,7 +216,7 @@ def resolve_experiment(
 
     drive = cfg.drive
     n = hand.n_joints
-    mode = drive.mode
+    mode: str = drive.mode  # a file drive: joint or tendon, by the file's columns
     force_tendons: tuple[int, ...] = ()
     tension_rows: list[np.ndarray] = []
     times: list[float] = []

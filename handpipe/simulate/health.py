@@ -113,7 +113,7 @@ class HealthRecorder:
         object_names: Sequence[str],
         object_masses: Sequence[float],
         energy: bool,
-        inextensible_k: Sequence[float] = (),
+        inextensible_k: Sequence[float] | np.ndarray = (),
     ):
         rows = steps + 1
         n, m, no = len(joint_names), len(tendon_names), len(object_names)
@@ -226,7 +226,7 @@ class HealthRecorder:
                 run = 0.0
             run = max(run + resid[k], 0.0)
             if run > best:
-                best, best_k = run, k + 1
+                best, best_k = run, int(k) + 1
         w = Worst(float(best), self._time(best_k), "hand") if best_k >= 0 else Worst(0.0)
         return w, float(free.sum() * self.dt)
 

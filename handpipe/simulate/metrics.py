@@ -103,6 +103,8 @@ def compute_metrics(exp: ExperimentSpec, result: SimResult) -> dict[str, Any]:
         total = sum(tr.matrix("contact", [f"{l}/force" for l in tr.contact_links()]).T)
         out["contacts"]["max_total_normal_force_n"] = float(np.max(total))
     out["objects"] = _objects(exp, result)
+    if result.health is None:  # simulate(health=False), a benchmark's run: it has no physics section
+        raise ValueError("the metrics need the run's physics health: simulate it with health=True")
     out["physics"] = evaluate(result.health, exp.physics_checks)
     out["success"] = _success(exp, out, result)
     return _f(out)

@@ -298,12 +298,12 @@ class MujocoWorld:
                 g.size = (np.asarray(o.size, dtype=float) / 2).tolist()
             elif o.shape == "sphere":
                 g.type = mujoco.mjtGeom.mjGEOM_SPHERE
-                g.size = [float(o.radius), 0.0, 0.0]
+                g.size = [o.dimension("radius"), 0.0, 0.0]
             elif o.shape == "cylinder":
                 g.type = mujoco.mjtGeom.mjGEOM_CYLINDER
-                g.size = [float(o.radius), float(o.height) / 2, 0.0]
+                g.size = [o.dimension("radius"), o.dimension("height") / 2, 0.0]
             else:
-                mesh = spec.add_mesh(name=f"{o.name}_mesh", file=str(Path(o.stl).resolve()), scale=[float(o.scale)] * 3)
+                mesh = spec.add_mesh(name=f"{o.name}_mesh", file=str(Path(o.mesh_file()).resolve()), scale=[float(o.scale)] * 3)
                 g.type = mujoco.mjtGeom.mjGEOM_MESH
                 g.meshname = mesh.name
             if o.held_until is not None:
@@ -459,10 +459,10 @@ class MujocoWorld:
             return self.object_names[self._obj_of[g]]
         return self._geom_body_name[g]
 
-    def _hand_object(self):
+    def _hand_object(self) -> list[tuple[int, int, np.ndarray, np.ndarray, float]]:
         """Hand-object contacts: (hand geom, object index, point on the object, normal into it, force)."""
         geoms, dist, force = self._contacts()
-        out = []
+        out: list[tuple[int, int, np.ndarray, np.ndarray, float]] = []
         if not len(geoms):
             return out
         kinds = self._kind[geoms]
@@ -499,7 +499,7 @@ class MujocoWorld:
 
     def object_poses(self) -> dict[str, tuple[float, ...]]:
         qpos = self.d.qpos
-        out = {}
+        out: dict[str, tuple[float, ...]] = {}
         for name, a in zip(self.object_names, self._obj_qadr):
             out[name] = (float(qpos[a]), float(qpos[a + 1]), float(qpos[a + 2]), *_xyzw(qpos[a + 3 : a + 7]))
         return out
@@ -517,9 +517,9 @@ class MujocoWorld:
         return self.d.xpos[self._tips].copy()
 
     def close(self) -> None:
-        self.d = None  # type: ignore[assignment]
-        self.m = None  # type: ignore[assignment]
-        self.spec = None  # type: ignore[assignment]
+        self.d = None
+        self.m = None
+        self.spec = None
 
 
 __all__ = ["MujocoWorld"]
