@@ -9,15 +9,20 @@ from __future__ import annotations
 import logging
 import threading
 from pathlib import Path
-from typing import Any, Optional
+from typing import TYPE_CHECKING, Any, Optional
 
 from handpipe import atomic
 from handpipe.errors import HardwareError
 from handpipe.hil.replay import HIL_JSON
 
+if TYPE_CHECKING:
+    from handpipe.hil.safety import Mode
+    from handpipe.hil.simdbc import SimulatedDbcDevice
+    from handpipe.hil.simdrive import SimDriveHost
+
 
 def replay_run(
-    hardware: Path, sim_dir: Path, out_dir: Path, *, mode: str = "refuse", stop: Optional[threading.Event] = None,
+    hardware: Path, sim_dir: Path, out_dir: Path, *, mode: Mode = "refuse", stop: Optional[threading.Event] = None,
     move_to_start: bool = False,
 ) -> dict[str, Any]:
     """Replay ``sim_dir/trajectory.parquet``; write bus.blf, feedback.parquet, hil.json into ``out_dir`` (whole).
@@ -56,6 +61,7 @@ def replay_with_simulated_drives(hw, times, targets, out_dir: Path, **kwargs):
     import can
 
     drive_bus = can.Bus(interface="virtual", channel=hw.config.bus.channel)
+    host: SimulatedDbcDevice | SimDriveHost
     if all(d.protocol == "dbc" for d in hw.config.actuators):
         from handpipe.hil.replay import _dbc_protocol
         from handpipe.hil.simdbc import SimulatedDbcDevice

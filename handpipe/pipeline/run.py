@@ -113,7 +113,7 @@ def run_pipeline(
     if stages is None:
         stages = DEFAULT_STAGES + (("hil",) if hardware is not None else ())
     wanted = _wanted(stages, hardware)
-    if "hil" in wanted:
+    if "hil" in wanted and hardware is not None:  # _wanted refuses hil without a hardware config
         from handpipe.config.hardware import load_hardware
 
         load_hardware(Path(hardware))  # a bad hardware config is a ConfigError now, before the manifest is touched

@@ -40,6 +40,12 @@ class Context:
     def stage_dir(self, stage: str) -> Path:
         return self.run_dir / stage
 
+    def hardware_file(self) -> Path:
+        """The hardware config of the hil stage (run_pipeline refuses that stage without one)."""
+        if self.hardware is None:
+            raise ValueError("the hil stage needs a hardware config")
+        return Path(self.hardware)
+
 
 def key(stage: str, ctx: Context) -> dict[str, Any]:
     """The inputs that define ``stage``'s cache key (stored in the manifest as they are)."""
@@ -62,8 +68,9 @@ def key(stage: str, ctx: Context) -> dict[str, Any]:
     if stage == "hil":
         from handpipe.config.hardware import load_hardware
 
-        hw = load_hardware(ctx.hardware)
-        files = {str(ctx.hardware): sha256_file(Path(ctx.hardware))}
+        hw_file = ctx.hardware_file()
+        hw = load_hardware(hw_file)
+        files = {str(ctx.hardware): sha256_file(hw_file)}
         if hw.dbc_path is not None:
             files[str(hw.dbc_path)] = sha256_file(hw.dbc_path)
         return {"code": code, "hardware": files, "clamp": ctx.clamp, "move_to_start": ctx.move_to_start, "trajectory": sha256_file(ctx.stage_dir("sim") / "trajectory.parquet")}
@@ -113,21 +120,21 @@ def run_stage(stage: str, ctx: Context, previous: Optional[Path]) -> dict[str, A
     if stage == "build":
         from handpipe.compile.build import build
 
-        art = build(ctx.exp.hand, out, reuse_meshes_from=previous)
-        return {"meshes": "reused" if art.meshes_reused else "made"}
+        built = build(ctx.exp.hand, out, reuse_meshes_from=previous)
+        return {"meshes": "reused" if built.meshes_reused else "made"}
     if stage == "sim":
         from handpipe.simulate.stage import run_simulation
 
-        art = run_simulation(ctx.exp, out, progress=ctx.progress, build_dir=ctx.stage_dir("build"))
-        return {"passed": art.passed, "steps": art.metrics["steps"]}
+        simulated = run_simulation(ctx.exp, out, progress=ctx.progress, build_dir=ctx.stage_dir("build"))
+        return {"passed": simulated.passed, "steps": simulated.metrics["steps"]}
     if stage == "render":
         from handpipe.render.stage import render_run
 
-        art = render_run(ctx.stage_dir("sim"), out, jobs=ctx.jobs, render=ctx.exp.config.render)
-        return {"frames": art.frames}
+        rendered = render_run(ctx.stage_dir("sim"), out, jobs=ctx.jobs, render=ctx.exp.config.render)
+        return {"frames": rendered.frames}
     if stage == "hil":
         from handpipe.pipeline.hil_stage import replay_run
 
-        return replay_run(Path(ctx.hardware), ctx.stage_dir("sim"), out, mode="clamp" if ctx.clamp else "refuse",
+        return replay_run(ctx.hardware_file(), ctx.stage_dir("sim"), out, mode="clamp" if ctx.clamp else "refuse",
                           move_to_start=ctx.move_to_start)
     raise ValueError(f"unknown stage {stage!r}")

@@ -20,10 +20,12 @@ from typing import TYPE_CHECKING, Optional, Sequence
 
 import numpy as np
 
+from handpipe.errors import RenderError
 from handpipe.render.scene import DrawModel
 
 if TYPE_CHECKING:
     from handpipe.model.resolve import HandSpec
+    from handpipe.model.tendons import TendonKinematics
 
 #: Named cameras: azimuth and elevation [deg] of a free camera looking at the hand.
 PRESETS: dict[str, tuple[float, float]] = {
@@ -89,7 +91,7 @@ class Painter:
         self.renderer = mujoco.Renderer(dm.model, height=height, width=width)
         self.width, self.height = width, height
         self._wrapped = [i for i, t in enumerate(hand.tendons) if t.kind == "path" and t.wraps]
-        self._kin = None  # TendonKinematics, built when a tendon has wrap surfaces
+        self._kin: Optional[TendonKinematics] = None  # built when a tendon has wrap surfaces
 
     def close(self) -> None:
         self.renderer.close()
@@ -164,7 +166,7 @@ class Painter:
         pid = self.dm.body_id[self.hand.palm_link]
         return self.dm.data.xmat[pid].reshape(3, 3), np.asarray(self.dm.data.xpos[pid])
 
-    def _kinematics(self):
+    def _kinematics(self) -> TendonKinematics:
         if self._kin is None:
             from handpipe.model.tendons import TendonKinematics
 
@@ -204,18 +206,21 @@ class Painter:
             elif t.kind == "path":
                 pts = [data.xpos[ids[link]] + data.xmat[ids[link]].reshape(3, 3) @ xyz for link, xyz in t.path]
             else:
+                arms = t.moment_arms
+                if arms is None:  # a pulley tendon always has them
+                    raise RenderError(f"pulley tendon {t.name!r} has no moment arms")
                 pts = []
-                for j, r in enumerate(t.moment_arms):  # type: ignore[arg-type]
+                for j, r in enumerate(arms):
                     if r == 0:
                         continue
                     link = self.hand.joint_names[j].replace("_j", "_l")
                     R = data.xmat[ids[link]].reshape(3, 3)
                     pts.append(data.xpos[ids[link]] + R @ np.array([0.0, r, 0.0]))
                 if pts:
-                    last = self.hand.joint_names[int(np.flatnonzero(t.moment_arms)[-1])].replace("_j", "_l")  # type: ignore[arg-type]
+                    last = self.hand.joint_names[int(np.flatnonzero(arms)[-1])].replace("_j", "_l")
                     finger = last.rsplit("_l", 1)[0]
                     tip = ids[f"{finger}_tip"]
-                    side = np.sign(t.moment_arms[np.flatnonzero(t.moment_arms)[-1]])  # type: ignore[index]
+                    side = np.sign(arms[np.flatnonzero(arms)[-1]])
                     pts.append(data.xpos[tip] - data.xmat[tip].reshape(3, 3) @ np.array([0.004, -side * 0.003, 0.0]))
             routes.append(np.array(pts))
         return routes

@@ -293,7 +293,7 @@ def link_world_frames(hand: HandSpec, traj: Trajectory) -> dict[str, np.ndarray]
     return out
 
 
-def _points_in_world(frames: np.ndarray, xyz: np.ndarray) -> np.ndarray:
+def _points_in_world(frames: np.ndarray, xyz: np.ndarray | Sequence[float]) -> np.ndarray:
     """(T, 3) world positions of a point fixed at ``xyz`` in a frame given as (T, 4, 4)."""
     return frames[:, :3, :3] @ np.asarray(xyz, dtype=float) + frames[:, :3, 3]
 
@@ -307,11 +307,13 @@ def tendon_strips(hand: HandSpec, frames: dict[str, np.ndarray], tendon: Any, q:
         if len(tendon.path) < 2:
             return []
         return [np.stack([_points_in_world(frames[link], xyz) for link, xyz in tendon.path], axis=1)]
+    from handpipe.model.resolve import FingerSpec
+
     arms = np.asarray(tendon.moment_arms, dtype=float)
     strips = []
     first = 0  # index of the finger's first joint in the hand joint vector
     for f in hand.fingers:
-        if not hasattr(f, "dh"):  # an imported finger has no DH rows to place a pulley's path on
+        if not isinstance(f, FingerSpec):  # an imported finger (ChainSpec) has no DH rows to place a pulley's path on
             first += f.n_joints
             continue
         r = arms[first : first + f.n_joints]
