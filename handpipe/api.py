@@ -20,7 +20,7 @@ from typing import Mapping, Optional, Sequence, Union
 
 import numpy as np
 
-from handpipe.config.hand import FingerConfig, HandConfig, PalmConfig, Pose
+from handpipe.config.hand import AngleUnit, FingerConfig, HandConfig, LengthUnit, PalmConfig, Pose
 from handpipe.errors import ConfigError
 from handpipe.model.resolve import FingerSpec, HandSpec, resolve_hand
 from handpipe.model.templates import LENGTH_SCALE
@@ -80,22 +80,25 @@ class Finger:
         width: Optional[float] = None,
         height: Optional[float] = None,
         style: str = "capsule",
-        units: str = "m",
-        angles: str = "rad",
+        units: LengthUnit = "m",
+        angles: AngleUnit = "rad",
     ):
         self._named = name is not None
         self._units, self._angles = units, angles
         self._config = _validated(
             FingerConfig,
-            lambda: FingerConfig(
-                name=name or "finger",
-                type=type,
-                lengths=tuple(lengths),
-                width=width,
-                height=height,
-                joint_offset=tuple(joint_offset) if joint_offset is not None else None,
-                joint_limits=tuple(tuple(p) for p in joint_limits) if joint_limits is not None else None,
-                style=style,
+            # model_validate: the limits' pairs are checked there (two numbers each), not assumed here.
+            lambda: FingerConfig.model_validate(
+                {
+                    "name": name or "finger",
+                    "type": type,
+                    "lengths": tuple(lengths),
+                    "width": width,
+                    "height": height,
+                    "joint_offset": tuple(joint_offset) if joint_offset is not None else None,
+                    "joint_limits": tuple(tuple(p) for p in joint_limits) if joint_limits is not None else None,
+                    "style": style,
+                }
             )
         )
         self._spec = self._resolve(self._config)
@@ -105,7 +108,10 @@ class Finger:
 
     def _resolve(self, cfg: FingerConfig) -> FingerSpec:
         hand = _validated(HandConfig, lambda: HandConfig(name="hand", units=self._units, angles=self._angles, fingers=(cfg,)))
-        return resolve_hand(hand).fingers[0]
+        spec = resolve_hand(hand).fingers[0]
+        if not isinstance(spec, FingerSpec):  # a DH finger config resolves to a FingerSpec
+            raise TypeError(f"finger {cfg.name!r} resolved to {type(spec).__name__}, not a DH finger")
+        return spec
 
     @property
     def config(self) -> FingerConfig:
@@ -237,7 +243,7 @@ class Hand:
             HandConfig,
             lambda: HandConfig(
                 name=name, units="m", angles="rad", density=density, frame=frame_pose,
-                palm=PalmConfig(**(palm or {})), fingers=tuple(cfgs),
+                palm=PalmConfig.model_validate(dict(palm or {})), fingers=tuple(cfgs),
             )
         )
         spec0 = resolve_hand(bare)
@@ -252,8 +258,11 @@ class Hand:
     def from_spec(cls, spec: HandSpec) -> "Hand":
         """A Hand object around an already resolved hand (e.g. from :func:`handpipe.load_hand`)."""
         self = cls.__new__(cls)
+        dh = [f for f in spec.fingers if isinstance(f, FingerSpec)]
+        if len(dh) != len(spec.fingers):  # Finger objects are DH fingers
+            raise ValueError(f"hand {spec.name!r} is imported (URDF/MJCF): its fingers have no DH parameters for Finger objects")
         self._spec = spec
-        self._fingers = tuple(_finger_from_spec(f) for f in spec.fingers)
+        self._fingers = tuple(_finger_from_spec(f) for f in dh)
         self._q = np.concatenate([np.clip(np.zeros(f.n_joints), *f.joint_limits.T) for f in spec.fingers])
         return self
 

@@ -146,7 +146,7 @@ def _friction_files(plt, hand: HandSpec, kin: TendonKinematics, statics: Statics
     ref = np.asarray(hand.tendon_set.reference, dtype=float)
     contacts = route_contacts(kin, ref)
     header = ["tendon", "k", "contact", "mu", "theta_rad", "mu_theta", "exponent", "capstan_factor", "pull_factor", "release_factor"]
-    rows: list[list[object]] = [header]
+    rows: list[list[object]] = [[*header]]
     for t, cs in zip(hand.tendons, contacts):
         for k, c in enumerate(cs, start=1):
             rows.append([t.name, k, c["contact"], *(repr(c[h]) for h in header[3:])])
@@ -384,7 +384,7 @@ def _tension_along_plot(plt, hand: HandSpec, per_posture: dict[str, list[list[di
         return None
     fig, axes = _panel_grid(plt, len(tendons), 2, (5.2, 3.4))
     for ax, i in zip(axes.flat, tendons):
-        labels = None
+        labels: list[str] = []  # the contacts' names (the same in every posture)
         for k, (posture, contacts) in enumerate(per_posture.items()):
             cs = contacts[i]
             cum = np.array([0.0] + [c["exponent"] for c in cs])
