@@ -295,10 +295,14 @@ def run_cmd(
         run_dir = out / load_experiment(experiment).name / run_id
         _echo(f"run {experiment} -> {run_dir}")
         bar = _LazyBar(f"simulate {run_dir.parent.name}")
+
+        def on_stage(st: str, action: str, sec: float) -> None:
+            bar.close()
+            _echo(f"  {st:<7} {action:<6} {sec:6.2f} s")
+
         try:
             res = run_pipeline(experiment, run_dir, stages=wanted, force=force, hardware=hardware, jobs=jobs,
-                               move_to_start=move_to_start, overrides=overrides,
-                               on_stage=lambda st, action, sec: (bar.close(), _echo(f"  {st:<7} {action:<6} {sec:6.2f} s")),
+                               move_to_start=move_to_start, overrides=overrides, on_stage=on_stage,
                                progress=bar.update)
         finally:
             bar.close()
@@ -416,13 +420,13 @@ def hil_sim(hardware: Path = typer.Argument(..., help="Hardware config whose dri
     import time
 
     from handpipe.config.hardware import load_hardware
-    from handpipe.hil.bus import open_bus
+    from handpipe.hil.bus import NoEcho, open_bus
     from handpipe.hil.simdrive import run_drives
 
     hw = load_hardware(hardware)
 
     opened = open_bus(hw.config.bus)
-    bus = getattr(opened, "bus", opened)
+    bus = opened.bus if isinstance(opened, NoEcho) else opened  # the python-can bus itself (NoEcho wraps one)
     host = run_drives(bus, [d.node_id for d in hw.config.actuators], heartbeat_ms=hw.config.loop.heartbeat_ms)
     _echo(f"simulated drives on {hw.config.bus.interface}:{hw.config.bus.channel}, nodes "
           + ", ".join(str(d.node_id) for d in hw.config.actuators) + " (Ctrl-C stops)")
@@ -495,15 +499,16 @@ def fk(
         return
     for n, fr in result.items():
         _echo(f"{n}:")
-        for f, T in fr.items():
-            x, y, z = T[:3, 3] * 1e3
+        for f, pose in fr.items():
+            x, y, z = pose[:3, 3] * 1e3
             _echo(f"  {f:<14} x {x:8.2f}  y {y:8.2f}  z {z:8.2f}  mm")
 
 
 @app.command()
 def validate(files: List[Path] = typer.Argument(..., help="Hand, experiment, hardware or sweep configs to check.")) -> None:
     """Check hand, experiment, hardware and sweep configs; print every problem with file:line and field path."""
-    issues, more = [], 0
+    issues: list[Issue] = []
+    more = 0
     for path in files:
         try:
             _echo(f"ok: {path} ({_validate_one(path)})")
@@ -551,12 +556,14 @@ def schema(kind: str = typer.Argument("hand", help="Which config: hand, experime
     """Print the JSON Schema of a config file, for editor completion."""
     import json
 
+    from pydantic import BaseModel
+
     from handpipe.config.experiment import ExperimentConfig
     from handpipe.config.hand import HandConfig
     from handpipe.config.hardware import HardwareConfig
     from handpipe.config.sweep import SweepConfig
 
-    schemas = {"hand": HandConfig, "experiment": ExperimentConfig, "hardware": HardwareConfig, "sweep": SweepConfig}
+    schemas: dict[str, type[BaseModel]] = {"hand": HandConfig, "experiment": ExperimentConfig, "hardware": HardwareConfig, "sweep": SweepConfig}
     if kind not in schemas:
         raise typer.BadParameter(f"unknown config kind {kind!r}; valid: {', '.join(schemas)}")
     _echo(json.dumps(schemas[kind].model_json_schema(), indent=2))
