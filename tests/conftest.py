@@ -10,6 +10,9 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 HANDS_DIR = ROOT / "configs" / "hands"
 SHIPPED_HANDS = sorted(p.stem for p in HANDS_DIR.glob("*.yaml"))
+#: Shipped hands driven at their joints (imported as published, without tendons).
+JOINT_DRIVEN_HANDS = ("allegro_hand", "shadow_hand")
+TENDON_HANDS = [h for h in SHIPPED_HANDS if h not in JOINT_DRIVEN_HANDS]
 
 # Rendering-capable libraries must never try to open a display in tests.
 os.environ.setdefault("MUJOCO_GL", "osmesa")

@@ -79,7 +79,7 @@ def test_pybullet_fk_and_masses_match(built, hand):
         masses = {name: p.getDynamicsInfo(body, i, physicsClientId=cid)[0] for name, i in link_index.items()}
         # A fixed base reports mass 0; load the hand floating once to read the palm's.
         free = p.loadURDF(str(art.urdf), useFixedBase=False, physicsClientId=cid)
-        masses["palm"] = p.getDynamicsInfo(free, -1, physicsClientId=cid)[0]
+        masses[spec.palm_link] = p.getDynamicsInfo(free, -1, physicsClientId=cid)[0]
         for link, m in masses.items():
             expected = art.summary["mass_kg"].get(link, 1e-6)  # tips carry 1e-6 kg
             assert m == pytest.approx(expected, rel=1e-6), link
@@ -107,9 +107,14 @@ def test_mujoco_loads_urdf_and_matches(built, hand):
     data = mujoco.MjData(model)
     assert model.njnt == spec.n_joints
     assert model.nbody == 1 + 1 + len(spec.frame_names)  # world, palm, links and tips
-    assert model.nmesh == 2 * (1 + spec.n_joints)  # visual and collision mesh of palm and every link
+    # One mesh per file the URDF names (a DH hand: the visual and collision mesh of the palm and every link).
+    assert model.nmesh == len(set(re.findall(r'filename="([^"]+)"', art.urdf.read_text())))
+    if spec.imported is None:
+        assert model.nmesh == 2 * (1 + spec.n_joints)
     total = float(model.body_mass.sum())
-    assert total == pytest.approx(art.summary["mass_kg"]["total"] + 1e-6 * len(spec.fingers), rel=1e-9)
+    masses = art.summary["mass_kg"]
+    frames_only = sum(1 for n in spec.link_names if n not in masses)  # a DH hand's tips: 1e-6 kg each
+    assert total == pytest.approx(sum(v for k, v in masses.items() if k != "total") + 1e-6 * frames_only, rel=1e-9)
     qadr = [model.jnt_qposadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, n)] for n in spec.joint_names]
     bodies = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, n) for n in spec.frame_names]
     worst_p = worst_r = 0.0

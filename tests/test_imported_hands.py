@@ -236,6 +236,11 @@ def test_aero_springs_open_the_released_hand_and_its_couplings_hold(tmp_path):
         assert np.degrees(pip[0]) == pytest.approx(50.0) and np.degrees(abs(pip[-1])) < 1.0  # opened to the stop
         assert np.degrees(np.abs(pip - dip)).max() < 0.5  # the PIP = DIP equality
     assert np.degrees(np.abs(q["right_thumb_mcp"] - q["right_thumb_ip"])).max() < 0.5
+    # Nothing drives the MCPs once the PIPs sit on their stops (their springs push toward flexion,
+    # slowly): before the engine held joints on their stops in its own step, the torques it computed
+    # for a PIP accelerating into its stop spun the MCP open at 1.1 rad/s.
+    for f in ("index", "middle", "ring", "pinky"):
+        assert abs(traj.columns[f"qd/right_{f}_mcp_flex"][-1]) < 0.05
     assert np.degrees(q["right_thumb_mcp"][-1]) < 1.0
 
     m = mujoco.MjModel.from_xml_path(str(ORIGINAL["aero_hand"]))

@@ -157,8 +157,11 @@ def test_shipped_experiment_passes_its_criteria(shipped_runs, name):
     tr = read_parquet(out / "trajectory.parquet")
     if tr.tendon_names():
         f = tr.matrix("tension")
-        limits = np.array([t.tension_limits[1] for t in load_experiment(EXPERIMENTS / f"{name}.yaml").hand.tendons])
-        assert f.min() >= 0.0 and (f <= limits + 1e-9).all()
+        tendons = load_experiment(EXPERIMENTS / f"{name}.yaml").hand.tendons
+        limits = np.array([t.tension_limits[1] for t in tendons])
+        # Tendons pull only; a push-pull spring element (an imported MuJoCo spring) may push, within its limit.
+        lowest = np.array([-t.tension_limits[1] if t.pushes else 0.0 for t in tendons])
+        assert (f >= lowest - 1e-9).all() and (f <= limits + 1e-9).all()
     # Fingertips at keyframes in metrics.json are the trajectory's, interpolated.
     for t, tips in metrics["fingertips_at_keyframes_m"].items():
         row = tr.at(float(t))

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from conftest import HANDS_DIR, SHIPPED_HANDS
+from conftest import HANDS_DIR, SHIPPED_HANDS, TENDON_HANDS
 from handpipe.model.resolve import load_hand
 from handpipe.model.resolve_tendons import link_frames, path_length
 from handpipe.model.tendons import TendonKinematics, tension
@@ -30,7 +30,7 @@ def postures(spec, n, seed):
     return rng.uniform(lim[:, 0], lim[:, 1], size=(n, len(lim)))
 
 
-@pytest.mark.parametrize("hand", SHIPPED_HANDS)
+@pytest.mark.parametrize("hand", TENDON_HANDS)
 def test_moment_arms_match_central_differences(kinematics, hand):
     kin = kinematics(hand)
     spec = kin.hand

@@ -285,7 +285,8 @@ def mjcf_spec(
                     tendon.wrap_joint(j, -float(r))
         slack = t.slack_length  # the rest length for an inextensible tendon
         # The dead band also for an inextensible tendon: a stiffness given later then pulls only.
-        tendon.springlength = [min(floor, slack) + shift, slack + shift]
+        # A push-pull spring element: MuJoCo's own bilateral spring (no dead band).
+        tendon.springlength = [slack + shift if t.pushes else min(floor, slack) + shift, slack + shift]
         if t.stiffness is not None:
             tendon.stiffness = [float(t.stiffness), 0.0, 0.0]
         else:

@@ -190,6 +190,10 @@ class Tendon(Model):
     """Smallest and largest tension [N]."""
     sheath: Optional[Sheath] = None
     """A Bowden sheath between the motor and the route's first point."""
+    pushes: bool = False
+    """A push-pull spring element (as MuJoCo's tendon springs are): shorter than its rest length
+    it pushes with k (rest_length - l) instead of going slack. Needs a ``stiffness``; no
+    friction, sheath or pretension (a tendon proper only pulls: leave this false)."""
     presliding: Optional[Annotated[Positive, B.PRESLIDING]] = None
     """Friction's presliding displacement [length unit] (default 0.2 mm): after the tendon
     reverses, friction turns round over a few times this much sliding (Dahl's law), the dead
@@ -234,4 +238,8 @@ class Tendon(Model):
             raise ValueError("'free_length' is for pulley tendons; a path's length comes from its points")
         if self.pretension > 0 and self.stiffness is None:
             raise ValueError("'pretension' needs an elastic tendon ('stiffness'); an inextensible one has none")
+        if self.pushes:
+            frictional = self.sheath is not None or any(p.friction for p in (self.path or ())) or any(p.friction for p in (self.pulleys or ()))
+            if self.stiffness is None or self.pretension > 0 or frictional:
+                raise ValueError("'pushes: true' is for a spring element: give it a 'stiffness', and no pretension, friction or sheath")
         return self

@@ -377,6 +377,8 @@ class _Reader:
             out["stiffness"], out["rest_length"] = k, hi
             if hi > lo:
                 self.note(here, f"tendon {raw!r}: spring dead band {lo:g}..{hi:g} m; handpipe's tendon pulls beyond {hi:g} and is slack below")
+            else:
+                out["pushes"] = True  # MuJoCo's spring pushes below its spring length, as pushes: true does
         if m.tendon_frictionloss[t] > 0:
             self.note(here, f"tendon {raw!r}: frictionloss {float(m.tendon_frictionloss[t]):g} N not imported (give 'friction' on its eyelets or a sheath)")
         return out
@@ -507,8 +509,8 @@ class _Reader:
 
     def _springs_that_push(self, samples: int = 256) -> None:
         """Note every spring tendon that is shorter than its spring length somewhere in the joint
-        ranges: MuJoCo's spring pushes there, handpipe's tendon goes slack (postures sampled
-        uniformly within the joint ranges, by MuJoCo's own tendon lengths)."""
+        ranges: it pushes there (imported as a push-pull element, ``pushes: true``), unlike a
+        tendon proper (postures sampled uniformly within the joint ranges, MuJoCo's own lengths)."""
         mj, m = self.mj, self.m
         springs = [t for t in range(m.ntendon) if m.tendon_stiffness[t] > 0]
         if not springs:
@@ -533,8 +535,8 @@ class _Reader:
             if shorter[k]:
                 raw = self.raw(self.mj.mjtObj.mjOBJ_TENDON, t)
                 self.note(self.where("tendon", raw), f"spring tendon {raw!r} is shorter than its spring length {lo[k]:g} m in "
-                          f"{100 * shorter[k] / samples:.0f} % of postures (down to {least[k]:g} m): MuJoCo's spring pushes there, "
-                          "handpipe's tendon is slack (a tendon only pulls)")
+                          f"{100 * shorter[k] / samples:.0f} % of postures (down to {least[k]:g} m), where it pushes: imported "
+                          "as a push-pull spring element (pushes: true), not a tendon that only pulls")
 
     def _joint_actuators(self, joint_names: list[str]) -> None:
         m, OBJ = self.m, self.mj.mjtObj

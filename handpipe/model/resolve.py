@@ -236,7 +236,7 @@ def with_tendon_set(tree: "KinematicTree", hand: HandSpec) -> "KinematicTree":
         replace(j, damping=float(ts.joint_damping[index[j.name]]), mimic=mimic.get(j.name)) if j.name in index else j
         for j in tree.joints
     )
-    return replace(tree, joints=joints)
+    return replace(tree, joints=joints, name=hand.name)
 
 
 class _Sink:

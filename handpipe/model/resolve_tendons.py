@@ -48,6 +48,7 @@ class TendonSpec:
         sheath: the Bowden sheath between the motor and the route, or None.
         presliding: Dahl's presliding displacement of its friction [m].
         material_stiffness: the tendon's own stiffness [N/m] (``stiffness`` adds the sheath's compliance in series).
+        pushes: a push-pull spring element: it pushes when shorter than its rest length.
     """
 
     name: str
@@ -70,6 +71,7 @@ class TendonSpec:
     sheath: Optional["SheathSpec"] = None
     presliding: float = DEFAULT_PRESLIDING_M
     material_stiffness: Optional[float] = None
+    pushes: bool = False
 
     @property
     def has_friction(self) -> bool:
@@ -412,6 +414,7 @@ def resolve_tendons(
                 sheath=sheath,
                 presliding=t.presliding * ls if t.presliding is not None else DEFAULT_PRESLIDING_M,
                 material_stiffness=t.stiffness,
+                pushes=t.pushes,
             )
         )
     actuators = {}

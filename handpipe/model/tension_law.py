@@ -8,7 +8,9 @@ pull-in times its gain), at length ``l`` and length rate ``dl/dt``, pulls with
     f = f0 + k (l - (l0 - u)) + c dl/dt,        clipped to [0, f_max]:
 
 it pulls only, and never beyond its upper tension limit. Its zero-tension
-(slack) length is ``l0 - u - f0 / k``.
+(slack) length is ``l0 - u - f0 / k``. A push-pull spring element (``pushes``,
+MuJoCo's tendon springs) is clipped to [-f_max, f_max] instead: shorter than
+its rest length it pushes.
 
 An inextensible tendon has no law of its own: in statics it is a constraint
 ``l <= l0 - u``; in dynamics it is given a stiffness (the experiment's
@@ -67,6 +69,9 @@ class TensionLaw:
         self.f0 = np.array([t.pretension for t in tendons], dtype=float)
         self.rest = np.array([t.rest_length for t in tendons], dtype=float)
         self.f_max = np.array([t.tension_limits[1] for t in tendons], dtype=float)
+        self.pushes = np.array([t.pushes for t in tendons], dtype=bool)
+        #: Lowest tension [N]: 0 (a tendon pulls only), -f_max for a push-pull spring element.
+        self.f_min = np.where(self.pushes, -self.f_max, 0.0)
 
     @classmethod
     def for_dynamics(cls, hand: "HandSpec", inextensible: Optional[float] = None) -> "TensionLaw":
@@ -83,8 +88,8 @@ class TensionLaw:
         return self.f0 + self.k * (length - (self.rest - pull_in)) + self.c * rate
 
     def clip(self, f: np.ndarray) -> np.ndarray:
-        """Pull only, at most the upper tension limit [N]."""
-        return np.clip(f, 0.0, self.f_max)
+        """Pull only (a push-pull element: push too), at most the upper tension limit [N]."""
+        return np.clip(f, self.f_min, self.f_max)
 
     def tension(self, length: np.ndarray, pull_in: np.ndarray, rate: np.ndarray | float = 0.0) -> np.ndarray:
         """The tension [N] of every tendon: the law, clipped."""
@@ -97,8 +102,9 @@ class TensionLaw:
         return self.rest - pull_in - pre
 
     def stretch(self, length: np.ndarray, pull_in: np.ndarray) -> np.ndarray:
-        """Stretch [m] beyond the slack length (0 when slack)."""
-        return np.maximum(0.0, length - self.slack_length(pull_in))
+        """Stretch [m] beyond the slack length (0 when slack; negative when a push-pull element is compressed)."""
+        s = length - self.slack_length(pull_in)
+        return np.where(self.pushes, s, np.maximum(0.0, s))
 
     def energy(self, length: np.ndarray, pull_in: np.ndarray) -> float:
         """Elastic energy [J] stored in the tendons: ``sum k stretch^2 / 2`` (unclipped)."""

@@ -169,6 +169,7 @@ def _run(exp: ExperimentSpec, world: World, urdf: Path, progress, measure: bool 
     u = np.zeros(len(act_names))
     u_cmd = np.zeros(len(act_names))
     K_joint, C_joint = np.diag(k_spring), np.diag(c_damp)
+    stops = Stops(hand.joint_limits[:, 0], hand.joint_limits[:, 1], dt)
     zero_n = np.zeros(n)
     # Tendon friction (handpipe.model.tendon_friction): one Dahl state per tendon, carried over steps.
     friction = tendon_mode and kin is not None and kin.has_friction
@@ -213,7 +214,7 @@ def _run(exp: ExperimentSpec, world: World, urdf: Path, progress, measure: bool 
             qd_next, f = _tendon_step(
                 M + dt * C + dt * dt * K, M @ qd + dt * (tau_e - h), dt, R, law, kc,
                 law.unclipped(L, gain * u[act_of]), -R @ qd, forced, f_forced, act_of, actuators.force,
-                R_torque,
+                R_torque, stops, q,
             )
             if friction:
                 # Sliding over this step: the motor's pull-in change and the route's shortening at
@@ -236,7 +237,7 @@ def _run(exp: ExperimentSpec, world: World, urdf: Path, progress, measure: bool 
             tau_e = tau_e + M @ acc
             if kin is not None:
                 L = kin.lengths(q)
-            qd_next = _solve_spd(M + dt * C + dt * dt * K, M @ qd + dt * (tau_e - h))
+            qd_next = stops.solve(_solve_spd, M + dt * C + dt * dt * K, M @ qd + dt * (tau_e - h), q)
         tau = h + M @ (qd_next - qd) / dt
         if measure:
             health.tensions(k, f)
@@ -292,7 +293,8 @@ def _run(exp: ExperimentSpec, world: World, urdf: Path, progress, measure: bool 
 def _tendon_step(
     A0: np.ndarray, b0: np.ndarray, dt: float, R: np.ndarray, law: TensionLaw, kc: np.ndarray,
     f_el: np.ndarray, ldot: np.ndarray, forced: np.ndarray, f_forced: np.ndarray, act_of: np.ndarray,
-    act_force: np.ndarray, R_torque: Optional[np.ndarray] = None,
+    act_force: np.ndarray, R_torque: Optional[np.ndarray] = None, stops: Optional[Stops] = None,
+    q: Optional[np.ndarray] = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """One implicit step with the tendons: the next joint velocities [rad/s] and the tensions [N]
     that act over the step.
@@ -316,26 +318,27 @@ def _tendon_step(
     RT = R.T if R_torque is None else R_torque.T
     solve = _solve_spd if R_torque is None else _solve_general
     m = len(f_el)
-    f_max = law.f_max
+    f_max, f_min = law.f_max, law.f_min  # f_min: 0, or -f_max for a push-pull spring element
     guess = f_el + law.c * ldot
-    held = np.where(forced, f_forced, np.where(guess <= 0.0, 0.0, np.where(guess >= f_max, f_max, np.nan)))
+    held = np.where(forced, f_forced, np.where(guess <= f_min, f_min, np.where(guess >= f_max, f_max, np.nan)))
     motor_held = np.zeros(m, dtype=bool)
     movable = ~forced
     for _ in range(m + 3):
         lin = np.isnan(held)
         A = A0 + (RT * (dt * kc * lin)) @ R
-        qd_next = solve(A, b0 + dt * (RT @ np.where(lin, f_el, held)))
+        rhs = b0 + dt * (RT @ np.where(lin, f_el, held))
+        qd_next = stops.solve(solve, A, rhs, q) if stops is not None and q is not None else solve(A, rhs)
         pred = f_el - kc * (R @ qd_next)  # dl/dt' = -R qd'
         f = np.where(lin, pred, held)
-        inside = (pred >= 0.0) & (pred <= f_max)
+        inside = (pred >= f_min) & (pred <= f_max)
         if np.array_equal(inside & movable, lin & movable) and (
             np.bincount(act_of, weights=f, minlength=len(act_force)) <= act_force * (1 + 1e-12)
         ).all():
             return qd_next, f  # the common case: the set agrees with its prediction, no motor overloaded
         # Linear tendons the prediction takes out of (0, f_max) are held at the bound crossed;
         # held ones it would move into (0, f_max) become linear (not forced or motor-limited ones).
-        new = np.where(lin, np.where(pred < 0.0, 0.0, np.where(pred > f_max, f_max, np.nan)), held)
-        new[~lin & movable & ~motor_held & (pred > 0.0) & (pred < f_max)] = np.nan
+        new = np.where(lin, np.where(pred < f_min, f_min, np.where(pred > f_max, f_max, np.nan)), held)
+        new[~lin & movable & ~motor_held & (pred > f_min) & (pred < f_max)] = np.nan
         # A motor that cannot hold the sum of its tendons' tensions lets them all give.
         acting = np.where(np.isnan(new), pred, new)
         totals = np.bincount(act_of, weights=acting, minlength=len(act_force))
@@ -347,6 +350,44 @@ def _tendon_step(
             return qd_next, f
         held = new
     return qd_next, f
+
+
+class Stops:
+    """Joint limits inside handpipe's own implicit step.
+
+    The engine computes the next joint velocities itself and hands the world the torques that
+    produce them; if that step ignored the limits, a joint pressed onto its stop (a preloaded
+    spring holding a finger open) would be predicted to accelerate into it, and the torques
+    computed for that motion would, once the world's stop holds the joint, drive its neighbours
+    through the coupled inertia: an Aero finger's MCP drifted open at 1.1 rad/s, held by nothing,
+    while its PIP sat on its stop. Here a joint whose step would end past a limit is held to
+    end exactly on it (velocity ``(limit - q) / dt``) and the others are solved with it held; it
+    is let go again when the stop would have to pull it (the constraint impulse's sign).
+    """
+
+    def __init__(self, lower: np.ndarray, upper: np.ndarray, dt: float):
+        self.lo, self.hi, self.dt = np.asarray(lower, float), np.asarray(upper, float), float(dt)
+
+    def solve(self, solve: "Callable[[np.ndarray, np.ndarray], np.ndarray]", A: np.ndarray, b: np.ndarray, q: np.ndarray) -> np.ndarray:
+        """``x`` with ``A x = b + impulse`` on held joints only, every joint ending within its limits."""
+        x = solve(A, b)
+        n, dt = len(b), self.dt
+        side = np.zeros(n)  # -1: held on its lower limit, +1: on its upper, 0: free
+        target = np.zeros(n)
+        for _ in range(n + 2):
+            q_next = q + dt * x
+            low, high = (q_next < self.lo) & (side == 0), (q_next > self.hi) & (side == 0)
+            impulse = A @ x - b  # on a held joint: what its stop does (> 0 pushes toward +q)
+            pulling = ((side < 0) & (impulse < 0.0)) | ((side > 0) & (impulse > 0.0))
+            if not (low.any() or high.any() or pulling.any()):
+                return x
+            side = np.where(low, -1.0, np.where(high, 1.0, np.where(pulling, 0.0, side)))
+            target = np.where(side < 0, (self.lo - q) / dt, np.where(side > 0, (self.hi - q) / dt, 0.0))
+            held, free = side != 0, side == 0
+            x = target.copy()
+            if free.any():
+                x[free] = solve(A[np.ix_(free, free)], b[free] - A[np.ix_(free, held)] @ target[held])
+        return x
 
 
 def _solve_spd(A: np.ndarray, b: np.ndarray) -> np.ndarray:
