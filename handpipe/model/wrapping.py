@@ -79,6 +79,12 @@ import threading
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
+
+# The workspace's arrays: float64 buffers and views, bool flags, gather indices.
+_F = npt.NDArray[np.float64]
+_B = npt.NDArray[np.bool_]
+_I = npt.NDArray[np.int_]
 
 #: MuJoCo's mjMINVAL (double build): its threshold for "zero" lengths, squared
 #: lengths and determinants in the wrapping code, used here in the same places.
@@ -127,7 +133,7 @@ _copy, _copysign, _sign = np.copyto, np.copysign, np.sign
 #            give the pairs (d0, sd), (d1, d0), (sd, d1) of the winding angles.
 #   then (the cylinder, whose source also holds z and the squared lengths in the plane after
 #   the x and y rows) |d0|^2 |d0|^2 |d1|^2 |d1|^2 twice, per row of Q[0:8].
-def _q_rows(sphere: bool, k: int) -> np.ndarray:
+def _q_rows(sphere: bool, k: int) -> _I:
     x0, x1, y0, y1 = 0, 1, k, k + 1
     rows = [x0, x0, x1, x1, y0, y0, y1, y1, x0, x0, x1, x1, x1, y1, y1, x1, x0, y0, y0, x0, x0, x1, y0, y1]
     if k == 3:
@@ -151,7 +157,7 @@ _SGN8 = np.array([1.0, -1.0, -1.0, 1.0, -1.0, 1.0, 1.0, -1.0])[:, None]
 _PAIRS = [("u", "w"), ("v", "w"), ("u", "e"), ("v", "e")] + [("u", "v")] * 4
 
 
-def _g_rows() -> np.ndarray:
+def _g_rows() -> _I:
     x = {"u": 0, "v": 2, "w": 8, "e": 12}
     y = {"u": 4, "v": 6, "w": 9, "e": 14}
 
@@ -337,6 +343,325 @@ class _Work:
     buffer it reads (numpy's overlap handling costs about another operation); the many small
     scratch buffers are what that takes."""
 
+    # Every attribute, as set in __init__ (some only in some workspaces: the sphere's or the
+    # cylinder's, with a side point (k = 3) or without). _F: float64 buffers and views of them,
+    # _B: bool, _I: row indices.
+
+    # Scratch rows and flags; the sizes; the any / all patterns.
+    c1: _F
+    c2: _F
+    c3: _F
+    c4: _F
+    near: _F
+    la: _F
+    tota: _F
+    tot: _F
+    rise: _F
+    k1: _F
+    k2: _F
+    k3: _F
+    k4: _F
+    k5: _F
+    k6: _F
+    k7: _F
+    k8: _F
+    k9: _F
+    cross: _F
+    short: _F
+    hb: _F
+    hb2: _F
+    arc2d: _F
+    height: _F
+    hb2_0: _F
+    hb2_1: _F
+    h1: _F
+    h2: _F
+    h3: _F
+    h4: _F
+    h5: _F
+    h6: _F
+    h7: _F
+    e1: _F
+    e2: _F
+    e3: _F
+    e4: _F
+    p1: _F
+    p2: _F
+    p3: _F
+    p4: _F
+    p5: _F
+    p6: _F
+    p7: _F
+    p8: _F
+    p9: _F
+    p10: _F
+    p11: _F
+    nn: _F
+    sg1: _F
+    snorm: _F
+    good: _B
+    g1: _B
+    g2: _B
+    bsm: _B
+    okA: _B
+    okB: _B
+    ok: _B
+    bA: _B
+    keepA: _B
+    keepB: _B
+    keepC: _B
+    clear: _B
+    bB: _B
+    bC: _B
+    bD: _B
+    bE: _B
+    bF: _B
+    bH: _B
+    lw: _B
+    lw2: _B
+    ccw: _B
+    bfb: _B
+    n: int
+    k: int
+    all_false: bytes
+    all_true: bytes
+
+    # The points and their distances from the centre.
+    In: _F
+    inT: list[_F]
+    In03: _F
+    In36: _F
+    In6: _F
+    In0: _F
+    sq: _F
+    sqx: _F
+    sqy: _F
+    sqz: _F
+    dA: _F
+    In4: _F
+    sq2: _F
+    z0: _F
+    z1: _F
+    dB: _F
+    dist: _F
+    dist0: _F
+    dist01: _F
+    dist2: _F
+    C6: _B
+    C6_02: _B
+    C6_24: _B
+    C6_46: _B
+    C6_03: _B
+    C6_36: _B
+    C3: _B
+    C3_0: _B
+    C3_1: _B
+    C3_2: _B
+
+    # The plane.
+    axes: _F
+    axis0: _F
+    axis1: _F
+    axis0_14: _F
+    axis0_25: _F
+    In0_16: _F
+    In0_27: _F
+    In1_16: _F
+    In1_27: _F
+    In0_7: _F
+    cra: _F
+    crb: _F
+    cr: _F
+    cr03: _F
+    cc: _F
+    cc0: _F
+    cc1: _F
+    cc2: _F
+    normal: _F
+    normal3: _F
+    normal14: _F
+    normal25: _F
+    a1a: _F
+    a1b: _F
+    a1c: _F
+    a1d: _F
+    a1d0: _F
+    a1d1: _F
+    a1d2: _F
+    In03b: _F
+    axesb: _F
+    X: _F
+    X0: _F
+    X1: _F
+    X2: _F
+    Xs: _F
+    D: _F
+    Dv: _F
+    Df: _F
+    A0b: _F
+    A1b: _F
+    f23a: _F
+    f23b: _F
+    xs: _F
+    ys: _F
+    sq2s: _F
+
+    # The gathered layout Q and the clear test.
+    qrows: _I
+    src: _F
+    Q: _F
+    q012: _F
+    q08: _F
+    q412: _F
+    qcl1: _F
+    qcl0: _F
+    qd0: _F
+    qd1: _F
+    P4: _F
+    P4_02: _F
+    P4_24: _F
+    qw1: _F
+    qw2: _F
+    sqd: _F
+    sqd08: _F
+    sqd412: _F
+    sq8: _F
+    sq8_12: _F
+    f4a: _F
+    f4b: _F
+    f4c: _F
+    f4a_02: _F
+    f4a_24: _F
+    f4b_02: _F
+    f4b_24: _F
+    f4c_02: _F
+    f4c_24: _F
+    dd: _F
+    f2a: _F
+    f2b: _F
+    f2c: _F
+    a1: _F
+    a2: _F
+    a3: _F
+    a4: _F
+    n1: _F
+    n2: _F
+    g2a: _F
+    g2b: _F
+    g2c: _F
+    g2d: _F
+    num2a: _F
+    num2: _F
+    den2: _F
+    ch: _F
+    n3: _F
+    n3_0: _F
+    n3_1: _F
+    ch0: _F
+    ch1: _F
+
+    # The side-point rule.
+    m6a: _F
+    m6b: _F
+    m6a_03: _F
+    m6a_36: _F
+    m6b_03: _F
+    m6b_36: _F
+    num3a: _F
+    num3: _F
+    den3: _F
+    w3: _F
+    w3_0: _F
+    w3_1: _F
+    w3_2: _F
+    wside: _F
+    w2: _F
+    w2_0: _F
+    w2_1: _F
+
+    # The candidates and the crossing test.
+    r8a: _F
+    r8b: _F
+    root: _F
+    qd: _F
+    sr8: _F
+    Sa: _F
+    Sb: _F
+    Sc: _F
+    Sd: _F
+    sg8: _F
+    Ms: _F
+    Ms_04: _F
+    Ms_48: _F
+    S: _F
+    S02: _F
+    S24: _F
+    S46: _F
+    S68: _F
+    S08: _F
+    S812: _F
+    S_k0: _F
+    S_k1: _F
+    uv2: _F
+    uv4: _F
+    uv2_04: _F
+    uv2_48: _F
+    G: _F
+    G08: _F
+    G812: _F
+    G1214: _F
+    G1416: _F
+    G1216: _F
+    wd02: _F
+    L: _F
+    LX: _F
+    LY: _F
+    RX: _F
+    RY: _F
+    Ma: _F
+    Mb: _F
+    M: _F
+    M08: _F
+    M816: _F
+    M810: _F
+    b4a: _B
+    b4b: _B
+    b4c: _B
+    b4c_02: _B
+    b4c_24: _B
+    cutA: _B
+    b2d: _B
+    cut: _B
+    cut0: _B
+    cut1: _B
+
+    # The chosen tangent points.
+    T: _F
+    T0: _F
+    T1: _F
+    T2: _F
+    T3: _F
+    T02: _F
+    T24: _F
+    Tv: _F
+    l0: _F
+    l1: _F
+    Txb: _F
+    Tyb: _F
+
+    # 3D and the results.
+    pts: _F
+    ptv: _F
+    ptv01: _F
+    ptv_xy: _F
+    ptv_axis: _F
+    ptz0: _F
+    ptz1: _F
+    vals: _F
+    arc: _F
+    turn: _F
+    angle: _F
+
     def __init__(self, sphere: bool, k: int, n: int):
         e = np.empty
 
@@ -381,7 +706,8 @@ class _Work:
         self.dB = f(k)
         self.dist = dist = f(k)
         self.dist0, self.dist01 = dist[0], dist[0:2]
-        self.dist2 = dist[2] if k == 3 else None
+        if k == 3:
+            self.dist2 = dist[2]
         # The five "no wrap" tests, stacked: |p0|, |p1| >= MINVAL; |d0|^2, |d1|^2 >= r^2; |dif|^2
         # >= MINVAL (twice), and their pairwise conjunctions.
         self.C6 = C6 = b(6)
@@ -416,8 +742,10 @@ class _Work:
         else:
             self.Df = In[0:2].reshape(2 * k, n)
             self.src = In4.reshape(4 * k, n)
-        self.xs, self.ys = (self.Df[2], self.Df[5]) if k == 3 else (None, None)
-        self.sq2s = self.sq2[2] if (k == 3 and not sphere) else None
+        if k == 3:  # the side point's rows
+            self.xs, self.ys = self.Df[2], self.Df[5]
+            if not sphere:
+                self.sq2s = self.sq2[2]
 
         # The gathered layout Q and the clear test.
         self.qrows = _Q_ROWS[sphere, k]
