@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
+import numpy.typing as npt
 
 from handpipe.errors import BuildError
 
@@ -96,7 +97,7 @@ def dh_transform(a: float, alpha: float, d: float, theta: float) -> np.ndarray:
     )
 
 
-def dh_chain(table: "DHTable", q: Sequence[float], base: np.ndarray | None = None) -> list[np.ndarray]:
+def dh_chain(table: "DHTable", q: np.ndarray | Sequence[float], base: np.ndarray | None = None) -> list[np.ndarray]:
     """DH frames ``T(1)..T(n)`` for joint values ``q`` [rad], premultiplied by ``base``."""
     current = np.eye(4) if base is None else np.asarray(base, dtype=float)
     frames = []
@@ -111,7 +112,7 @@ def _rot_z(angle: float) -> np.ndarray:
     return np.array([[c, -s, 0.0, 0.0], [s, c, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
 
 
-def finger_link_frames(table: "DHTable", q: Sequence[float], base: np.ndarray) -> tuple[list[np.ndarray], np.ndarray]:
+def finger_link_frames(table: "DHTable", q: np.ndarray | Sequence[float], base: np.ndarray) -> tuple[list[np.ndarray], np.ndarray]:
     """URDF link frames (one per joint) and the tip frame, in the base's frame of reference."""
     links = []
     current = np.asarray(base, dtype=float)
@@ -185,7 +186,7 @@ class PinocchioHand:
         return cls.from_urdf_text(urdf_text(tree), joint_names, frame_names)
 
     @classmethod
-    def _indexed(cls, model, urdf: Path, joint_names: Sequence[str], frame_names: Sequence[str]) -> "PinocchioHand":  # type: ignore[no-untyped-def]
+    def _indexed(cls, model, urdf: Path, joint_names: Sequence[str], frame_names: Sequence[str]) -> "PinocchioHand":
         q_index = []
         for name in joint_names:
             if not model.existJointName(name):
@@ -198,7 +199,7 @@ class PinocchioHand:
             ids.append(model.getFrameId(name))
         return cls(model, model.createData(), tuple(joint_names), tuple(frame_names), np.array(q_index), tuple(ids))
 
-    def to_pinocchio_q(self, q: Sequence[float]) -> np.ndarray:
+    def to_pinocchio_q(self, q: npt.ArrayLike) -> np.ndarray:
         """handpipe joint vector [rad] -> Pinocchio configuration vector."""
         if self._identity_order:
             return np.asarray(q, dtype=float)
@@ -206,7 +207,7 @@ class PinocchioHand:
         out[self._q_index] = np.asarray(q, dtype=float)
         return out
 
-    def fk(self, q: Sequence[float]) -> dict[str, np.ndarray]:
+    def fk(self, q: npt.ArrayLike) -> dict[str, np.ndarray]:
         """Every link and tip frame (4x4, in the hand frame) for joint values ``q`` [rad]."""
         import pinocchio as pin
 
@@ -215,7 +216,7 @@ class PinocchioHand:
         # .homogeneous returns a fresh array, so no copy is needed.
         return {name: placements[fid].homogeneous for name, fid in zip(self.frame_names, self._frame_ids)}
 
-    def jacobian(self, q: Sequence[float], frame: str) -> np.ndarray:
+    def jacobian(self, q: npt.ArrayLike, frame: str) -> np.ndarray:
         """6 x n Jacobian of ``frame`` at ``q``: rows [v; w] in the hand-aligned frame at the frame's origin.
 
         Columns follow handpipe's joint order; units m/rad (linear) and 1 (angular).
@@ -230,23 +231,23 @@ class PinocchioHand:
         # Pinocchio's columns are in velocity order; a revolute joint has idx_v == idx_q.
         return J[:, self._q_index]
 
-    def set_gravity(self, hand_g: Sequence[float]) -> None:
+    def set_gravity(self, hand_g: npt.ArrayLike) -> None:
         """Gravity [m/s^2] expressed in the hand frame (the model's root)."""
         self.model.gravity.linear = np.asarray(hand_g, dtype=float)  # type: ignore[attr-defined]
 
-    def gravity_torques(self, q: Sequence[float]) -> np.ndarray:
+    def gravity_torques(self, q: npt.ArrayLike) -> np.ndarray:
         """Generalized gravity g(q) = dV/dq [N m], handpipe joint order."""
         import pinocchio as pin
 
         return pin.computeGeneralizedGravity(self.model, self.data, self.to_pinocchio_q(q))[self._q_index]
 
-    def potential_energy(self, q: Sequence[float]) -> float:
+    def potential_energy(self, q: npt.ArrayLike) -> float:
         """Gravitational potential energy [J] (zero at the hand frame origin)."""
         import pinocchio as pin
 
         return float(pin.computePotentialEnergy(self.model, self.data, self.to_pinocchio_q(q)))
 
-    def rnea(self, q: Sequence[float], qd: Sequence[float], qdd: Sequence[float]) -> np.ndarray:
+    def rnea(self, q: npt.ArrayLike, qd: npt.ArrayLike, qdd: npt.ArrayLike) -> np.ndarray:
         """Inverse dynamics torques [N m] (Newton-Euler), handpipe joint order."""
         import pinocchio as pin
 
@@ -257,7 +258,7 @@ class PinocchioHand:
         v[self._q_index], a[self._q_index] = qd, qdd
         return pin.rnea(self.model, self.data, self.to_pinocchio_q(q), v, a)[self._q_index]
 
-    def mass_matrix(self, q: Sequence[float]) -> np.ndarray:
+    def mass_matrix(self, q: npt.ArrayLike) -> np.ndarray:
         """Joint-space mass matrix M(q) [kg m^2] (CRBA), handpipe joint order."""
         import pinocchio as pin
 
