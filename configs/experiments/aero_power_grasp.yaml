@@ -10,8 +10,10 @@
 # below 55 N (the fingers' own opening spring tendons carry about 60 N).
 # Success: the can rises with the hand (at least 40 mm), slips less than 3 mm over the
 # hold, and thumb and all four fingers touch it; no tension at its limit.
-# physics.substeps 2: the energy check of the Aero hand needs it with a fixed base (2.3e-4 J
-# at 1 substep, 6.1e-5 J at 2); here the base is driven, so that check covers no free motion.
+# physics.substeps 2: measured on this experiment, the can's slip over the hold is 0.03 mm
+# and the largest squeeze 10.5 can weights, against 0.19 mm and 20.3 at 1 substep. The
+# energy check covers no free motion here (the base is driven); with the base fixed (the same
+# pulls, no lift) the hand gains 9e-8 J in 1.09 s of free motion at 2 substeps, 1.8e-7 J at 1.
 name: aero_power_grasp
 description: "Aero Hand, tendon drive: wrap an upright can and lift it off the table"
 hand: ../hands/aero_hand.yaml
