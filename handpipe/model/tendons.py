@@ -17,13 +17,14 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Optional, Sequence
 
 import numpy as np
+import numpy.typing as npt
 
 from handpipe.model.tendon_friction import capstan
 
 if TYPE_CHECKING:
     from handpipe.model.kinematics import PinocchioHand
     from handpipe.model.resolve import HandSpec
-    from handpipe.model.resolve_tendons import TendonSpec
+    from handpipe.model.resolve_tendons import TendonSpec, WrapSpec
 
 
 @dataclass(frozen=True)
@@ -76,17 +77,18 @@ class TendonKinematics:
         starts = [int(v) for v in np.cumsum([0] + counts[:-1])]
         # The route's pieces (straight runs between nodes), tendon by tendon: a via segment
         # k -> k+1, or, round a wrap, k -> meet and leave -> k+1. Node ids: via points first.
-        self._wraps: list[tuple[int, int, object]] = []  # (tendon row, first via node, WrapSpec)
+        self._wraps: list[tuple[int, int, WrapSpec]] = []  # (tendon row, first via node, wrap)
         piece_a: list[int] = []
         piece_b: list[int] = []
-        piece_count = []
+        piece_count: list[int] = []
         for row, (t, s0) in enumerate(zip(paths, starts)):
             around = {w.after: w for w in t.wraps}
             c = 0
             for k in range(len(t.path) - 1):
                 w = around.get(k)
                 if w is None:
-                    piece_a.append(s0 + k), piece_b.append(s0 + k + 1)
+                    piece_a.append(s0 + k)
+                    piece_b.append(s0 + k + 1)
                     c += 1
                     continue
                 meet = n_pts + 2 * len(self._wraps)
@@ -103,14 +105,14 @@ class TendonKinematics:
         # Each wrap's frame on its link, its first via node, radius and side point (NaN: none),
         # and the rows of each kind, for one wrap-geometry call per kind.
         specs = [w for _, _, w in self._wraps]
-        self._wrap_rot = np.array([w.pose[:3, :3] for w in specs]).reshape(-1, 3, 3)  # type: ignore[attr-defined]
-        self._wrap_pos = np.array([w.pose[:3, 3] for w in specs]).reshape(-1, 3)  # type: ignore[attr-defined]
+        self._wrap_rot = np.array([w.pose[:3, :3] for w in specs]).reshape(-1, 3, 3)
+        self._wrap_pos = np.array([w.pose[:3, 3] for w in specs]).reshape(-1, 3)
         self._wrap_first = np.array([a for _, a, _ in self._wraps], dtype=int)
-        self._wrap_radius = np.array([w.radius for w in specs], dtype=float)  # type: ignore[attr-defined]
+        self._wrap_radius = np.array([w.radius for w in specs], dtype=float)
         self._wrap_side = np.array(
-            [w.side if w.side is not None else np.full(3, np.nan) for w in specs], dtype=float  # type: ignore[attr-defined]
+            [w.side if w.side is not None else np.full(3, np.nan) for w in specs], dtype=float
         ).reshape(-1, 3)
-        kinds = [w.kind for w in specs]  # type: ignore[attr-defined]
+        kinds = [w.kind for w in specs]
         self._wrap_kinds = [(k, np.array([i for i, x in enumerate(kinds) if x == k], dtype=int)) for k in sorted(set(kinds))]
         self._friction = any(t.has_friction for t in tendons)
         if self._friction:
@@ -125,12 +127,12 @@ class TendonKinematics:
         """Whether any tendon of the hand has friction along its route."""
         return self._friction
 
-    def evaluate(self, q: Sequence[float], jacobian: bool = True) -> tuple[np.ndarray, Optional[np.ndarray]]:
+    def evaluate(self, q: npt.ArrayLike, jacobian: bool = True) -> tuple[np.ndarray, Optional[np.ndarray]]:
         """Lengths (m,) [m] and, if asked, moment arms (m, n) [m] at one posture ``q`` [rad]."""
         lengths, R, _ = self._evaluate(q, jacobian)
         return lengths, R
 
-    def _evaluate(self, q: Sequence[float], jacobian: bool) -> tuple[np.ndarray, Optional[np.ndarray], Optional[dict]]:
+    def _evaluate(self, q: npt.ArrayLike, jacobian: bool) -> tuple[np.ndarray, Optional[np.ndarray], Optional[dict]]:
         """evaluate(), and the route's pieces (unit vectors, per-piece dl/dq, wrap turns) for friction."""
         import pinocchio as pin
 
@@ -156,6 +158,7 @@ class TendonKinematics:
         unit = segs / np.where(seg_len > 0, seg_len, 1.0)[:, None]
         route["unit"] = unit
         if jacobian:
+            assert R is not None
             pin.computeJointJacobians(model, data, qp)
             ref = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
             cols = self.pin._q_index
@@ -183,7 +186,7 @@ class TendonKinematics:
                 [w[:, 1] * az - w[:, 2] * ay, w[:, 2] * ax - w[:, 0] * az, w[:, 0] * ay - w[:, 1] * ax], axis=1
             )
             dl = np.einsum("si,sin->sn", unit, Jp[self._seg_end] - Jp[self._seg])
-            R[self._path_tendons] = -np.add.reduceat(dl, self._seg_start, axis=0)  # type: ignore[index]
+            R[self._path_tendons] = -np.add.reduceat(dl, self._seg_start, axis=0)
             route["dl"] = dl
         return lengths, R, route
 
@@ -237,7 +240,7 @@ class TendonKinematics:
         arm = np.einsum("pij,pj->pi", rot_f[self._pt_frame], self._pt_xyz)  # point minus its frame origin
         return rot_f, origin_f, arm
 
-    def route_points(self, q: Sequence[float], arc_samples: int = 12) -> list[Optional[np.ndarray]]:
+    def route_points(self, q: npt.ArrayLike, arc_samples: int = 12) -> list[Optional[np.ndarray]]:
         """Per tendon, its route as a polyline (P, 3) in the hand frame [m] at ``q`` [rad]: via
         points, and along each active wrap ``arc_samples`` points on the surface; None for a
         pulley tendon (no geometry)."""
@@ -268,19 +271,21 @@ class TendonKinematics:
             start += n
         return out
 
-    def lengths(self, q: Sequence[float]) -> np.ndarray:
+    def lengths(self, q: npt.ArrayLike) -> np.ndarray:
         """Tendon lengths (m,) [m] at ``q`` [rad]."""
         return self.evaluate(q, jacobian=False)[0]
 
-    def moment_arms(self, q: Sequence[float]) -> np.ndarray:
+    def moment_arms(self, q: npt.ArrayLike) -> np.ndarray:
         """Moment arms R(q) = -dl/dq, (m, n) [m]."""
-        return self.evaluate(q)[1]  # type: ignore[return-value]
+        R = self.evaluate(q)[1]
+        assert R is not None  # (jacobian=True)
+        return R
 
-    def velocities(self, q: Sequence[float], qd: Sequence[float]) -> np.ndarray:
+    def velocities(self, q: npt.ArrayLike, qd: npt.ArrayLike) -> np.ndarray:
         """dl/dt = -R(q) qd, (m,) [m/s] for joint velocities ``qd`` [rad/s]."""
         return -self.moment_arms(q) @ np.asarray(qd, dtype=float)
 
-    def batch(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def batch(self, Q: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """Lengths (T, m) and moment arms (T, m, n) over many postures ``Q`` (T, n) [rad].
 
         Pulley tendons are evaluated for all postures at once; via-point tendons
@@ -293,8 +298,9 @@ class TendonKinematics:
         if self._path_tendons:
             for k, q in enumerate(Q):
                 lk, Rk = self.evaluate(q)
+                assert Rk is not None
                 L[k, self._path_tendons] = lk[self._path_tendons]
-                R[k, self._path_tendons] = Rk[self._path_tendons]  # type: ignore[index]
+                R[k, self._path_tendons] = Rk[self._path_tendons]
         return L, R
 
     # ---------------------------------------------------------------- friction
@@ -304,10 +310,11 @@ class TendonKinematics:
         tendons = self.hand.tendons
         self._sheath_exp = np.array([t.sheath.friction * t.sheath.bend if t.sheath is not None else 0.0 for t in tendons])
         # Pulley tendons: R_eff[i, j] = R[i, j] exp(-sigma cum_j), cum_j the contacts up to and
-        # including joint j's pulley (its torque comes from the tension distal of it).
+        # including joint j's pulley (its torque comes from the tension distal of it); the signs
+        # of its moment arms, its row of _R_const.
         self._pulley = [
             (i, np.array(t.pulley_order, dtype=int), np.array(t.pulley_friction), np.array(t.pulley_wrap),
-             np.sign(t.moment_arms[list(t.pulley_order)]))
+             np.sign(self._R_const[i, list(t.pulley_order)]))
             for i, t in enumerate(tendons) if t.kind == "pulley" and (any(t.pulley_friction) or t.sheath is not None)
         ]
         # Path tendons: contacts are interior via points (turn between the piece arriving and
@@ -327,9 +334,9 @@ class TendonKinematics:
                 if s0 + k in wrap_of:
                     w = wrap_of[s0 + k]
                     spec = self._wraps[w][2]
-                    self._contacts.append((i, piece + 1, "wrap", w, spec.friction))  # type: ignore[attr-defined]
+                    self._contacts.append((i, piece + 1, "wrap", w, spec.friction))
                     at = k + 1 + sum(w.after < k for w in t.wraps)
-                    self._contact_names.append(f"path[{at}] {spec.kind} on {spec.link}")  # type: ignore[attr-defined]
+                    self._contact_names.append(f"path[{at}] {spec.kind} on {spec.link}")
                     piece += 2
                 else:
                     piece += 1
@@ -343,7 +350,7 @@ class TendonKinematics:
             if b < len(self._pt_xyz):
                 self._arrive[int(b)] = p
 
-    def contacts(self, q: Sequence[float]) -> list[list[tuple[str, float, float]]]:
+    def contacts(self, q: npt.ArrayLike) -> list[list[tuple[str, float, float]]]:
         """Per tendon, its contacts from the motor to the insertion: (what, mu, theta [rad])."""
         _, _, route = self._evaluate(q, jacobian=False)
         theta = self._contact_angles(route) if route is not None and self._friction else None
@@ -355,7 +362,7 @@ class TendonKinematics:
         for i, t in enumerate(self.hand.tendons):
             if t.kind == "pulley":
                 for j, mu, w0 in zip(t.pulley_order, t.pulley_friction, t.pulley_wrap):
-                    th = max(0.0, w0 + np.sign(t.moment_arms[j]) * qv[j])  # type: ignore[index]
+                    th = max(0.0, w0 + np.sign(self._R_const[i, j]) * qv[j])
                     out[i].append((f"pulley {self.hand.joint_names[j]}", mu, th))
         if theta is not None:
             for (i, _, _, _, mu), name, th in zip(self._contacts, self._contact_names, theta):
@@ -365,20 +372,19 @@ class TendonKinematics:
     def _contact_angles(self, route: dict) -> np.ndarray:
         """Turning angle [rad] at every path contact, in :attr:`_contacts` order."""
         unit = route["unit"]
-        active = route.get("active")
         th = np.zeros(len(self._contacts))
         for c, (_, _, kind, idx, _) in enumerate(self._contacts):
             if kind == "wrap":
                 th[c] = route["turns"][idx]
                 continue
             p, w = self._leave[idx]
-            if w >= 0 and not active[w]:
+            if w >= 0 and not route["active"][w]:  # (route has "active" when there are wraps)
                 p += 1  # the wrap after this point is idle: its first piece has no length
             cosang = float(unit[self._arrive[idx]] @ unit[p])
             th[c] = np.arccos(min(1.0, max(-1.0, cosang)))
         return th
 
-    def friction(self, q: Sequence[float], sigma: np.ndarray) -> tuple[np.ndarray, np.ndarray, Friction]:
+    def friction(self, q: npt.ArrayLike, sigma: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray, Friction]:
         """Lengths (m,) [m], moment arms R (m, n) [m] and the friction of every tendon in
         friction state ``sigma`` (m,) (+1 sliding toward the motor, -1 toward the insertion)."""
         sigma = np.asarray(sigma, dtype=float)
@@ -389,8 +395,8 @@ class TendonKinematics:
         R_eff = R.copy()
         exponent = self._sheath_exp.copy()
         qv = np.asarray(q, dtype=float)
-        for i, order, mu, w0, sign in self._pulley:
-            cum = self._sheath_exp[i] + np.cumsum(mu * np.maximum(0.0, w0 + sign * qv[order]))
+        for i, order, mus, w0, sign in self._pulley:
+            cum = self._sheath_exp[i] + np.cumsum(mus * np.maximum(0.0, w0 + sign * qv[order]))
             R_eff[i, order] = R[i, order] * capstan(sigma[i], cum)
             exponent[i] = cum[-1] if len(cum) else exponent[i]
         if route is not None and self._contacts:
