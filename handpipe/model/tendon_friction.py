@@ -37,7 +37,10 @@ Palli and Melchiorri ("Model and control of tendon-sheath transmission systems",
 
 from __future__ import annotations
 
+from typing import overload
+
 import numpy as np
+import numpy.typing as npt
 
 
 def dahl_update(sigma: np.ndarray, dx: np.ndarray, presliding: np.ndarray) -> np.ndarray:
@@ -54,9 +57,18 @@ def sliding(d_pull: np.ndarray, d_length: np.ndarray) -> np.ndarray:
     return 0.5 * (np.asarray(d_pull, dtype=float) - np.asarray(d_length, dtype=float))
 
 
-def capstan(sigma: np.ndarray, exponent: np.ndarray) -> np.ndarray:
+@overload
+def capstan(sigma: float, exponent: float) -> float: ...
+@overload
+def capstan(sigma: np.ndarray, exponent: npt.ArrayLike) -> np.ndarray: ...
+@overload
+def capstan(sigma: npt.ArrayLike, exponent: np.ndarray) -> np.ndarray: ...
+@overload
+def capstan(sigma: npt.ArrayLike, exponent: npt.ArrayLike) -> np.ndarray | float: ...
+def capstan(sigma: npt.ArrayLike, exponent: npt.ArrayLike) -> np.ndarray | float:
     """Far-side over near-side tension of contacts with capstan exponents ``exponent`` (sum of
-    mu theta) in friction states ``sigma``: ``exp(-sigma exponent)``."""
+    mu theta) in friction states ``sigma``: ``exp(-sigma exponent)``; a number (a numpy float)
+    for two numbers, else an array."""
     return np.exp(-np.asarray(sigma, dtype=float) * np.asarray(exponent, dtype=float))
 
 
