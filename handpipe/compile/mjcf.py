@@ -74,7 +74,7 @@ import glob
 import os
 from contextlib import contextmanager
 from pathlib import Path
-from typing import TYPE_CHECKING, Iterator, Mapping, Union
+from typing import TYPE_CHECKING, Callable, Iterator, Mapping, Union
 
 import numpy as np
 
@@ -166,7 +166,7 @@ def _assets(mesh_dir: MeshSource) -> dict[str, bytes]:
     return dict(sorted(items.items()))
 
 
-def _precision_switch() -> "tuple[ctypes._CFuncPtr, ctypes._CFuncPtr] | None":
+def _precision_switch() -> tuple[Callable[[], int], Callable[[int], None]] | None:
     """MuJoCo's (get, set) of the XML writer's number precision (thread-local int), if the library exports them."""
     import mujoco
 
@@ -311,7 +311,7 @@ def wrap_name(tendon: str, k: int) -> str:
     return f"{tendon}_w{k + 1}"
 
 
-def _add_wrap(spec, bodies, tendon, name: str, k: int, w) -> None:  # type: ignore[no-untyped-def]
+def _add_wrap(spec, bodies, tendon, name: str, k: int, w) -> None:
     """A wrap geom (and its side site) on the wrap's link, and the tendon's wrap through it."""
     import mujoco
 

@@ -100,7 +100,7 @@ def _link(robot: ET.Element, link: Link, mesh_names: Mapping[str, str]) -> None:
                     attrs = {"filename": mesh_names.get(g.mesh, g.mesh)}
                     if tuple(g.scale) != (1.0, 1.0, 1.0):
                         attrs["scale"] = _vec(np.asarray(g.scale))
-                ET.SubElement(geo, tag, **attrs)
+                ET.SubElement(geo, tag, attrib=attrs)
 
 
 def urdf_text(tree: KinematicTree, mesh_names: Optional[Mapping[str, str]] = None) -> str:
