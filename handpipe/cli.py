@@ -463,6 +463,10 @@ def tendons(
     friction = ", friction.csv, friction.json, hysteresis.csv" if any(t.has_friction for t in spec.tendons) else ""
     _echo(f"  tables    {out_dir}/tendons.csv, tendons.json, excursions.csv, sweeps.csv{friction}")
     _echo(f"  plots     {out_dir}/plots/ ({sum(1 for p in report.files if p.suffix == '.png')} PNG)")
+    for act, bad in report.untrusted.items():
+        _echo(f"  WARNING   sweep of {act}: {bad} of {report.steps} steps did not converge or leave the posture "
+              "undetermined (no spring, taut tendon or stop fixes some joint): see sweeps.csv 'converged', "
+              "'undetermined' and the red bands of its plot")
 
 
 @app.command()

@@ -44,7 +44,7 @@ from __future__ import annotations
 import csv
 import io
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -72,6 +72,9 @@ class TendonReport:
     out_dir: Path
     files: tuple[Path, ...]
     structure: list
+    #: Per actuator, how many sweep steps did not converge or left the posture undetermined.
+    untrusted: dict[str, int] = field(default_factory=dict)
+    steps: int = 0
 
 
 def _csv(rows: list[list[object]]) -> str:
@@ -95,16 +98,44 @@ def sweep(statics: Statics, actuator: str, steps: int) -> tuple[np.ndarray, np.n
 
     Returns pulls (s,) [m], postures (s, n) [rad], tensions (s, m) [N].
     """
+    pulls, qs, fs, _ = sweep_checked(statics, actuator, steps)
+    return pulls, qs, fs
+
+
+def passive_tendons(hand: HandSpec) -> set[str]:
+    """Tendons of passive actuators (springs no motor pulls): they act in every characterisation."""
+    acts = hand.tendon_set.actuators
+    return {t.name for t in hand.tendons if acts[t.actuator].passive}
+
+
+def swept_joints(statics: Statics, actuator: str) -> set[str]:
+    """The joints of every finger that ``actuator``'s tendons cross (moment arm at the reference
+    posture): the joints a sweep of it is about."""
+    hand = statics.hand
+    _, R = statics.kin.evaluate(hand.tendon_set.reference)
+    rows = [i for i, t in enumerate(hand.tendons) if t.actuator == actuator]
+    crossed = {hand.joint_names[j] for i in rows for j in np.flatnonzero(np.abs(np.asarray(R)[i]) > 1e-12)}
+    return {j for f in hand.fingers if crossed & set(f.joint_names) for j in f.joint_names}
+
+
+def sweep_checked(statics: Statics, actuator: str, steps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, list]:
+    """:func:`sweep`, and each step's :class:`~handpipe.model.statics.ForwardStatics` (whether it
+    converged and whether the model determines the posture of the fingers the actuator moves:
+    ``undetermined`` keeps only their joints; another finger left floppy says nothing about it)."""
     pulls = np.linspace(0.0, sweep_range(statics, actuator), steps)
-    slack = [t.name for t in statics.hand.tendons if t.actuator != actuator]
-    qs, fs = [], []
+    keep = passive_tendons(statics.hand)
+    slack = [t.name for t in statics.hand.tendons if t.actuator != actuator and t.name not in keep]
+    qs, fs, results = [], [], []
     q0 = None
+    mine = swept_joints(statics, actuator)
     for u in pulls:
         res = statics.forward({actuator: float(u)}, q0=q0, slack=slack)
+        res = replace(res, undetermined=tuple(j for j in res.undetermined if j in mine))
         q0 = res.q  # continuation: start each solve from the last posture
         qs.append(res.q)
         fs.append(res.tensions)
-    return pulls, np.array(qs), np.array(fs)
+        results.append(res)
+    return pulls, np.array(qs), np.array(fs), results
 
 
 def hysteresis_pulls(statics: Statics, actuator: str, steps: int = HYSTERESIS_STEPS) -> np.ndarray:
@@ -244,13 +275,21 @@ def write_report(hand: HandSpec, out_dir: Path, steps: int = 21, hysteresis_step
     files[MARKER] = _csv(rows).encode()
 
     sweep_rows: list[list[object]] = [
-        ["actuator", "pull_m", *(f"q/{j}" for j in hand.joint_names), *(f"tension/{t}" for t in hand.tendon_names)]
+        ["actuator", "pull_m", "converged", "undetermined", *(f"q/{j}" for j in hand.joint_names),
+         *(f"tension/{t}" for t in hand.tendon_names)]
     ]
+    untrusted: dict[str, int] = {}
     for a in hand.actuator_names:
-        pulls, qs, fs = sweep(statics, a, steps)
-        for u, q, f in zip(pulls, qs, fs):
-            sweep_rows.append([a, repr(float(u)), *(repr(float(v)) for v in q), *(repr(float(v)) for v in f)])
-        files[f"plots/sweep_{a}.png"] = _sweep_plot(plt, hand, a, pulls, qs, fs)
+        if hand.tendon_set.actuators[a].passive:
+            continue
+        pulls, qs, fs, results = sweep_checked(statics, a, steps)
+        for u, q, f, r in zip(pulls, qs, fs, results):
+            sweep_rows.append([a, repr(float(u)), "yes" if r.converged else "no", " ".join(r.undetermined),
+                               *(repr(float(v)) for v in q), *(repr(float(v)) for v in f)])
+        bad = [not r.trustworthy for r in results]
+        if any(bad):
+            untrusted[a] = sum(bad)
+        files[f"plots/sweep_{a}.png"] = _sweep_plot(plt, hand, a, pulls, qs, fs, np.array(bad))
     files["sweeps.csv"] = _csv(sweep_rows).encode()
 
     for f in hand.fingers:
@@ -264,7 +303,8 @@ def write_report(hand: HandSpec, out_dir: Path, steps: int = 21, hysteresis_step
         for rel, data in files.items():
             (tmp / rel).parent.mkdir(parents=True, exist_ok=True)
             (tmp / rel).write_bytes(data)
-    return TendonReport(out_dir=out_dir, files=tuple(sorted(out_dir / r for r in files)), structure=structure)
+    return TendonReport(out_dir=out_dir, files=tuple(sorted(out_dir / r for r in files)), structure=structure,
+                        untrusted=untrusted, steps=steps)
 
 
 def _png(fig) -> bytes:
@@ -277,7 +317,7 @@ def _png(fig) -> bytes:
     return buf.getvalue()
 
 
-def _sweep_plot(plt, hand: HandSpec, actuator: str, pulls, qs, fs) -> bytes:
+def _sweep_plot(plt, hand: HandSpec, actuator: str, pulls, qs, fs, bad=None) -> bytes:
     tendons = [i for i, t in enumerate(hand.tendons) if t.actuator == actuator]
     moved = [j for j in range(hand.n_joints) if np.ptp(qs[:, j]) > 1e-6]
     carrying = [i for i in range(len(hand.tendons)) if fs[:, i].max() > 1e-9]
@@ -286,6 +326,14 @@ def _sweep_plot(plt, hand: HandSpec, actuator: str, pulls, qs, fs) -> bytes:
         ax1.plot(pulls * 1e3, np.degrees(qs[:, j]), label=hand.joint_names[j])
     ax1.set_ylabel("joint angle [deg]")
     ax1.set_title(f"{hand.name}: actuator {actuator} pulls ({', '.join(hand.tendons[i].name for i in tendons)})")
+    if bad is not None and bad.any():
+        # Steps whose statics did not converge or left the posture undetermined: not predictions.
+        for ax in (ax1, ax2):
+            for u in pulls[bad]:
+                ax.axvspan(u * 1e3 - 0.5 * np.ptp(pulls) * 1e3 / max(len(pulls) - 1, 1),
+                           u * 1e3 + 0.5 * np.ptp(pulls) * 1e3 / max(len(pulls) - 1, 1), color="red", alpha=0.12, lw=0)
+        ax1.text(0.01, 0.98, f"red: {int(bad.sum())} of {len(bad)} steps not converged or posture undetermined",
+                 transform=ax1.transAxes, va="top", fontsize=7, color="darkred")
     if moved:
         ax1.legend(fontsize=7, ncol=2)
     for i in carrying:

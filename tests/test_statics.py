@@ -181,3 +181,62 @@ def test_shipped_structure_reports():
     assert not paper["f3"].controllable and paper["f3"].returned_by["f3_j2"] == "spring"
     assert "f3_j5" not in paper["f3"].joints  # the coupled DIP is not an independent joint
     assert paper["thumb"].tendons == () and set(paper["thumb"].returned_by.values()) == {"nothing"}
+
+
+def test_a_posture_nothing_fixes_is_reported_undetermined():
+    """An elastic flexor on joint 1 only, and no spring on joint 2: the energy does not depend on
+    q2, so any q2 balances (a neutral equilibrium); forward statics says so (and which joint)
+    instead of returning one of them as the answer. A spring on joint 2 (0.1 N m/rad) fixes it;
+    a joint pressed onto its stop is fixed by the stop; a taut inextensible tendon over both
+    joints fixes what it crosses."""
+    free = planar_hand([{"name": "flexor", "stiffness": 2000.0, "pulleys": pulleys((10, "flexor"))}], springs=(0.3, 0.0))
+    res = free.forward({"flexor": 0.01})
+    assert res.converged and res.undetermined == ("f_j2",) and not res.trustworthy
+    # The flexor's own joint is fixed: q1 = kt u r / (k1 + kt r^2), whatever q2 came out as.
+    assert res.q[0] == pytest.approx(2000.0 * 0.01 * 0.01 / (0.3 + 2000.0 * 1e-4), rel=1e-6)
+
+    sprung = planar_hand([{"name": "flexor", "stiffness": 2000.0, "pulleys": pulleys((10, "flexor"))}], springs=(0.3, 0.1))
+    assert sprung.forward({"flexor": 0.01}).undetermined == ()
+
+    # No springs at all, an elastic flexor over both joints pulled beyond what the limits allow
+    # (r . q_max = 8.9 mm < 20 mm): both joints end on their stops, pressed there by the tendon's
+    # 22 N: determined.
+    stopped = planar_hand(
+        [{"name": "flexor", "stiffness": 2000.0, "pulleys": pulleys((10, "flexor"), (7, "flexor"))}],
+        springs=(0.0, 0.0), limits=(0, 30),
+    )
+    res = stopped.forward({"flexor": 0.02})
+    assert set(res.at_limit) == {"f_j1", "f_j2"} and res.tensions[0] > 20 and res.undetermined == ()
+    # Slack (no pull-in), nothing holds either joint anywhere in its range.
+    assert set(stopped.forward({"flexor": 0.0}).undetermined) == {"f_j1", "f_j2"}
+
+
+def test_tendons_report_flags_undetermined_sweep_steps(tmp_path, capsys):
+    """`handpipe tendons` on a hand whose second joint nothing holds: sweeps.csv names the joint on
+    every step, the CLI warns; a spring on it clears both."""
+    import csv
+
+    import yaml
+
+    from handpipe.cli import main
+
+    doc = {
+        "name": "loose", "units": "mm", "angles": "deg",
+        "fingers": [{"name": "f", "type": "index2", "lengths": [40, 30]}],
+        "joints": {"f_j1": {"stiffness": 0.3}},
+        "actuators": {"m": {"max_pull": 10}},
+        "tendons": [{"name": "flexor", "actuator": "m", "stiffness": 2000.0, "pulleys": pulleys((10, "flexor"))}],
+    }
+    for spring, warned in ((0.0, True), (0.1, False)):
+        doc["joints"]["f_j2"] = {"stiffness": spring}
+        (tmp_path / "h.yaml").write_text(yaml.safe_dump(doc))
+        out = tmp_path / f"t{spring}"
+        assert main(["tendons", str(tmp_path / "h.yaml"), "-o", str(out)]) == 0
+        text = capsys.readouterr().out
+        rows = list(csv.DictReader(open(out / "sweeps.csv")))
+        assert len(rows) == 21 and all(r["converged"] == "yes" for r in rows)
+        if warned:
+            assert all(r["undetermined"] == "f_j2" for r in rows[1:])
+            assert "WARNING   sweep of m: " in text and "undetermined" in text
+        else:
+            assert all(r["undetermined"] == "" for r in rows) and "WARNING" not in text

@@ -152,6 +152,10 @@ class Actuator(Model):
     """Largest total tendon force it can hold [N]."""
     time_constant: Annotated[NonNeg, B.TIME_CONSTANT] = 0.0
     """First-order response time [s] (used by the dynamics stage)."""
+    passive: bool = False
+    """No motor: its tendons are springs that are never pulled (an imported MuJoCo spring tendon,
+    an extensor spring). They keep acting at zero pull-in when another actuator is characterised
+    alone (``handpipe tendons``' sweeps slack only the other motors' tendons), and are not swept."""
 
     @model_validator(mode="after")
     def _range(self) -> "Actuator":

@@ -97,22 +97,23 @@ def _checked_inertia(link: Link, model: ImportedModel, balance: bool, notes: lis
     return replace(link, inertial=fixed)
 
 
-def read_model(cfg: HandConfig, base_dir: Path) -> ImportedModel:
-    """Import the file ``cfg.model`` names (relative to ``base_dir``)."""
+def read_model(cfg: HandConfig, base_dir: Path, add: AddIssue) -> Optional[ImportedModel]:
+    """Import the file ``cfg.model`` names (relative to ``base_dir``); None (and an issue at the
+    YAML line) when there is no such file. Problems inside the file raise ConfigError at its lines."""
     assert cfg.model is not None
-    if cfg.model.mjcf is not None:
+    kind = "mjcf" if cfg.model.mjcf is not None else "urdf"
+    value = cfg.model.mjcf if cfg.model.mjcf is not None else cfg.model.urdf
+    assert value is not None
+    path = (base_dir / value).resolve()
+    if not path.is_file():
+        add(("model", kind), f"no such {kind.upper()} file {path}; give a path relative to the hand YAML")
+        return None
+    if kind == "mjcf":
         from handpipe.model.import_mjcf import import_mjcf
 
-        path = (base_dir / cfg.model.mjcf).resolve()
-        if not path.is_file():
-            raise ConfigError([Issue(("model", "mjcf"), f"no such MJCF file {path}; give a path relative to the hand YAML")])
         return import_mjcf(path)
     from handpipe.model.import_urdf import import_urdf
 
-    assert cfg.model.urdf is not None
-    path = (base_dir / cfg.model.urdf).resolve()
-    if not path.is_file():
-        raise ConfigError([Issue(("model", "urdf"), f"no such URDF file {path}; give a path relative to the hand YAML")])
     return with_handpipe_names(import_urdf(path, density=cfg.density))
 
 
@@ -121,7 +122,10 @@ def import_hand(cfg: HandConfig, base_dir: Path, add: AddIssue, ls: float, ang: 
     units: ``ls`` metres and ``ang`` radians per unit); None when a problem was reported to ``add``."""
     assert cfg.model is not None
     src = cfg.model
-    model = read_model(cfg, base_dir)
+    read = read_model(cfg, base_dir, add)
+    if read is None:
+        return None
+    model = read
     full = model.tree
     names = set(full.link_names)
     palm = src.palm or full.root

@@ -364,6 +364,8 @@ class _Reader:
                 tendon, act = self._tendon_actuator(acts[0], tendon, t)
                 if act is not None:
                     actuators[tendon.actuator or tendon.name] = act
+            else:  # a spring no actuator drives: an actuator of its own that no motor pulls
+                actuators[tendon.name] = Actuator(passive=True)
             tendons.append(tendon)
         return tuple(tendons), actuators, tuple(couplings)
 

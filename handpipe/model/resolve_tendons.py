@@ -158,6 +158,7 @@ class ActuatorSpec:
     max_speed: float
     max_force: float
     time_constant: float
+    passive: bool = False
 
 
 @dataclass(frozen=True)
@@ -431,6 +432,7 @@ def resolve_tendons(
             max_speed=(a.max_speed * ls) if a and a.max_speed is not None else math.inf,
             max_force=a.max_force if a and a.max_force is not None else math.inf,
             time_constant=a.time_constant if a else 0.0,
+            passive=a.passive if a else False,
         )
     for arr in (stiffness, rest, damping):
         arr.setflags(write=False)

@@ -11,7 +11,7 @@ a joint spring produces ``-k (q - rest)``; gravity ``-g(q)`` with
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from typing import TYPE_CHECKING, Mapping, Optional, Sequence
+from typing import TYPE_CHECKING, Callable, Mapping, Optional, Sequence
 
 import numpy as np
 
@@ -27,6 +27,11 @@ if TYPE_CHECKING:
 GRAVITY = 9.80665
 #: A joint this close to a limit [rad] counts as on it.
 LIMIT_TOL = 1e-7
+#: Least stiffness [N m/rad] that still fixes a posture: a direction of the free joints softer than
+#: this is a neutral equilibrium (nothing in the model returns it), reported as undetermined.
+UNDETERMINED_STIFFNESS = 1e-6
+#: Step [rad] of the central differences that give the energy's Hessian for that check.
+HESSIAN_STEP_RAD = 1e-6
 #: A tendon this close to taut [m] counts as taut.
 TAUT_TOL = 1e-9
 #: Friction: most fixed-point iterations of one equilibrium, and the relative change of the
@@ -78,6 +83,9 @@ class ForwardStatics:
             the motor side, without friction).
         sigma: (m,) the friction state it was solved in (+1 pulling, -1 releasing, 0 none).
         iterations: friction: fixed-point iterations it took (0 without friction).
+        undetermined: joints whose angle the model does not fix there (a neutral equilibrium:
+            no spring, taut tendon, stop or weight returns them; any angle along that direction
+            balances as well), empty when the posture is determined. Such a posture is one of many.
     """
 
     q: np.ndarray
@@ -93,6 +101,12 @@ class ForwardStatics:
     insertion_tensions: Optional[np.ndarray] = None
     sigma: Optional[np.ndarray] = None
     iterations: int = 0
+    undetermined: tuple[str, ...] = ()
+
+    @property
+    def trustworthy(self) -> bool:
+        """Converged and determined: a posture the model actually predicts."""
+        return self.converged and not self.undetermined
 
 
 @dataclass(frozen=True)
@@ -347,6 +361,9 @@ class Statics:
             insertion = _frozen(f * fr.insertion)
         names = hand.joint_names
         at_limit = tuple(names[j] for j in range(hand.n_joints) if q[j] <= lo[j] + LIMIT_TOL or q[j] >= hi[j] - LIMIT_TOL)
+        undetermined = self._undetermined(
+            energy, z, free, (self.C.T @ (R_t.T @ f - hold)), [i for i in taut], R, lo[ind], hi[ind]
+        )
         limited = tuple(t.name for t, fi in zip(tendons, f) if fi > t.tension_limits[1])
         return ForwardStatics(
             q=_frozen(q), tensions=_frozen(f), lengths=_frozen(L), pull_in=_frozen(u), energy=e,
@@ -354,7 +371,49 @@ class Statics:
             tension_limited=limited, residual=residual,
             insertion_tensions=insertion if insertion is not None else _frozen(f),
             sigma=_frozen(sigma if sigma is not None else np.zeros(len(tendons))),
+            undetermined=undetermined,
         )
+
+    def _undetermined(
+        self, energy: "Callable[[np.ndarray], tuple[float, np.ndarray]]", z: np.ndarray, free: np.ndarray,
+        unbalanced: np.ndarray, taut: list[int], R: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+    ) -> tuple[str, ...]:
+        """Joints along which the energy at ``z`` is flat: the Hessian (central differences of its
+        gradient) on the joints that can move (free ones, and those on a stop that nothing presses
+        onto it), with the directions that would stretch a taut inextensible tendon taken out."""
+        pressed = ~free & (((z <= lo + LIMIT_TOL) & (unbalanced < -1e-9)) | ((z >= hi - LIMIT_TOL) & (unbalanced > 1e-9)))
+        movable = np.flatnonzero(~pressed)
+        if not len(movable):
+            return ()
+        h = HESSIAN_STEP_RAD
+        H = np.zeros((len(movable), len(movable)))
+        g0 = energy(z)[1][movable]
+        for a, k in enumerate(movable):
+            dz = np.zeros_like(z)
+            dz[k] = h
+            if z[k] <= lo[k] + LIMIT_TOL:  # on a stop: differences into the range only
+                H[:, a] = (energy(z + dz)[1][movable] - g0) / h
+            elif z[k] >= hi[k] - LIMIT_TOL:
+                H[:, a] = (g0 - energy(z - dz)[1][movable]) / h
+            else:
+                H[:, a] = (energy(z + dz)[1][movable] - energy(z - dz)[1][movable]) / (2 * h)
+        H = 0.5 * (H + H.T)
+        basis = np.eye(len(movable))
+        if taut:
+            A = (R[taut] @ self.C)[:, movable]
+            _, s, vt = np.linalg.svd(A)
+            rank = int(np.sum(s > 1e-9 * max(float(s.max()), 1e-30)))
+            basis = vt[rank:].T
+            if basis.shape[1] == 0:
+                return ()
+        w, v = np.linalg.eigh(basis.T @ H @ basis)
+        soft = w < UNDETERMINED_STIFFNESS
+        if not soft.any():
+            return ()
+        modes = basis @ v[:, soft]  # (movable, k): the flat directions
+        weight = np.sqrt((modes**2).sum(axis=1))
+        names = self.hand.joint_names
+        return tuple(names[int(self.independent[i])] for i in movable[weight > 0.3 * weight.max()])
 
     def hysteresis(
         self,
