@@ -44,9 +44,7 @@ class Solid:
 
     def __add__(self, other: "Solid") -> "Solid":
         """Composite of two solids (the paper's overloaded ``plus``)."""
-        import trimesh
-
-        return Solid(trimesh.util.concatenate([self.mesh, other.mesh]))
+        return Solid(_concatenate([self.mesh, other.mesh]))
 
     def resize(self, size: Sequence[float]) -> "Solid":
         """Scale so that the bounding box has extents ``size`` [m], keeping its minimum corner."""
@@ -71,6 +69,16 @@ class Solid:
     def save(self, path: Path | str) -> None:
         """Write a binary STL."""
         Path(path).write_bytes(stl_bytes(self.mesh))
+
+
+def _concatenate(meshes: "Sequence[trimesh.Trimesh]") -> "trimesh.Trimesh":
+    """One mesh of several (trimesh.util.concatenate, which is typed to return any geometry: it
+    also joins paths and scenes; of meshes it makes a mesh)."""
+    import trimesh
+
+    mesh = trimesh.util.concatenate(list(meshes))
+    assert isinstance(mesh, trimesh.Trimesh)
+    return mesh
 
 
 @functools.lru_cache(maxsize=64)
@@ -175,7 +183,7 @@ def palm_outline(hand: "HandSpec") -> np.ndarray:
     R = hand.palm.rotation
     m = hand.palm.margin
     pts2 = []
-    for f in hand.fingers:
+    for f in hand.dh_fingers:  # (a DH hand's: an imported hand has no generated palm)
         hw, hh = f.width / 2 + m, f.height / 2 + m
         for sx in (-1.0, 1.0):
             for sy in (-1.0, 1.0):
@@ -307,9 +315,7 @@ def shape_mesh(g: "Geom") -> "trimesh.Trimesh":
 def link_visual_mesh(link: "Link") -> "Optional[trimesh.Trimesh]":
     """A link's visual shapes as one mesh in its frame (its collision shapes when it has no
     visual one; None for a frame-only link)."""
-    import trimesh
-
     shapes = [g for g in link.geoms if g.visual] or [g for g in link.geoms if g.collision]
     if not shapes:
         return None
-    return _canonical_order(trimesh.util.concatenate([shape_mesh(g) for g in shapes]))
+    return _canonical_order(_concatenate([shape_mesh(g) for g in shapes]))
