@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -28,7 +29,10 @@ def test_build_twice_is_byte_identical(tmp_path, hand):
     b = build(load_hand(HANDS_DIR / f"{hand}.yaml"), tmp_path / "b")
     da, db = tree_digest(a.out_dir), tree_digest(b.out_dir)
     assert da == db
-    assert "hand.urdf" in da and sum(k.startswith("meshes/") for k in da) == a.summary["counts"]["meshes"]
+    named = set(re.findall(r'filename="(meshes/[^"]+)"', a.urdf.read_text()))
+    assert "hand.urdf" in da and named <= set(da) and len(named) == a.summary["counts"]["meshes"]
+    if spec.imported is None:  # every mesh a DH build writes is one the URDF uses
+        assert sum(k.startswith("meshes/") for k in da) == len(named)
     # build.json lists the hash of every file it wrote, and they are the files on disk.
     for rel, digest in a.summary["files_sha256"].items():
         assert da[rel] == digest

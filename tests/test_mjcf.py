@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 import yaml
 
-from conftest import HANDS_DIR, SHIPPED_HANDS
+from conftest import HANDS_DIR, SHIPPED_HANDS, TENDON_HANDS
 from handpipe.compile.build import MJCF_NAME, build
 from handpipe.compile.mjcf import coupling_name, length_offset, mjcf_text, site_name, wrap_name
 from handpipe.model.kinematics import PinocchioHand
@@ -145,7 +145,7 @@ def test_bodies_match_handpipe_fk(exported, name):
     assert worst < TOL
 
 
-@pytest.mark.parametrize("name", SHIPPED_HANDS)
+@pytest.mark.parametrize("name", TENDON_HANDS)
 def test_tendon_lengths_and_moment_arms_match_handpipe(exported, name):
     hand, art, mj = exported(name)
     kin = TendonKinematics(hand, PinocchioHand.from_urdf_text(art.urdf.read_text(), hand.joint_names, hand.link_names))
@@ -161,7 +161,7 @@ def test_tendon_lengths_and_moment_arms_match_handpipe(exported, name):
         np.testing.assert_allclose(-mj.ten_J(), R, rtol=0, atol=TOL)
 
 
-@pytest.mark.parametrize("name", SHIPPED_HANDS)
+@pytest.mark.parametrize("name", TENDON_HANDS)
 def test_tendon_routing(exported, name):
     hand, art, mj = exported(name)
     m = mj.m
@@ -245,7 +245,9 @@ def _check_passive_forces(hand, mj, postures=None):
         mj.set(q)
         lengths, R = kin.evaluate(q)
         f = np.array([
-            max(0.0, t.pretension + t.stiffness * (l - t.rest_length)) if t.stiffness is not None else 0.0
+            # pull-only; a push-pull spring element (pushes) also pushes below its rest length
+            (t.stiffness * (l - t.rest_length) if t.pushes else max(0.0, t.pretension + t.stiffness * (l - t.rest_length)))
+            if t.stiffness is not None else 0.0
             for t, l in zip(hand.tendons, lengths)
         ])
         stretched += int((f > 0).sum())
@@ -283,7 +285,8 @@ def _check_inextensible_limits(hand, mj):
 def test_tendon_springs_pull_only_and_limits(exported, name):
     hand, art, mj = exported(name)
     _check_tendon_parameters(hand, mj)
-    assert _check_passive_forces(hand, mj) > 0 or name == "gripper3"  # its flexors only slacken within its limits
+    # gripper3's flexors only slacken within its limits; the joint-driven imported hands have no tendons
+    assert _check_passive_forces(hand, mj) > 0 or name == "gripper3" or not hand.tendons
     violated = _check_inextensible_limits(hand, mj)
     assert violated > 0 if name == "paper_hand" else violated == 0  # f2's four tendons are inextensible
 
@@ -360,7 +363,8 @@ def _coupling_settles(hand, mj, steps=500):
 
 def test_couplings_are_joint_equalities(exported):
     coupled = [n for n in SHIPPED_HANDS if exported(n)[0].tendon_set.couplings]
-    assert coupled == ["aero_hand", "paper_hand"]  # the Aero hand's PIP = DIP, thumb MCP = IP
+    # the Aero hand's PIP = DIP and thumb MCP = IP, the Shadow hand's J0 = 1.14 J1 (its fixed coupling tendons)
+    assert coupled == ["aero_hand", "paper_hand", "shadow_hand"]
     for name in SHIPPED_HANDS:
         hand, art, mj = exported(name)
         _check_coupling_equalities(hand, mj)

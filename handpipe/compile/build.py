@@ -14,6 +14,7 @@ from __future__ import annotations
 import hashlib
 import json
 import platform
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Optional
@@ -278,7 +279,8 @@ def _summary(hand: HandSpec, masses: dict[str, float], files: dict[str, bytes]) 
             "joints": hand.n_joints,
             "links": n_links,
             "tip_frames": len(hand.fingers),
-            "meshes": sum(1 for rel in files if rel.startswith(MESH_DIR)),
+            # the mesh files the URDF and MJCF use (an imported hand's meshes/<link>.stl are for the rerun log only)
+            "meshes": len(set(re.findall(r'filename="(meshes/[^"]+)"', files[URDF_NAME].decode()))),
         },
         "mass_kg": {"total": sum(masses.values()), **masses},
         "fingers": {
