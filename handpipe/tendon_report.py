@@ -262,10 +262,11 @@ def write_report(hand: HandSpec, out_dir: Path, steps: int = 21, hysteresis_step
     kin = TendonKinematics(hand)
     statics = Statics(kin)
     lengths, R = kin.evaluate(hand.tendon_set.reference)
+    assert R is not None  # (evaluate's moment arms, asked for by default)
     structure = statics.structure()
     files: dict[str, bytes] = {
-        CSV_NAME: tendon_csv(hand, lengths, R).encode(),  # type: ignore[arg-type]
-        JSON_NAME: tendon_json(hand, lengths, R, structure).encode(),  # type: ignore[arg-type]
+        CSV_NAME: tendon_csv(hand, lengths, R).encode(),
+        JSON_NAME: tendon_json(hand, lengths, R, structure).encode(),
     }
     ex = statics.excursions()
     act = statics.actuator_excursions()

@@ -124,8 +124,9 @@ def canonical_shape(style: str, entry: "Optional[StyleEntry]", phalanx_type: str
     import trimesh
 
     knuckle = length <= 0.0
-    if entry is not None and entry.file_for(phalanx_type) is not None:
-        mesh = load_stl(entry.file_for(phalanx_type))  # type: ignore[arg-type]
+    stl = entry.file_for(phalanx_type) if entry is not None else None
+    if entry is not None and stl is not None:
+        mesh = load_stl(stl)
         perm = {"x": [0, 1, 2], "y": [1, 2, 0], "z": [2, 0, 1]}[entry.axis]
         mesh.vertices = mesh.vertices[:, perm]
         if knuckle:
