@@ -12,7 +12,7 @@ from __future__ import annotations
 import functools
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Optional
+from typing import TYPE_CHECKING, Any, Optional, Sequence
 
 import numpy as np
 
@@ -22,7 +22,7 @@ from handpipe.config.hand import DHRow, FingerConfig, FingerType, HandConfig, Pa
 from handpipe.config.tendon import Actuator, JointProps, ViaPoint
 from handpipe.config.load import Marks, load_model
 from handpipe.errors import ConfigError, Issue
-from handpipe.model.resolve_tendons import TendonSet, TendonSpec, resolve_tendons
+from handpipe.model.resolve_tendons import TendonSet, TendonSpec, link_frames, resolve_tendons
 from handpipe.model.geometry import palm_problem
 from handpipe.model.kinematics import finger_link_frames, pose_matrix, rpy_to_matrix, snap
 from handpipe.model.templates import (
@@ -195,7 +195,7 @@ class HandSpec:
             cached = self.__dict__["_pinocchio"] = PinocchioHand.from_tree(self.tree, self.joint_names, self.link_names)
         return cached
 
-    def finger(self, name: str) -> FingerSpec:
+    def finger(self, name: str) -> "FingerSpec | ChainSpec":
         """The finger called ``name``."""
         for f in self.fingers:
             if f.name == name:
@@ -319,15 +319,16 @@ def resolve_hand(
         if fc.name in seen:
             sink.add(("fingers", i, "name"), f"duplicate finger name {fc.name!r} (also fingers[{seen[fc.name]}])")
         seen.setdefault(fc.name, i)
-        spec = _resolve_finger(fc, ("fingers", i), ls, ang, types, styles, sink)
-        if spec is not None:
-            fingers.append(spec)
-            _check_link_inertia(spec, fc, ("fingers", i), cfg.density, ls, cfg.units, sink)
+        finger = _resolve_finger(fc, ("fingers", i), ls, ang, types, styles, sink)
+        if finger is not None:
+            fingers.append(finger)
+            _check_link_inertia(finger, fc, ("fingers", i), cfg.density, ls, cfg.units, sink)
     sink.raise_if_any()
 
     postures = {name: _resolve_posture(name, p, fingers, ang, sink) for name, p in cfg.postures.items()}
     sink.raise_if_any()
-    tendons = resolve_tendons(cfg, fingers, postures, ls, ang, PALM_LINK, sink.add)
+    tendons = resolve_tendons(cfg, fingers, postures, ls, ang, PALM_LINK, sink.add,
+                              frames=lambda q: link_frames(fingers, q, PALM_LINK))
     sink.raise_if_any()
 
     longest = max(float(f.size[0]) for f in fingers)
@@ -544,7 +545,7 @@ def _phalanx_types(table: DHTable) -> tuple[str, ...]:
 
 
 def _resolve_posture(
-    name: str, posture: dict[str, tuple[float, ...]], fingers: list[FingerSpec], ang: float, sink: _Sink
+    name: str, posture: dict[str, tuple[float, ...]], fingers: "Sequence[FingerSpec | ChainSpec]", ang: float, sink: _Sink
 ) -> np.ndarray:
     by_name = {f.name: f for f in fingers}
     parts = []
@@ -626,7 +627,7 @@ def resolved_config(spec: HandSpec) -> HandConfig:
             margin=spec.palm.margin,
             length=spec.palm.length,
             thickness=spec.palm.thickness,
-            rpy=tuple(float(v) * ang for v in cfg.palm.rpy),
+            rpy=(float(cfg.palm.rpy[0]) * ang, float(cfg.palm.rpy[1]) * ang, float(cfg.palm.rpy[2]) * ang),
         ),
         fingers=tuple(fingers),
         postures=postures,
@@ -696,10 +697,11 @@ def _pose_si(p: Pose, ls: float, ang: float) -> Pose:
         rows = [list(r) for r in p.matrix]
         for r in rows[:3]:
             r[3] *= ls
-        return Pose(matrix=tuple(tuple(r) for r in rows))
+        return Pose(matrix=tuple((r[0], r[1], r[2], r[3]) for r in rows))
+    x, y, z = p.xyz or (0.0, 0.0, 0.0)
     return Pose(
-        xyz=tuple(v * ls for v in (p.xyz or (0.0, 0.0, 0.0))),
-        rpy=tuple(v * ang for v in p.rpy) if p.rpy is not None else None,
+        xyz=(x * ls, y * ls, z * ls),
+        rpy=(p.rpy[0] * ang, p.rpy[1] * ang, p.rpy[2] * ang) if p.rpy is not None else None,
     )
 
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Callable, Optional, Sequence
+from typing import TYPE_CHECKING, Callable, Optional, Protocol, Sequence
 
 import numpy as np
 
@@ -207,7 +207,24 @@ def series_stiffness(k: Optional[float], sheath: Optional[SheathSpec]) -> Option
     return 1.0 / c if k is None else 1.0 / (1.0 / k + c)
 
 
-def link_frames(fingers: "list[FingerSpec]", q: np.ndarray, palm: str) -> dict[str, np.ndarray]:
+class FingerLike(Protocol):
+    """What the tendon resolution needs of a finger: a DH finger or an imported chain."""
+
+    @property
+    def name(self) -> str: ...
+    @property
+    def joint_names(self) -> tuple[str, ...]: ...
+    @property
+    def link_names(self) -> tuple[str, ...]: ...
+    @property
+    def tip_name(self) -> str: ...
+    @property
+    def joint_limits(self) -> np.ndarray: ...
+    @property
+    def n_joints(self) -> int: ...
+
+
+def link_frames(fingers: "Sequence[FingerSpec]", q: np.ndarray, palm: str) -> dict[str, np.ndarray]:
     """Every link frame (palm, finger links, tips) in the hand frame for hand joints ``q`` [rad]."""
     out = {palm: np.eye(4)}
     k = 0
@@ -239,7 +256,7 @@ def path_length(
 
 def resolve_tendons(
     cfg: HandConfig,
-    fingers: "list[FingerSpec]",
+    fingers: Sequence[FingerLike],
     postures: dict[str, np.ndarray],
     ls: float,
     ang: float,
@@ -250,13 +267,16 @@ def resolve_tendons(
 ) -> TendonSet:
     """Resolve the tendon-related sections of ``cfg``; problems go to ``add(loc, message)``.
 
-    ``links`` and ``frames`` (link frames for a hand joint vector): the hand's links, for a hand
-    whose links are not only its fingers' (an imported one); default: the fingers' DH frames.
+    ``links``: every link a path may name (default: the palm and the fingers' links and tips);
+    ``frames``: every link frame for a hand joint vector (a DH hand: :func:`link_frames` of its
+    fingers; an imported one: its tree's forward kinematics).
     """
     joints = [j for f in fingers for j in f.joint_names]
     index = {j: k for k, j in enumerate(joints)}
     links = list(links) if links is not None else [palm] + [n for f in fingers for n in (*f.link_names, f.tip_name)]
-    frames_at = frames if frames is not None else (lambda q: link_frames(fingers, q, palm))
+    if frames is None:
+        raise ValueError("resolve_tendons needs the hand's link frames (frames=...)")
+    frames_at = frames
     n = len(joints)
     limits = np.concatenate([f.joint_limits for f in fingers]) if fingers else np.zeros((0, 2))
 
@@ -346,25 +366,26 @@ def resolve_tendons(
                 pulley_wrap.append((p.wrap_angle or 0.0) * ang)
             R.setflags(write=False)
         else:
-            pts = []
-            for p_i, p in enumerate(t.path or ()):
-                if p.link not in links:
-                    add(loc + ("path", p_i, "link"), f"unknown link {p.link!r}; links: {', '.join(links)}")
+            pts: list[tuple[str, np.ndarray]] = []
+            for p_i, v in enumerate(t.path or ()):
+                if v.link not in links:
+                    add(loc + ("path", p_i, "link"), f"unknown link {v.link!r}; links: {', '.join(links)}")
                     ok = False
                     continue
-                xyz = np.asarray(p.xyz, dtype=float) * ls
+                xyz = np.asarray(v.xyz, dtype=np.float64) * ls
                 xyz.setflags(write=False)
-                if p.wrap is not None:
-                    pose = wrap_pose(xyz, np.asarray(p.axis, dtype=float) if p.axis is not None else None)
+                if v.wrap is not None:
+                    assert v.radius is not None  # ViaPoint's validator: a wrap has a radius
+                    pose = wrap_pose(xyz, np.asarray(v.axis, dtype=np.float64) if v.axis is not None else None)
                     side = None
-                    if p.side is not None:
-                        side = (np.asarray(p.side, dtype=float) * ls - xyz) @ pose[:3, :3]
+                    if v.side is not None:
+                        side = (np.asarray(v.side, dtype=np.float64) * ls - xyz) @ pose[:3, :3]
                         side.setflags(write=False)
                     pose.setflags(write=False)
-                    wraps.append(WrapSpec(len(pts) - 1, p.link, p.wrap, float(p.radius) * ls, pose, side, p.friction or 0.0))  # type: ignore[arg-type]
+                    wraps.append(WrapSpec(len(pts) - 1, v.link, v.wrap, float(v.radius) * ls, pose, side, v.friction or 0.0))
                     continue
-                pts.append((p.link, xyz))
-                point_friction.append(p.friction or 0.0)
+                pts.append((v.link, xyz))
+                point_friction.append(v.friction or 0.0)
             path = tuple(pts)
         sheath = None
         if t.sheath is not None:
@@ -419,7 +440,7 @@ def resolve_tendons(
             )
         )
     actuators = {}
-    for name, a in cfg.actuators.items():
+    for name in cfg.actuators:
         if name not in used_actuators:
             add(("actuators", name), f"actuator {name!r} drives no tendon; name it in a tendon's 'actuator'")
     for name, names in used_actuators.items():

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Callable, Mapping, Optional, Sequence
 
 import numpy as np
+import numpy.typing as npt
 
 from handpipe.errors import HandpipeError
 from handpipe.model.tendon_friction import branch_sigma, dahl_update, sliding
@@ -221,10 +222,10 @@ class Statics:
         actuator_pull: Mapping[str, float] | Sequence[float],
         *,
         gravity: bool = False,
-        q0: Optional[Sequence[float]] = None,
+        q0: Optional[npt.ArrayLike] = None,
         slack: Sequence[str] = (),
         branch: Optional[str] = None,
-        sigma: Optional[Sequence[float]] = None,
+        sigma: Optional[npt.ArrayLike] = None,
     ) -> ForwardStatics:
         """Posture that minimises spring + tendon elastic (+ gravity) energy within joint limits.
 
@@ -302,6 +303,7 @@ class Statics:
         def energy(z: np.ndarray) -> tuple[float, np.ndarray]:
             q = self.full_q(z)
             L, R = kin.evaluate(q)
+            assert R is not None
             f = law.k * law.stretch(L, u)
             e = 0.5 * float(self.k @ (q - self.rest) ** 2) + law.energy(L, u)
             grad_q = self.k * (q - self.rest) - R.T @ f  # dl/dq = -R
@@ -328,13 +330,16 @@ class Statics:
             constraints.append({"type": "ineq", "fun": lambda z: Cf @ z + cf - lo[followers], "jac": lambda z: Cf})
             constraints.append({"type": "ineq", "fun": lambda z: hi[followers] - Cf @ z - cf, "jac": lambda z: -Cf})
         z0 = np.clip(start[ind], lo[ind], hi[ind])
-        res = minimize(
+        # scipy-stubs type the objective as taking 1-D float64 arrays and the constraints as a private
+        # TypedDict; SLSQP takes these plain dicts and functions of ndarrays as they are.
+        res = minimize(  # type: ignore[call-overload]
             energy, z0, jac=True, method="SLSQP", bounds=list(zip(lo[ind], hi[ind])),
             constraints=constraints, options={"ftol": 1e-15, "maxiter": 1000},
         )
         z = np.clip(res.x, lo[ind], hi[ind])
         q = self.full_q(z)
         L, R = kin.evaluate(q)
+        assert R is not None
         insertion = None
         if sigma is not None:
             _, _, fr = kin.friction(q, sigma)
@@ -362,7 +367,7 @@ class Statics:
         names = hand.joint_names
         at_limit = tuple(names[j] for j in range(hand.n_joints) if q[j] <= lo[j] + LIMIT_TOL or q[j] >= hi[j] - LIMIT_TOL)
         undetermined = self._undetermined(
-            energy, z, free, (self.C.T @ (R_t.T @ f - hold)), [i for i in taut], R, lo[ind], hi[ind]
+            energy, z, free, (self.C.T @ (R_t.T @ f - hold)), [int(i) for i in taut], R, lo[ind], hi[ind]
         )
         limited = tuple(t.name for t, fi in zip(tendons, f) if fi > t.tension_limits[1])
         return ForwardStatics(
@@ -418,7 +423,7 @@ class Statics:
     def hysteresis(
         self,
         actuator: str,
-        pull_ins: Sequence[float],
+        pull_ins: npt.ArrayLike,
         *,
         gravity: bool = False,
         slack: Sequence[str] = (),
@@ -439,12 +444,13 @@ class Statics:
                  float(0.0), self.kin.lengths(hand.tendon_set.reference))
         rows: list[ForwardStatics] = []
         sigmas = []
-        for value in pull_ins:
+        pulls = np.asarray(pull_ins, dtype=float).reshape(-1)
+        for value in pulls:
             out, state = self._friction_step(actuator, state, float(value), presl, gravity, slack, 0)
             rows.append(out)
             sigmas.append(state[0])
         return Hysteresis(
-            actuator=actuator, pull_in=_frozen(np.asarray(pull_ins, dtype=float)),
+            actuator=actuator, pull_in=_frozen(pulls),
             q=_frozen(np.array([r.q for r in rows])), motor=_frozen(np.array([r.tensions for r in rows])),
             insertion=_frozen(np.array([r.insertion_tensions for r in rows])), sigma=_frozen(np.array(sigmas)),
             converged=np.array([r.converged for r in rows], dtype=bool),
@@ -482,7 +488,7 @@ class Statics:
     # ---------------------------------------------------------------- inverse
     def required_torques(
         self,
-        q: Sequence[float],
+        q: npt.ArrayLike,
         *,
         gravity: bool = False,
         wrenches: Optional[Mapping[str, Sequence[float]]] = None,
@@ -497,10 +503,10 @@ class Statics:
         tau = self.spring_torque_required(q)
         if gravity:
             tau = tau + self.kin.pin.gravity_torques(q)
-        for frame, w in (wrenches or {}).items():
+        for frame, given in (wrenches or {}).items():
             if frame not in self.hand.link_names:
                 raise StaticsError(f"unknown frame {frame!r} for a wrench; frames: {', '.join(self.hand.link_names)}")
-            w = np.asarray(w, dtype=float)
+            w = np.asarray(given, dtype=float)
             if w.shape != (6,):
                 raise StaticsError(f"a wrench is [fx, fy, fz, mx, my, mz], got shape {w.shape}")
             tau = tau - self.kin.pin.jacobian(q, frame).T @ w
@@ -508,12 +514,12 @@ class Statics:
 
     def inverse(
         self,
-        q: Sequence[float],
+        q: npt.ArrayLike,
         *,
         gravity: bool = False,
         wrenches: Optional[Mapping[str, Sequence[float]]] = None,
         branch: Optional[str] = None,
-        sigma: Optional[Sequence[float]] = None,
+        sigma: Optional[npt.ArrayLike] = None,
     ) -> InverseStatics:
         """Tensions within limits with the smallest sum that hold posture ``q`` [rad], if any exist.
 
@@ -532,12 +538,14 @@ class Statics:
         if sigma is not None and branch is not None:
             raise StaticsError("give a friction 'branch' or each tendon's 'sigma', not both")
         sig = np.full(len(hand.tendons), branch_sigma(branch)) if sigma is None else np.asarray(sigma, dtype=float)
+        factor: Optional[np.ndarray] = None
         if self.kin.has_friction and sig.any():
-            L, R, fr = self.kin.friction(q, sig)
+            L, _, fr = self.kin.friction(q, sig)
             R, factor = fr.R_eff, fr.insertion
         else:
-            L, R = self.kin.evaluate(q)
-            factor = None
+            L, R_q = self.kin.evaluate(q)
+            assert R_q is not None
+            R = R_q
         A = self.C.T @ R.T
         b = self.C.T @ tau
         m = len(hand.tendons)
@@ -597,7 +605,7 @@ class Statics:
         return out
 
     # --------------------------------------------------------------- structure
-    def structure(self, q: Optional[Sequence[float]] = None) -> list[FingerStructure]:
+    def structure(self, q: Optional[npt.ArrayLike] = None) -> list[FingerStructure]:
         """Structure-matrix analysis of every finger at ``q`` (default: the reference posture)."""
         from scipy.optimize import linprog
 
@@ -620,7 +628,7 @@ class Statics:
                 res = linprog(
                     np.zeros(len(rows)), A_eq=Rf.T, b_eq=np.zeros(len(cols)), bounds=[(1.0, None)] * len(rows), method="highs"
                 )
-                if res.status == 0:
+                if res.status == 0 and res.x is not None:
                     null = _frozen(res.x / res.x.min())
             names = [ind_names[k] for k in cols]
             tnames = [hand.tendons[i].name for i in rows]

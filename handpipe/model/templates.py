@@ -14,7 +14,7 @@ import math
 import re
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Optional
+from typing import Callable, Literal, Optional
 
 import numpy as np
 
@@ -232,7 +232,7 @@ class StyleEntry:
 
     name: str
     files: dict[str, Path]  # phalanx type -> STL; key "*" for the fallback
-    axis: str
+    axis: Literal["x", "y", "z"]  # the STL axis the phalanx length runs along
 
     def file_for(self, phalanx_type: str) -> Optional[Path]:
         """The STL for a phalanx type, or None if the style has none for it."""

@@ -14,7 +14,7 @@ tendon tensions ``f`` [N] are ``tau = R(q)^T f``.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Optional, Sequence
+from typing import TYPE_CHECKING, Mapping, Optional, Sequence
 
 import numpy as np
 import numpy.typing as npt
@@ -434,14 +434,14 @@ def tension(t: "TendonSpec", length: float, velocity: float, pull_in: float) -> 
     return float(TensionLaw([t]).tension(np.array([length]), np.array([pull_in]), np.array([velocity]))[0])
 
 
-def tendon_pull_ins(hand: "HandSpec", actuator_pull: dict[str, float] | Sequence[float]) -> np.ndarray:
+def tendon_pull_ins(hand: "HandSpec", actuator_pull: Mapping[str, float] | Sequence[float]) -> np.ndarray:
     """Each tendon's pull-in [m] from its actuator's pull-in [m] (by name, or in actuator order) times its gain."""
     names = hand.actuator_names
-    if not isinstance(actuator_pull, dict):
+    if not isinstance(actuator_pull, Mapping):
         values = np.asarray(actuator_pull, dtype=float)
         if values.shape != (len(names),):
             raise ValueError(f"expected {len(names)} actuator pull-ins ({', '.join(names)}), got shape {values.shape}")
-        actuator_pull = dict(zip(names, values))
+        actuator_pull = dict(zip(names, (float(v) for v in values)))
     unknown = set(actuator_pull) - set(names)
     if unknown:
         raise KeyError(f"unknown actuator(s) {', '.join(sorted(unknown))}; actuators: {', '.join(names)}")

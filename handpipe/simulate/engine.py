@@ -17,7 +17,7 @@ from __future__ import annotations
 import time as _time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Optional
+from typing import Any, Callable, Optional, Sequence
 
 import numpy as np
 
@@ -122,7 +122,9 @@ def simulate(
         world.close()
 
 
-def _run(exp: ExperimentSpec, world: World, urdf: Path, progress, measure: bool = True) -> SimResult:  # type: ignore[no-untyped-def]
+def _run(
+    exp: ExperimentSpec, world: World, urdf: Path, progress: Optional[Callable[[int, int], None]], measure: bool = True
+) -> SimResult:
     hand = exp.hand
     n = hand.n_joints
     ts = hand.tendon_set
@@ -406,11 +408,15 @@ def _solve_general(A: np.ndarray, b: np.ndarray) -> np.ndarray:
         raise SimulationError(f"the implicit step's matrix with tendon friction is singular ({e})") from e
 
 
-def _trajectory(exp, rec, rec_obj, rec_contact, rec_tip, rec_base) -> Trajectory:  # type: ignore[no-untyped-def]
+def _trajectory(
+    exp: ExperimentSpec, rec: dict[str, list], rec_obj: dict[str, list], rec_contact: dict[str, list],
+    rec_tip: dict[str, list], rec_base: list,
+) -> Trajectory:
     hand = exp.hand
-    groups: dict[str, dict[str, np.ndarray]] = {}
+    # column group -> column -> samples, or (object, contact, base, tip) group -> name -> column -> samples
+    groups: dict[str, Any] = {}
 
-    def stack(key: str, names) -> dict[str, np.ndarray]:  # type: ignore[no-untyped-def]
+    def stack(key: str, names: Sequence[str]) -> dict[str, np.ndarray]:
         arr = np.array(rec[key], dtype=float).reshape(len(rec["time"]), -1)
         return {nm: arr[:, i] for i, nm in enumerate(names)}
 
