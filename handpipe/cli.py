@@ -595,9 +595,18 @@ def list_styles() -> None:
 
 @list_app.command("hands")
 def list_hands() -> None:
-    """Hand configs shipped in configs/hands/."""
+    """Hand configs shipped in configs/hands/: how each is made, its fingers, joints and tendons."""
+    from handpipe.model.resolve import load_hand
+
     for path in sorted(SHIPPED_HANDS.glob("*.yaml")):
-        _echo(str(path))
+        spec = load_hand(path)
+        if spec.imported is not None:
+            m = spec.imported.model
+            made = f"{m.format.upper()} import of {m.source.relative_to(SHIPPED_HANDS) if m.source.is_relative_to(SHIPPED_HANDS) else m.source}"
+        else:
+            made = "DH fingers"
+        _echo(f"{spec.name:<16} {made}: {len(spec.fingers)} fingers, {spec.n_joints} joints, {len(spec.tendons)} tendons, "
+              f"{len(spec.tendon_set.couplings)} couplings  ({path})")
 
 
 #: Exit code after SIGTERM (128 + 15, as a shell reports a process it terminated).
