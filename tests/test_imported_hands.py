@@ -26,19 +26,7 @@ ORIGINAL = {
     "allegro_hand": MODELS / "allegro_hand" / "allegro_hand_right.urdf",
 }
 N_POSTURES = 50
-
-
-@pytest.fixture(scope="module")
-def built(tmp_path_factory):
-    cache: dict = {}
-
-    def get(name: str):
-        if name not in cache:
-            hand = load_hand(HANDS / f"{name}.yaml")
-            cache[name] = (hand, build(hand, tmp_path_factory.mktemp(name) / "build"))
-        return cache[name]
-
-    return get
+# ``built(name)``: a shipped hand and its build, from conftest (built once per session).
 
 
 def postures(hand, n: int = N_POSTURES, seed: int = 3) -> np.ndarray:
