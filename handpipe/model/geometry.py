@@ -268,6 +268,14 @@ class Inertial:
     inertia: np.ndarray
 
 
+def box_inertial(mass: float, extents: Sequence[float], pose: np.ndarray) -> Inertial:
+    """Inertial of a solid box of full ``extents`` [m] at ``pose`` in the link frame."""
+    x, y, z = (float(e) for e in extents)
+    I = mass / 12.0 * np.diag([y * y + z * z, x * x + z * z, x * x + y * y])
+    R = pose[:3, :3]
+    return Inertial(mass=mass, com=pose[:3, 3].copy(), inertia=R @ I @ R.T)
+
+
 def inertial(mesh: "trimesh.Trimesh", density: float) -> Inertial:
     """Mass properties from the mesh volume and a density [kg/m^3].
 

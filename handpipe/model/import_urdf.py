@@ -40,10 +40,10 @@ import numpy as np
 from handpipe.config.tendon import Coupling
 from handpipe.errors import BuildError, ConfigError, Issue
 from handpipe.model.dh_tree import tip_inertial
-from handpipe.model.geometry import Inertial, inertial
+from handpipe.model.geometry import Inertial, box_inertial, inertial
 from handpipe.model.imported import ImportedModel, ImportNote, XmlPlace, element_lines, xml_issue
 from handpipe.model.kinematics import pose_matrix
-from handpipe.model.tree import Geom, GeomKind, Joint, KinematicTree, Link, box_inertial
+from handpipe.model.tree import Geom, GeomKind, Joint, KinematicTree, Link
 
 if TYPE_CHECKING:
     import trimesh

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal, Mapping, Optional, Sequence
+from typing import Literal, Mapping, Optional
 
 import numpy as np
 
@@ -197,14 +197,6 @@ def joint_motion(j: Joint, q: float) -> np.ndarray:
     K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
     T[:3, :3] = np.eye(3) + np.sin(q) * K + (1.0 - np.cos(q)) * (K @ K)
     return T
-
-
-def box_inertial(mass: float, extents: Sequence[float], pose: np.ndarray) -> Inertial:
-    """Inertial of a solid box of full ``extents`` [m] at ``pose`` in the link frame."""
-    x, y, z = (float(e) for e in extents)
-    I = mass / 12.0 * np.diag([y * y + z * z, x * x + z * z, x * x + y * y])
-    R = pose[:3, :3]
-    return Inertial(mass=mass, com=pose[:3, 3].copy(), inertia=R @ I @ R.T)
 
 
 def physical(inertial: Inertial, rtol: float = 1e-9) -> bool:
