@@ -78,14 +78,17 @@ class _Places:
 
     def __init__(self, files: list[Path]):
         self.by: dict[tuple[str, str], XmlPlace] = {}
-        self.unnamed: dict[str, list[XmlPlace]] = {}
+        self.unnamed: dict[str, list[XmlPlace]] = {}  # "equality": every equality element, in order
         for f in files:
             for tag, attrs, line in element_lines(f):
                 kind = _KINDS.get(tag)
-                if tag == "joint" and "joint1" in attrs:
+                # Equalities in document order (MuJoCo's order), named or not: <connect>, <weld>, and
+                # <joint>, <tendon>, <flex> carrying their equality attributes. An include's elements
+                # count after the including file's: exact while a model keeps its equalities in one file.
+                equality = tag in ("connect", "weld") or (tag == "joint" and "joint1" in attrs) or (
+                    tag == "tendon" and "tendon1" in attrs) or (tag == "flex" and "flex" in attrs)
+                if equality:
                     kind = None
-                    self.unnamed.setdefault("equality", []).append(XmlPlace(f, line))
-                elif tag in ("connect", "weld", "tendon", "flex", "distance") and "name" not in attrs and ("body1" in attrs or "tendon1" in attrs or "site1" in attrs):
                     self.unnamed.setdefault("equality", []).append(XmlPlace(f, line))
                 if kind and "name" in attrs:
                     self.by.setdefault((kind, attrs["name"]), XmlPlace(f, line))
