@@ -337,8 +337,8 @@ def _tendon_step(
             np.bincount(act_of, weights=f, minlength=len(act_force)) <= act_force * (1 + 1e-12)
         ).all():
             return qd_next, f  # the common case: the set agrees with its prediction, no motor overloaded
-        # Linear tendons the prediction takes out of (0, f_max) are held at the bound crossed;
-        # held ones it would move into (0, f_max) become linear (not forced or motor-limited ones).
+        # Linear tendons the prediction takes out of (f_min, f_max) are held at the bound crossed;
+        # held ones it would move into (f_min, f_max) become linear (not forced or motor-limited ones).
         new = np.where(lin, np.where(pred < f_min, f_min, np.where(pred > f_max, f_max, np.nan)), held)
         new[~lin & movable & ~motor_held & (pred > f_min) & (pred < f_max)] = np.nan
         # A motor that cannot hold the sum of its tendons' tensions lets them all give.
