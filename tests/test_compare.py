@@ -26,8 +26,10 @@ from test_regression import _soft_hand  # gripper3 with the left flexor at 1500 
 #: Configs written into tmp folders reference the shipped ones by absolute path (see conftest).
 pytestmark = pytest.mark.usefixtures("shipped_configs_root")
 
-#: The 'strict' run's compare: section, in the experiment's units (mm, deg).
-STRICT = {"tip": {"max": 1, "rms": 0.5}, "q": {"max": 2}}
+#: The 'strict' run's compare: section, in the experiment's units (mm, deg): tight enough that
+#: the soft flexor's early lag (0.36 mm at the left tip, 0.34 deg at left_j2, 0.06 s into the pull)
+#: exceeds it; both fingers then end on their stops and the can, where only the tension differs.
+STRICT = {"tip": {"max": 0.2, "rms": 0.02}, "q": {"max": 0.2}}
 
 
 def _experiment(tmp: Path, file: str, hand: Path, *, name: str = "short_grasp", compare: dict | None = None) -> Path:
@@ -174,16 +176,17 @@ def test_tolerances_of_the_compare_section_are_in_the_files_units(runs, tmp_path
     rc, out, err = _compare(capsys, runs["strict"], runs["soft"], "-o", tmp_path / "s")
     doc = _doc(tmp_path / "s")
     tip, q = doc["groups"]["tip"], doc["groups"]["q"]
-    assert tip["tolerance"]["max"] == {"value": 1.0, "si": 0.001, "source": "compare.tip.max"}  # mm -> m
-    assert tip["tolerance"]["rms"]["si"] == 0.0005
-    assert q["tolerance"]["max"]["si"] == pytest.approx(math.radians(2), rel=1e-15)  # deg -> rad
+    tmax = tip["tolerance"]["max"]
+    assert tmax["value"] == 0.2 and tmax["si"] == pytest.approx(2e-4, rel=1e-15) and tmax["source"] == "compare.tip.max"  # mm -> m
+    assert tip["tolerance"]["rms"]["si"] == pytest.approx(2e-5, rel=1e-15)
+    assert q["tolerance"]["max"]["si"] == pytest.approx(math.radians(0.2), rel=1e-15)  # deg -> rad
     assert "rms" not in q["tolerance"]
     # The verdicts follow the SI values (the strict run simulates as the base run does).
-    assert tip["verdict"] == ("fail" if tip["max"]["si"] > 0.001 or tip["rms"]["si"] > 0.0005 else "pass")
-    assert q["verdict"] == ("fail" if q["max"]["si"] > math.radians(2) else "pass")
-    assert tip["max"]["si"] > 0.001 and q["max"]["si"] > math.radians(2)  # the stiffness change moves both past them
+    assert tip["verdict"] == ("fail" if tip["max"]["si"] > 2e-4 or tip["rms"]["si"] > 2e-5 else "pass")
+    assert q["verdict"] == ("fail" if q["max"]["si"] > math.radians(0.2) else "pass")
+    assert tip["max"]["si"] > 2e-4 and q["max"]["si"] > math.radians(0.2)  # the stiffness change moves both past them
     assert rc == 3 and not doc["passed"]
-    assert "max 1 mm" in out and "max 2 deg" in out and "  FAIL tip: max" in out and "  FAIL q: max" in out
+    assert "max 0.2 mm" in out and "max 0.2 deg" in out and "  FAIL tip: max" in out and "  FAIL q: max" in out
     # The tolerances come from RUN_A's experiment: the other way round, none is stated.
     rc, out, _ = _compare(capsys, runs["soft"], runs["strict"], "-o", tmp_path / "r")
     assert rc == 0 and "different compare: tolerances" in out
@@ -207,9 +210,9 @@ def test_tol_overrides_the_section_and_bad_tol_is_refused(runs, tmp_path, capsys
 def test_compare_section_errors_name_the_line(runs, tmp_path, capsys):
     path = tmp_path / "typo.yaml"
     text = runs["configs"]["strict"].read_text()
-    path.write_text(text.replace("compare:\n  tip:\n    max: 1", "compare:\n  tip:\n    maxx: 1"))
+    path.write_text(text.replace("compare:\n  tip:\n    max: 0.2", "compare:\n  tip:\n    maxx: 0.2"))
     assert path.read_text() != text
-    line = path.read_text().splitlines().index("    maxx: 1") + 1
+    line = path.read_text().splitlines().index("    maxx: 0.2") + 1
     capsys.readouterr()
     assert main(["validate", str(path)]) == 2
     err = capsys.readouterr().err
@@ -250,7 +253,7 @@ def test_plots_decode_report_links_exist_and_bytes_repeat(runs, tmp_path, capsys
     from PIL import Image
 
     for name in ("one", "two"):
-        rc, _, err = _compare(capsys, runs["base"], runs["soft"], "-o", tmp_path / name, "--tol", "tip.max=1")
+        rc, _, err = _compare(capsys, runs["base"], runs["soft"], "-o", tmp_path / name, "--tol", "tip.max=0.1")
         assert rc == 3, err
     one, two = tmp_path / "one", tmp_path / "two"
     assert sorted(p.name for p in one.iterdir()) == sorted(
@@ -292,7 +295,7 @@ def test_a_pipeline_run_folder_and_the_default_output(runs, tmp_path, capsys):
     assert f"in {dest}" in out
     # A compare: section is not part of the simulation: changing it leaves the sim stage cached.
     text = exp.read_text()
-    exp.write_text(text.replace("    max: 1\n    rms: 0.5\n", "    max: 7\n    rms: 0.5\n", 1))
+    exp.write_text(text.replace("    max: 0.2\n    rms: 0.02\n", "    max: 7\n    rms: 0.02\n", 1))
     assert exp.read_text() != text
     capsys.readouterr()
     assert main(["run", str(exp), "--stages", "build,simulate", "-o", str(tmp_path / "out")]) == 0
