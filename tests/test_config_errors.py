@@ -865,6 +865,46 @@ def test_three_cross_field_problems_are_all_reported(tmp_path: Path) -> None:
     assert not (tmp_path / "out").exists()
 
 
+SCHEMA_AND_RESOLVE_PROBLEMS = y(
+    """
+    name: demo
+    units: mm
+    angles: deg
+    fingers:
+      - {name: f, type: index2, lengths: [40, 30]}
+    couplings:
+      - {joint: f_j2, follows: f_j2}
+    actuators:
+      m: {max_pull: 10, speed: 5}
+    tendons:
+      - {name: flexor, actuator: m, pulleys: [{joint: f_j9, radius: 5}]}
+    """
+)
+
+
+def test_a_schema_error_does_not_hide_the_resolution_errors(tmp_path: Path) -> None:
+    """Three independent mistakes of two kinds (issue 16): an unknown key in an actuator (the
+    schema), a joint that follows itself and a pulley on a joint the hand lacks (the resolution,
+    which used to run only once the schema passed: 1 error reported before, the other 2 after
+    fixing it): all three at once, each at its line."""
+    c = Case(
+        "schema_and_resolve",
+        SCHEMA_AND_RESOLVE_PROBLEMS,
+        (
+            Expect("actuators.m.speed", "speed: 5", ("unknown key 'speed'", "max_speed")),
+            Expect("couplings[0].follows", "follows: f_j2", ("cannot follow itself",)),
+            Expect("tendons[0].pulleys[0].joint", "joint: f_j9", ("unknown joint 'f_j9'", "f_j1, f_j2")),
+        ),
+    )
+    cfg = write_case(tmp_path, c)
+    proc = run_cli("validate", cfg, cwd=tmp_path)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr
+    matches = parse_errors(proc.stderr, cfg)
+    by_path = {m["path"]: m for m in matches}
+    assert len(matches) == 3 and set(by_path) == {e.path for e in c.expect}, proc.stderr
+    check_expectations(c.text, [by_path[e.path] for e in c.expect], c.expect, proc.stderr)
+
+
 GOOD = y(
     """
     name: demo

@@ -20,7 +20,7 @@ from handpipe.config.bounds import bound_problems
 from handpipe.config.paths import ConfigRoot, mesh_problem, reference_problem, root_for
 from handpipe.config.hand import DHRow, FingerConfig, FingerType, HandConfig, PalmConfig, PhalanxStyle, Pose
 from handpipe.config.tendon import Actuator, JointProps, ViaPoint
-from handpipe.config.load import Marks, load_model
+from handpipe.config.load import Marks
 from handpipe.errors import ConfigError, Issue
 from handpipe.model.resolve_tendons import TendonSet, TendonSpec, link_frames, resolve_tendons
 from handpipe.model.geometry import palm_problem
@@ -265,8 +265,19 @@ def load_hand(path: Path | str, *, root: Optional[ConfigRoot] = None) -> HandSpe
     Raises:
         ConfigError: with one issue per problem, each with file:line and field path.
     """
+    from handpipe.config.load import read_yaml, validate
+    from handpipe.model.second_pass import second_pass_issues
+
     path = Path(path)
-    cfg, marks = load_model(HandConfig, path)
+    data, marks = read_yaml(path)
+    try:
+        cfg = validate(HandConfig, data, marks)
+    except ConfigError as first:
+        # Every problem at once: what the resolution finds in the entries the schema accepted.
+        more = second_pass_issues(data, marks, first, path, root)
+        if not more:
+            raise
+        raise ConfigError(list(first.issues) + more) from None
     return resolve_hand(cfg, marks=marks, base_dir=path.parent, source=path, root=root)
 
 
