@@ -146,9 +146,10 @@ def simulate(
         gq = o.get("grasp_quality")
         extra = f", epsilon {gq['epsilon']:.3g}" if gq else ""
         _echo(f"  {name:<9} lifted {o['lift_m'] * 1e3:.1f} mm, slip over hold {o['slip_over_hold_m'] * 1e3:.2f} mm{extra}")
-    for name, cr in m["success"]["criteria"].items():
-        if not name.startswith("physics_"):  # listed with the physics checks below
-            _echo(f"  {'PASS' if cr['passed'] else 'FAIL'}  {name}: {cr['value']} (threshold {cr['threshold']})")
+    from handpipe.simulate.verdict import criteria_lines
+
+    for line in criteria_lines(m, exp.config.units, exp.config.angles):  # the physics checks: below
+        _echo(f"  {line}")
     _echo("  physics checks (every step):")
     for line in check_lines(m["physics"]):
         _echo(f"    {line}")
@@ -306,11 +307,24 @@ def run_cmd(
                                progress=bar.update)
         finally:
             bar.close()
-        verdict = "PASS" if res.outcome == "passed" else "FAIL (a success criterion missed)"
+        from handpipe.simulate.physics_checks import check_lines
+        from handpipe.simulate.verdict import artifact_lines, criteria_lines
+
+        exp_cfg = load_experiment(experiment).config
+        if res.metrics:
+            # Every criterion and every failed physics check by name, in the file's units.
+            for line in criteria_lines(res.metrics, exp_cfg.units, exp_cfg.angles):
+                _echo(f"  {line}")
+            for line in check_lines(res.metrics["physics"]):
+                if line.startswith("FAIL"):
+                    _echo(f"  {line}")
+        verdict = "PASS" if res.outcome == "passed" else "FAIL"
         if res.outcome != "passed" and res.metrics:
             missed = [n for n, c in res.metrics["success"]["criteria"].items() if not c["passed"]]
             verdict = f"FAIL: {', '.join(missed)}"
-        _echo(f"  {verdict}; manifest {run_dir / 'manifest.json'} ({res.seconds:.2f} s)")
+        _echo(f"  {verdict} ({res.seconds:.2f} s)")
+        for line in artifact_lines(run_dir):
+            _echo(f"  {line}")
         failed |= res.outcome != "passed"
     if failed:
         raise typer.Exit(EXIT_CRITERIA)
