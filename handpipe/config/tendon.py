@@ -202,6 +202,11 @@ class Tendon(Model):
     """Friction's presliding displacement [length unit] (default 0.2 mm): after the tendon
     reverses, friction turns round over a few times this much sliding (Dahl's law), the dead
     band of a reversing motor. Matters only where the tendon has friction."""
+    acts_on: Optional[Annotated[tuple[Name, ...], Field(min_length=1)]] = None
+    """The joints this tendon is meant to move; a warning names any other joint where its moment
+    arm is larger (:mod:`handpipe.model.routing_checks`). Default: none given (a pulled tendon whose
+    largest moment arm is on an abduction or rotation joint, while it crosses a flexion joint of
+    that finger with under half of it, is warned about)."""
 
     @field_validator("path")
     @classmethod
@@ -223,6 +228,15 @@ class Tendon(Model):
                     f"path[{i}] is the {'origin' if i == 0 else 'insertion'}: friction acts where the tendon turns between "
                     "two pieces; give it on an eyelet or wrap, or a 'sheath' at the origin"
                 )
+        return v
+
+    @field_validator("acts_on")
+    @classmethod
+    def _distinct_joints(cls, v: Optional[tuple[str, ...]]) -> Optional[tuple[str, ...]]:
+        if v is not None:
+            twice = sorted({j for j in v if v.count(j) > 1})
+            if twice:
+                raise ValueError(f"joint(s) listed twice: {', '.join(twice)}")
         return v
 
     @field_validator("tension_limits")
