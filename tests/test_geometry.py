@@ -78,3 +78,36 @@ def test_open_mesh_gets_hull_inertia():
     assert not open_box.is_volume
     props = inertial(open_box, 1000.0)
     assert props.mass == pytest.approx(1000 * 0.02 * 0.01 * 0.01)
+
+
+def _hand_with_low_thumb(palm: dict):
+    from handpipe.config.hand import HandConfig
+    from handpipe.model.resolve import resolve_hand
+
+    cfg = {
+        "name": "low_thumb", "units": "mm", "angles": "deg",
+        "palm": {"margin": 2, "length": 65, **palm},
+        "fingers": [
+            {"name": "index", "type": "index1", "lengths": [45, 25, 18], "base": {"xyz": [-20, 0, 0]}},
+            {"name": "middle", "type": "index1", "lengths": [48, 28, 19], "base": {"xyz": [0, 0, 4]}},
+            {"name": "thumb", "type": "thumb1", "lengths": [40, 32, 25], "base": {"xyz": [-30, -6, -72]}},
+        ],
+    }
+    return resolve_hand(HandConfig.model_validate(cfg))
+
+
+def test_the_palm_length_is_measured_from_the_fingers_not_a_low_thumb():
+    """Issue 16: a thumb mounted 72 mm below the fingers carried the palm 65 mm below itself
+    (142 mm long) and buried it. The length now counts from the lowest base of the fingers that
+    are not thumbs; the palm still spans the thumb's base; ``length_from`` brings the old rule back."""
+    from handpipe.model.geometry import palm_mesh
+
+    hand = _hand_with_low_thumb({})
+    assert hand.palm.length_from == ("index", "middle")
+    lo = palm_mesh(hand).bounds[0, 2]
+    thumb_z = float(hand.finger("thumb").mount[2, 3])
+    # The fingers' bases lie in the hand's x-y plane at z = 0 and 4 mm: 65 mm below the lower one
+    # is z = -65 mm; the thumb's base (z = -72 mm) reaches a little lower, and the palm spans it.
+    assert -0.065 - 0.015 < lo <= thumb_z + 1e-9
+    old = palm_mesh(_hand_with_low_thumb({"length_from": ["index", "middle", "thumb"]}))
+    assert old.bounds[0, 2] == pytest.approx(lo - 0.065, abs=0.002)  # the old rule: 65 mm below the thumb

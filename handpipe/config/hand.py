@@ -166,8 +166,13 @@ class PalmConfig(Model):
     margin: Annotated[float, Field(ge=0), B.COORD] = 0.0
     """Extra border around the finger base footprints [length unit]."""
     length: Optional[Annotated[float, Field(ge=0), B.COORD]] = None
-    """How far the palm reaches below the lowest finger base, along -z [length unit].
-    Default: the longest finger's length."""
+    """How far the palm reaches below the lowest base of the fingers in ``length_from``, along -z
+    [length unit]. Default: the longest finger's length."""
+    length_from: Optional[tuple[Name, ...]] = None
+    """The fingers whose lowest base ``length`` is measured from. Default: every finger that is not a
+    thumb (type thumb1 or a type named thumb...): a thumb mounted low on the palm's side would
+    otherwise carry the palm ``length`` below itself and bury it. The palm still spans every
+    finger's base."""
     thickness: Optional[Size] = None
     """Palm thickness along y [length unit]. Default: the largest finger height."""
     rpy: tuple[Angle, Angle, Angle] = (0.0, 0.0, 0.0)

@@ -178,12 +178,15 @@ def palm_outline(hand: "HandSpec") -> np.ndarray:
     """(N, 2) points [m] in the palm plate's x-z plane whose convex hull is the palm's outline.
 
     Every finger's base cross-section (width x height, grown by the margin),
-    plus the same outline carried ``palm.length`` below the lowest base,
-    toward the wrist. The plate is the hand's x-z plane unless ``palm.rpy`` turns it.
+    plus the same outline carried ``palm.length`` below the lowest base of the fingers in
+    ``palm.length_from`` (by default every finger but the thumbs: a thumb mounted low must not
+    carry the palm below itself), toward the wrist. The plate is the hand's x-z plane unless
+    ``palm.rpy`` turns it.
     """
     R = hand.palm.rotation
     m = hand.palm.margin
     pts2 = []
+    counted: list[float] = []
     for f in hand.dh_fingers:  # (a DH hand's: an imported hand has no generated palm)
         hw, hh = f.width / 2 + m, f.height / 2 + m
         for sx in (-1.0, 1.0):
@@ -191,9 +194,11 @@ def palm_outline(hand: "HandSpec") -> np.ndarray:
                 p = f.mount[:3, :3] @ np.array([sx * hw, sy * hh, 0.0]) + f.mount[:3, 3]
                 pp = R.T @ p
                 pts2.append((pp[0], pp[2]))
+                if not hand.palm.length_from or f.name in hand.palm.length_from:
+                    counted.append(float(pp[2]))
     outline = np.array(pts2)
     if hand.palm.length > 0:
-        z_wrist = outline[:, 1].min() - hand.palm.length
+        z_wrist = min(counted) - hand.palm.length
         wrist = np.array([[outline[:, 0].min(), z_wrist], [outline[:, 0].max(), z_wrist]])
         outline = np.vstack([outline, wrist])
     return outline

@@ -114,6 +114,8 @@ class PalmSpec:
     length: float
     thickness: float
     rotation: np.ndarray
+    #: The fingers whose lowest base ``length`` is measured from (config ``palm.length_from``).
+    length_from: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -348,6 +350,7 @@ def resolve_hand(
         length=cfg.palm.length * ls if cfg.palm.length is not None else longest,
         thickness=cfg.palm.thickness * ls if cfg.palm.thickness is not None else max(f.height for f in fingers),
         rotation=rpy_to_matrix(np.asarray(cfg.palm.rpy) * ang),
+        length_from=_length_from(cfg, fingers, sink),
     )
     used = {f.style for f in fingers}
     spec = HandSpec(
@@ -367,6 +370,19 @@ def resolve_hand(
         sink.add(("palm",), problem)
     sink.raise_if_any()
     return spec
+
+
+def _length_from(cfg: HandConfig, fingers: Sequence[FingerSpec], sink: "_Sink") -> tuple[str, ...]:
+    """The fingers the palm's length is measured from: ``palm.length_from``, or every finger that
+    is not a thumb (every finger, when all are thumbs)."""
+    names = [f.name for f in fingers]
+    if cfg.palm.length_from is not None:
+        for i, n in enumerate(cfg.palm.length_from):
+            if n not in names:
+                sink.add(("palm", "length_from", i), f"unknown finger {n!r}; fingers: {', '.join(names)}")
+        return tuple(n for n in cfg.palm.length_from if n in names)
+    others = tuple(f.name for f in fingers if not f.type.startswith("thumb"))
+    return others or tuple(names)
 
 
 def _resolve_imported(cfg: HandConfig, sink: _Sink, base_dir: Path, source: Optional[Path], ls: float, ang: float) -> HandSpec:
@@ -639,6 +655,7 @@ def resolved_config(spec: HandSpec) -> HandConfig:
             length=spec.palm.length,
             thickness=spec.palm.thickness,
             rpy=(float(cfg.palm.rpy[0]) * ang, float(cfg.palm.rpy[1]) * ang, float(cfg.palm.rpy[2]) * ang),
+            length_from=cfg.palm.length_from,
         ),
         fingers=tuple(fingers),
         postures=postures,
