@@ -205,7 +205,8 @@ def render(
 @app.command()
 def hil(
     hardware: Path = typer.Argument(..., help="Hardware config (YAML)."),
-    trajectory: Path = typer.Argument(..., help="trajectory.parquet / .csv, or a simulate run folder."),
+    target: Path = typer.Argument(..., help="What to replay: a run folder of handpipe run (<run>/sim/trajectory.parquet), "
+                                  "a folder of handpipe simulate (trajectory.parquet in it) or a trajectory file (.parquet, .csv)."),
     out: Optional[Path] = typer.Option(None, "-o", "--out", help="Output folder. Default: outputs/hil/<hardware>."),
     clamp: bool = typer.Option(False, "--clamp", help="Clamp setpoints to the limits (with a report) instead of refusing."),
     dry_run: bool = typer.Option(False, "--dry-run", help="Encode every frame into the bus log without opening the bus."),
@@ -213,7 +214,10 @@ def hil(
     move_to_start: bool = typer.Option(False, "--move-to-start", help="Move each drive from where it is to the trajectory's "
                                        "first sample at its limits first, instead of refusing beyond loop.start_tolerance."),
 ) -> None:
-    """Replay a trajectory on the hand's drives over CAN (CiA 402), safely; a virtual bus gets simulated drives."""
+    """Replay a trajectory on the hand's drives over CAN (CiA 402), safely; a virtual bus gets simulated drives.
+
+    A run of another hand than the hardware config's (hand_name) is refused, as is a build other than a pinned one.
+    """
     import logging
     import signal
     import threading
@@ -221,15 +225,16 @@ def hil(
     # canopen warns that modes of operation are not in the PDOs: handpipe sets CSP once by SDO, on purpose.
     logging.getLogger("canopen").setLevel(logging.ERROR)
     from handpipe.config.hardware import load_hardware
-    from handpipe.hil.replay import check_log_name, targets_from_trajectory
+    from handpipe.hil.replay import check_log_name
+    from handpipe.hil.target import describe_check, name_whole_file_issues, replay_inputs
     from handpipe.pipeline.hil_stage import replay_with_simulated_drives
-    from handpipe.trajectory import read_csv, read_parquet
 
     check_log_name(log, "--log")  # before anything is read or created
-    hw = load_hardware(hardware)
-    path = trajectory / "trajectory.parquet" if trajectory.is_dir() else trajectory
-    traj = read_parquet(path) if path.suffix == ".parquet" else read_csv(path)
-    times, targets = targets_from_trajectory(traj, hw)
+    try:
+        hw = load_hardware(hardware)
+    except ConfigError as e:
+        raise name_whole_file_issues(e, "HARDWARE") from None
+    times, targets, record = replay_inputs(hw, target)  # refuses a run of another hand
     out_dir = out if out is not None else Path("outputs") / "hil" / hardware.stem
     stop = threading.Event()
 
@@ -245,12 +250,20 @@ def hil(
     if hw.config.bus.interface == "virtual" and not dry_run:
         kind = "a simulated DBC device for" if all(d.protocol == "dbc" for d in hw.config.actuators) else "simulated CiA 402 drives on nodes"
         _echo(f"virtual bus {hw.config.bus.channel!r}: {kind} " + ", ".join(str(d.node_id) for d in hw.config.actuators))
+    _echo(describe_check(record))
     try:
         res = replay_with_simulated_drives(hw, times, targets, out_dir, mode="clamp" if clamp else "refuse",
-                                           dry_run=dry_run, log_name=log, stop=stop, move_to_start=move_to_start)
+                                           dry_run=dry_run, log_name=log, stop=stop, move_to_start=move_to_start,
+                                           record={"target": record})
+    except HardwareError:
+        if clamp:  # a run that ended early still says what clamping changed
+            _echo_clamp(out_dir / "hil.json")
+        raise
     finally:
         signal.signal(signal.SIGINT, previous)
     s = res.summary
+    if clamp:
+        _echo_clamp(out_dir / "hil.json", s.get("clamp"))
     if res.reason == "dry_run":
         _echo(f"dry run: {s['frames']} frames over {s['cycles']} cycles written to {out_dir / log} "
               "(assuming every drive rests on the first sample: a dry run reads no drive)")
@@ -263,6 +276,22 @@ def hil(
     _echo(f"  log {out_dir / log}, {out_dir / 'feedback.parquet'}, {out_dir / 'hil.json'}")
     if res.reason != "completed":
         raise HardwareError(f"the run ended early: {res.reason} ({s['detail']})")
+
+
+def _echo_clamp(hil_json: Path, report: Optional[dict] = None) -> None:
+    """``handpipe hil --clamp``: what clamping changed (``report``, else hil.json's "clamp" if it has one)."""
+    import json
+
+    from handpipe.hil.safety import clamp_summary_lines
+
+    if report is None:
+        try:
+            report = json.loads(hil_json.read_text()).get("clamp")
+        except (OSError, ValueError):
+            return
+    if report:
+        for line in clamp_summary_lines(report, str(hil_json)):
+            _echo(line)
 
 
 @app.command("run")
@@ -481,6 +510,29 @@ def tendons(
         _echo(f"  WARNING   sweep of {act}: {bad} of {report.steps} steps did not converge or leave the posture "
               "undetermined (no spring, taut tendon or stop fixes some joint): see sweeps.csv 'converged', "
               "'undetermined' and the red bands of its plot")
+
+
+@app.command()
+def describe(
+    hand: Path = typer.Argument(..., help="Hand config (YAML)."),
+    plot: Optional[Path] = typer.Option(None, "--plot", help="Also write a picture of every link's distal and palmar axis (PNG)."),
+    as_json: bool = typer.Option(False, "--json", help="Print the table as JSON."),
+) -> None:
+    """Each finger link's frame in anatomical words: which axis is distal, palmar, across."""
+    import json
+
+    from handpipe.describe import describe as rows
+    from handpipe.describe import lines, write_picture
+    from handpipe.model.resolve import load_hand
+
+    spec = load_hand(hand)
+    if as_json:
+        _echo(json.dumps(rows(spec), indent=1))
+    else:
+        for line in lines(spec):
+            _echo(line)
+    if plot is not None:
+        _echo(f"  picture   {write_picture(spec, plot)}")
 
 
 @app.command()

@@ -69,8 +69,16 @@ class ViaPoint(Model):
 
     link: Name
     """Link it is fixed to: palm, <finger>_l<k>, or <finger>_tip."""
-    xyz: tuple[Coord, Coord, Coord]
-    """Position in the link frame [length unit]: the point, or a wrap surface's centre."""
+    xyz: Optional[tuple[Coord, Coord, Coord]] = None
+    """Position in the link frame [length unit]: the point, or a wrap surface's centre. Or give it
+    in the link's anatomical directions instead (``palmar``, ``distal``, ``across``)."""
+    palmar: Optional[Coord] = None
+    """Instead of ``xyz``: offset toward the palm [length unit], the direction the fingertip moves
+    when the link's finger flexes (``handpipe describe`` shows which frame axis that is per link)."""
+    distal: Optional[Coord] = None
+    """Instead of ``xyz``: offset along the finger toward its tip [length unit]."""
+    across: Optional[Coord] = None
+    """Instead of ``xyz``: offset across the finger [length unit] (distal x palmar)."""
     friction: Optional[Annotated[NonNeg, B.TENDON_FRICTION]] = None
     """Friction coefficient of the tendon on this eyelet or surface (default none); its wrap angle (the
     tendon's turn there) comes from the geometry at each posture. Not on the origin or the
@@ -84,6 +92,21 @@ class ViaPoint(Model):
     side: Optional[tuple[Coord, Coord, Coord]] = None
     """Wrap surfaces: a point in the link frame, outside the surface, on the side the tendon
     goes round (default: whichever way round is shorter; a path that misses the surface stays straight)."""
+
+    @property
+    def anatomical(self) -> bool:
+        """Whether the point is given by palmar/distal/across offsets."""
+        return any(v is not None for v in (self.palmar, self.distal, self.across))
+
+    @model_validator(mode="after")
+    def _one_position(self) -> "ViaPoint":
+        if self.xyz is not None and self.anatomical:
+            raise ValueError("give 'xyz' (the link frame) or 'palmar'/'distal'/'across' (its anatomical directions), not both")
+        if self.xyz is None and not self.anatomical:
+            raise ValueError("give the point's position: 'xyz' in the link frame, or 'palmar', 'distal' and 'across'")
+        if self.anatomical and self.side is not None:
+            raise ValueError("a wrap's 'side' is in link-frame xyz: give its centre in 'xyz' too")
+        return self
 
     @model_validator(mode="after")
     def _wrap_fields(self) -> "ViaPoint":
@@ -99,7 +122,7 @@ class ViaPoint(Model):
                 raise ValueError("a sphere has no axis; 'axis' is for cylinders")
             if not math.fsum(a * a for a in self.axis) > 0:
                 raise ValueError("the cylinder axis [0, 0, 0] has no direction")
-        if self.side is not None:
+        if self.side is not None and self.xyz is not None:  # (an anatomical centre has no side: refused above)
             d = [s - c for s, c in zip(self.side, self.xyz)]
             if self.wrap == "cylinder":
                 ax = self.axis or (0.0, 0.0, 1.0)
@@ -204,9 +227,9 @@ class Tendon(Model):
     band of a reversing motor. Matters only where the tendon has friction."""
     acts_on: Optional[Annotated[tuple[Name, ...], Field(min_length=1)]] = None
     """The joints this tendon is meant to move; a warning names any other joint where its moment
-    arm is larger (:mod:`handpipe.model.routing_checks`). Default: none given (a pulled tendon whose
-    largest moment arm is on an abduction or rotation joint, while it crosses a flexion joint of
-    that finger with under half of it, is warned about)."""
+    arm is larger (:mod:`handpipe.model.routing_checks`). Default: none given (then a pulled tendon
+    whose moment arm on an abduction or rotation joint is over twice that on the flexion joint at
+    the same knuckle is warned about)."""
 
     @field_validator("path")
     @classmethod

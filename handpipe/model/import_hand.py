@@ -18,7 +18,7 @@ file's whole tree and, in SI, its tendons, actuators, couplings and joint spring
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Callable, Optional
 
@@ -51,6 +51,8 @@ class ChainSpec:
     link_names: tuple[str, ...]
     tip_name: str
     joint_limits: np.ndarray
+    #: (n, 3) each joint's axis in its child link's frame.
+    joint_axes: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
 
     @property
     def n_joints(self) -> int:
@@ -181,6 +183,7 @@ def import_hand(cfg: HandConfig, base_dir: Path, add: AddIssue, ls: float, ang: 
         fingers.append(ChainSpec(
             name=fname, joint_names=tuple(j.name for j in chain), link_names=tuple(j.child for j in chain), tip_name=tip,
             joint_limits=np.array([j.limits for j in chain], dtype=float).reshape(-1, 2),
+            joint_axes=np.array([j.axis for j in chain], dtype=float).reshape(-1, 3),
         ))
     stray = [j.name for j in joints if j.type != "fixed" and j.name not in owner]
     if stray and fingers:

@@ -12,7 +12,7 @@ from __future__ import annotations
 import functools
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Optional, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Mapping, Optional, Sequence
 
 import numpy as np
 
@@ -41,6 +41,7 @@ from handpipe.model.templates import (
 )
 
 if TYPE_CHECKING:
+    from handpipe.model.conventions import LinkAxes
     from handpipe.model.import_hand import ChainSpec, ImportedHand
     from handpipe.model.kinematics import PinocchioHand
     from handpipe.model.tree import KinematicTree
@@ -188,6 +189,13 @@ class HandSpec:
             return with_tendon_set(self.imported.tree, self)
         return dh_tree(self)
 
+    def link_axes(self) -> "dict[str, LinkAxes]":
+        """Every finger link's anatomical directions in its frame (the fingers extended)."""
+        def frames(q: np.ndarray) -> dict[str, np.ndarray]:
+            return {self.palm_link: np.eye(4), **self.fk(q)}
+
+        return anatomical_axes(self.fingers, frames)
+
     def kinematics(self) -> "PinocchioHand":
         """The hand's Pinocchio model (real inertias), made from :attr:`tree` in memory, once."""
         cached = self.__dict__.get("_pinocchio")
@@ -225,6 +233,22 @@ class HandSpec:
         for f, qf in zip(self.dh_fingers, self.split(q).values()):
             out.update(f.frames(qf))
         return out
+
+
+def anatomical_axes(
+    fingers: "Sequence[FingerSpec | ChainSpec]", frames: "Callable[[np.ndarray], Mapping[str, np.ndarray]]"
+) -> "dict[str, LinkAxes]":
+    """Every finger link's distal, palmar and across directions (:mod:`handpipe.model.conventions`),
+    with the fingers extended (every joint at 0, clipped into its limits)."""
+    from handpipe.model.conventions import finger_link_axes
+
+    lim = np.concatenate([f.joint_limits for f in fingers]) if fingers else np.zeros((0, 2))
+    q = np.clip(np.zeros(len(lim)), lim[:, 0], lim[:, 1])
+
+    def flexion(f: "FingerSpec | ChainSpec", k: int) -> bool:
+        return f.dh.motion[k] == "flexion" if isinstance(f, FingerSpec) else True
+
+    return finger_link_axes(fingers, frames, q, flexion)
 
 
 def with_tendon_set(tree: "KinematicTree", hand: HandSpec) -> "KinematicTree":
@@ -341,7 +365,8 @@ def resolve_hand(
     postures = {name: _resolve_posture(name, p, fingers, ang, sink) for name, p in cfg.postures.items()}
     sink.raise_if_any()
     tendons = resolve_tendons(cfg, fingers, postures, ls, ang, PALM_LINK, sink.add,
-                              frames=lambda q: link_frames(fingers, q, PALM_LINK))
+                              frames=lambda q: link_frames(fingers, q, PALM_LINK),
+                              axes=lambda: anatomical_axes(fingers, lambda q: link_frames(fingers, q, PALM_LINK)))
     sink.raise_if_any()
 
     longest = max(float(f.size[0]) for f in fingers)
@@ -406,7 +431,8 @@ def _resolve_imported(cfg: HandConfig, sink: _Sink, base_dir: Path, source: Opti
     sink.raise_if_any()
     links = ih.tree.link_names
     # ``merged`` is in SI (see import_hand._merge): unit scales 1.
-    tendons = resolve_tendons(merged, fingers, postures, 1.0, 1.0, ih.tree.root, add, links=links, frames=ih.fk)
+    tendons = resolve_tendons(merged, fingers, postures, 1.0, 1.0, ih.tree.root, add, links=links, frames=ih.fk,
+                              axes=lambda: anatomical_axes(fingers, ih.fk))
     sink.raise_if_any()
     frames = ih.fk(tendons.reference)
     reach = max(0.0, -min(float(T[2, 3]) for T in frames.values()))
@@ -717,7 +743,13 @@ def _path_item_si(v: ViaPoint, ls: float) -> ViaPoint:
     def m(xyz: Any) -> Any:
         return tuple(float(x) * ls for x in xyz) if xyz is not None else None
 
-    return v.model_copy(update={"xyz": m(v.xyz), "side": m(v.side), "radius": v.radius * ls if v.radius is not None else None})
+    def s(x: Optional[float]) -> Optional[float]:
+        return float(x) * ls if x is not None else None
+
+    return v.model_copy(update={
+        "xyz": m(v.xyz), "side": m(v.side), "radius": v.radius * ls if v.radius is not None else None,
+        "palmar": s(v.palmar), "distal": s(v.distal), "across": s(v.across),
+    })
 
 
 def _pose_si(p: Pose, ls: float, ang: float) -> Pose:

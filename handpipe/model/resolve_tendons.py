@@ -9,13 +9,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Callable, Optional, Protocol, Sequence
+from typing import TYPE_CHECKING, Callable, Mapping, Optional, Protocol, Sequence
 
 import numpy as np
 
 from handpipe.config.hand import HandConfig
 
 if TYPE_CHECKING:
+    from handpipe.model.conventions import LinkAxes
     from handpipe.model.resolve import FingerSpec
 
 Loc = tuple[str | int, ...]
@@ -264,12 +265,14 @@ def resolve_tendons(
     add: AddIssue,
     links: Optional[Sequence[str]] = None,
     frames: Optional[Callable[[np.ndarray], dict[str, np.ndarray]]] = None,
+    axes: "Optional[Callable[[], Mapping[str, LinkAxes]]]" = None,
 ) -> TendonSet:
     """Resolve the tendon-related sections of ``cfg``; problems go to ``add(loc, message)``.
 
     ``links``: every link a path may name (default: the palm and the fingers' links and tips);
     ``frames``: every link frame for a hand joint vector (a DH hand: :func:`link_frames` of its
-    fingers; an imported one: its tree's forward kinematics).
+    fingers; an imported one: its tree's forward kinematics); ``axes``: the finger links'
+    anatomical directions (:mod:`handpipe.model.conventions`), for via points given by them.
     """
     joints = [j for f in fingers for j in f.joint_names]
     index = {j: k for k, j in enumerate(joints)}
@@ -372,7 +375,15 @@ def resolve_tendons(
                     add(loc + ("path", p_i, "link"), f"unknown link {v.link!r}; links: {', '.join(links)}")
                     ok = False
                     continue
-                xyz = np.asarray(v.xyz, dtype=np.float64) * ls
+                if v.xyz is not None:
+                    xyz = np.asarray(v.xyz, dtype=np.float64) * ls
+                else:  # palmar / distal / across in the link's anatomical directions
+                    anatomy = axes() if axes is not None else {}
+                    if v.link not in anatomy:
+                        add(loc + ("path", p_i), f"link {v.link!r} has no anatomical directions (only finger links have); give 'xyz'")
+                        ok = False
+                        continue
+                    xyz = anatomy[v.link].point((v.distal or 0.0) * ls, (v.palmar or 0.0) * ls, (v.across or 0.0) * ls)
                 xyz.setflags(write=False)
                 if v.wrap is not None:
                     assert v.radius is not None  # ViaPoint's validator: a wrap has a radius
