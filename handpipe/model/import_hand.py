@@ -256,7 +256,10 @@ def tendon_scaled(t: Tendon, k: float, ang: float) -> Tendon:
     upd: dict[str, Any] = {}
     if t.path is not None:
         upd["path"] = tuple(
-            p.model_copy(update={"xyz": _scale(p.xyz, k), "radius": p.radius * k if p.radius else None, "side": _scale(p.side, k)})
+            p.model_copy(update={
+                "xyz": _scale(p.xyz, k), "radius": p.radius * k if p.radius else None, "side": _scale(p.side, k),
+                **{a: getattr(p, a) * k for a in ("palmar", "distal", "across") if getattr(p, a) is not None},
+            })
             for p in t.path
         )
     if t.pulleys is not None:
