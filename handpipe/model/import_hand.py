@@ -247,21 +247,13 @@ def sections_si(cfg: HandConfig, ls: float, ang: float) -> dict[str, Any]:
     }
 
 
-def _scale(v: Optional[tuple[float, ...]], s: float) -> Optional[tuple[float, ...]]:
-    return None if v is None else tuple(x * s for x in v)
-
-
 def tendon_scaled(t: Tendon, k: float, ang: float) -> Tendon:
     """A tendon with every length times ``k`` and every angle times ``ang`` (directions unchanged)."""
     upd: dict[str, Any] = {}
     if t.path is not None:
-        upd["path"] = tuple(
-            p.model_copy(update={
-                "xyz": _scale(p.xyz, k), "radius": p.radius * k if p.radius else None, "side": _scale(p.side, k),
-                **{a: getattr(p, a) * k for a in ("palmar", "distal", "across") if getattr(p, a) is not None},
-            })
-            for p in t.path
-        )
+        from handpipe.model.resolve import scale_via_point
+
+        upd["path"] = tuple(scale_via_point(p, k) for p in t.path)
     if t.pulleys is not None:
         upd["pulleys"] = tuple(
             p.model_copy(update={"radius": p.radius * k, "wrap_angle": p.wrap_angle * ang if p.wrap_angle is not None else None})

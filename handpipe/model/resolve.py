@@ -716,7 +716,7 @@ def _tendon_sections_si(cfg: HandConfig, spec: HandSpec, ls: float, ang: float) 
                         for p in t.pulleys
                     ) if t.pulleys else None,
                     "free_length": r.free_length if t.pulleys else None,
-                    "path": tuple(_path_item_si(v, ls) for v in t.path) if t.path else None,
+                    "path": tuple(scale_via_point(v, ls) for v in t.path) if t.path else None,
                     "rest_length": r.rest_length,
                     "taut_at": None,
                     "sheath": t.sheath.model_copy(
@@ -738,8 +738,9 @@ def _tendon_sections_si(cfg: HandConfig, spec: HandSpec, ls: float, ang: float) 
     }
 
 
-def _path_item_si(v: ViaPoint, ls: float) -> ViaPoint:
-    """A via point or wrap surface of a path in m (its axis is a direction: unchanged)."""
+def scale_via_point(v: ViaPoint, ls: float) -> ViaPoint:
+    """A via point or wrap surface with its lengths times ``ls`` (to SI, from the file's unit: its
+    axis is a direction, unchanged): the one conversion of a path item's lengths."""
     def m(xyz: Any) -> Any:
         return tuple(float(x) * ls for x in xyz) if xyz is not None else None
 
