@@ -8,6 +8,7 @@
 # corners (2 m/s^2 sampled at 100 Hz). The spring tendons (if_spring0, ...) are passive:
 # handpipe lists them as actuators of their own, with no drive here.
 hand: ../hands/aero_hand.yaml
+hand_name: aero_hand   # the hand's name: hil refuses a run of any other hand
 bus:
   interface: virtual
   channel: handpipe_sim

@@ -2,6 +2,7 @@
 # drive on python-can's in-process 'virtual' bus: no hardware needed.
 # Positions are the actuator's pull-in in m (the trajectory's u/close).
 hand: ../hands/gripper3.yaml
+hand_name: gripper3   # the hand's name: hil refuses a run of any other hand
 bus:
   interface: virtual
   channel: handpipe_sim

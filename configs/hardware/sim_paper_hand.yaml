@@ -6,6 +6,7 @@
 # not reach past the hand's limit): the simulation dips up to 6 micro-rad
 # below it, which loop.limit_tolerance (default 1e-5 rad) clips onto the limit.
 hand: ../hands/paper_hand.yaml
+hand_name: paper_hand   # the hand's name: hil refuses a run of any other hand
 bus:
   interface: virtual
   channel: handpipe_sim

@@ -5,6 +5,9 @@ drive moves a hand joint (positions in rad, velocities in rad/s, torque in
 N m), a ``kind: actuator`` drive moves a tendon actuator's pull-in (m, m/s, N).
 Encoder positions are integer counts: ``SI = direction * (counts - zero_offset)
 * units_per_count``. ``hand`` and ``dbc_file`` are paths relative to the YAML.
+``hand_name`` (default: the name of the hand config ``hand`` points to) and an
+optional ``build_sha256`` pin say which hand, and which build of it, the drives
+are for: ``handpipe hil`` refuses a run of another (handpipe.hil.target).
 
 :func:`check_against_hand` does the checks that need the resolved hand (names,
 limits inside the hand's); :func:`load_hardware` runs both and raises one
@@ -17,7 +20,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any, Literal, Mapping, Optional
 
-from pydantic import Field, ValidationError, ValidationInfo, field_validator, model_validator
+from pydantic import Field, StringConstraints, ValidationError, ValidationInfo, field_validator, model_validator
 from pydantic_core import InitErrorDetails, PydanticCustomError
 
 from handpipe.config.base import Model, Name
@@ -204,6 +207,14 @@ class HardwareConfig(Model):
 
     hand: Annotated[str, Field(min_length=1)]
     """Hand config the drives belong to (path relative to this file)."""
+    hand_name: Optional[Name] = None
+    """The hand's ``name`` (e.g. gripper3): the drives are set up for that hand, and ``handpipe hil``
+    refuses a run of any other (the run's build/build.json says which hand it simulated). Must be the
+    name of the hand config ``hand`` points to. Default: that hand config's name."""
+    build_sha256: Optional[Annotated[str, StringConstraints(pattern=r"^[0-9a-f]{64}$")]] = None
+    """Pin one build of the hand: the ``input_sha256`` of its build/build.json (``handpipe build``). A run
+    whose build has another hash (the hand config changed since), or that names no build, is refused.
+    Default: no pin (the hand's name is compared, not its build)."""
     bus: Bus
     """The CAN bus."""
     actuators: Annotated[tuple[DriveConfig, ...], Field(min_length=1)]
@@ -360,6 +371,9 @@ def load_hardware(path: Path | str) -> Hardware:
         raise ConfigError([marks.issue(("hand",), f"hand config not found: {hand_path}")])
     hand = load_hand(hand_path)
     issues = [marks.issue(i.loc, i.message) for i in check_against_hand(cfg, hand)]
+    if cfg.hand_name is not None and cfg.hand_name != hand.name:
+        issues.append(marks.issue(("hand_name",), f"the hand config {hand_path} is hand {hand.name!r}, not {cfg.hand_name!r}: "
+                                  "point 'hand' at the hand the drives belong to, or correct 'hand_name'"))
     dbc_path = None
     ranges: dict[str, tuple[int, int]] = {}
     if cfg.dbc_file is not None:

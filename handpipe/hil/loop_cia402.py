@@ -23,7 +23,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Optional
+from typing import TYPE_CHECKING, Any, Mapping, Optional
 
 from handpipe.hil.bus import SOCKETCAN_LAYOUT, BusMonitor
 from handpipe.hil.loop_common import (NO_ANSWER, ReplayResult, _ChannelFreeLog, _classify, _EnableFailed, _finish, _open_own_bus,
@@ -48,7 +48,8 @@ class _Watch:
     lock: threading.Lock = field(default_factory=threading.Lock)
 
 
-def _run(hw: "Hardware", pre: "Preflight", out_dir: Path, bus: "Optional[can.BusABC]", log_path: Path, stop: threading.Event, enable_timeout_s: float, move_to_start: bool = False) -> ReplayResult:
+def _run(hw: "Hardware", pre: "Preflight", out_dir: Path, bus: "Optional[can.BusABC]", log_path: Path, stop: threading.Event, enable_timeout_s: float, move_to_start: bool = False,
+         extra: Optional[Mapping[str, Any]] = None) -> ReplayResult:
     """The replay loop for CiA 402 drives: enable, then RPDO setpoints and a SYNC each cycle, TPDO feedback back."""
     import can
     import canopen
@@ -140,7 +141,7 @@ def _run(hw: "Hardware", pre: "Preflight", out_dir: Path, bus: "Optional[can.Bus
         net.disconnect()  # its notifier stops (and closes) the bus log it was given
         if own_bus:
             bus.shutdown()
-    summary = _summary(reason, detail, ended, stream.k if stream else 0, starts, period, commanded, measured, final, hw, monitor, t_start)
+    summary = _summary(reason, detail, ended, stream.k if stream else 0, starts, period, commanded, measured, final, hw, monitor, t_start, extra)
     # stopped_at: when the loop reacted to what ended the run (the trajectory's setpoints stopped; a stop ramp may follow).
     summary.update(stopped_at_perf_counter_s=stopped_at, stop_send_failures=stop_failures, start=start,
                    stop=_stop_report(stream, quick_stop=quick))

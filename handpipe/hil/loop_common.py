@@ -50,7 +50,7 @@ import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Callable, NamedTuple, Optional
+from typing import TYPE_CHECKING, Any, Callable, Mapping, NamedTuple, Optional
 
 import numpy as np
 
@@ -383,8 +383,10 @@ def _finish(out_dir: Path, hw, summary: dict, starts, commanded, measured, failu
     return ReplayResult(summary["reason"], summary["ended_after_s"], summary["cycles_planned"], summary)
 
 
-def _summary(reason, detail, ended, cycles, starts, period, commanded, measured, final, hw, monitor: BusMonitor, t_start: float) -> dict:
-    """hil.json's content [s]; bus reports get their time since the run started."""
+def _summary(reason, detail, ended, cycles, starts, period, commanded, measured, final, hw, monitor: BusMonitor, t_start: float,
+             extra: Optional[Mapping[str, Any]] = None) -> dict:
+    """hil.json's content [s]; bus reports get their time since the run started; ``extra`` (what was replayed,
+    the clamp report) after the reason."""
     track = tracking({k: np.array(v) for k, v in commanded.items()}, {k: np.array(v) for k, v in measured.items()})
     bus = monitor.as_dict()
     for event in bus["first"]:
@@ -392,6 +394,7 @@ def _summary(reason, detail, ended, cycles, starts, period, commanded, measured,
     return {
         "reason": reason,
         "detail": detail,
+        **(extra or {}),
         "ended_after_s": ended,
         "cycles_sent": len(starts),
         "cycles_planned": cycles,

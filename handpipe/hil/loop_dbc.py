@@ -19,7 +19,7 @@ from __future__ import annotations
 import threading
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING, Optional
+from typing import TYPE_CHECKING, Any, Mapping, Optional
 
 from handpipe.errors import HardwareError
 from handpipe.hil.bus import SOCKETCAN_LAYOUT, BusMonitor
@@ -43,7 +43,8 @@ def _dbc_protocol(hw: "Hardware") -> "DbcProtocol":
     return DbcProtocol(load_dbc(hw.dbc_path), channels)
 
 
-def _run_dbc(hw: "Hardware", pre: "Preflight", out_dir: Path, bus: "Optional[can.BusABC]", log_path: Path, stop: threading.Event, enable_timeout_s: float, move_to_start: bool = False) -> ReplayResult:
+def _run_dbc(hw: "Hardware", pre: "Preflight", out_dir: Path, bus: "Optional[can.BusABC]", log_path: Path, stop: threading.Event, enable_timeout_s: float, move_to_start: bool = False,
+         extra: Optional[Mapping[str, Any]] = None) -> ReplayResult:
     """The replay loop for DBC drives: setpoint frames each cycle, feedback frames back."""
     import can
 
@@ -133,7 +134,7 @@ def _run_dbc(hw: "Hardware", pre: "Preflight", out_dir: Path, bus: "Optional[can
         notifier.stop()  # stops (and closes) the bus log too
         if own_bus:
             bus.shutdown()
-    summary = _summary(reason, detail, ended, stream.k if stream else 0, starts, period, commanded, measured, final, hw, monitor, t_start)
+    summary = _summary(reason, detail, ended, stream.k if stream else 0, starts, period, commanded, measured, final, hw, monitor, t_start, extra)
     # stopped_at: when the loop reacted to what ended the run (the trajectory's setpoints stopped; a stop ramp may follow).
     summary.update(stopped_at_perf_counter_s=stopped_at, stop_send_failures=stop_failures, start=start,
                    stop=_stop_report(stream, quick_stop=False))

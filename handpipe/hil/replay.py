@@ -24,7 +24,7 @@ import json
 import math
 import threading
 from pathlib import Path
-from typing import TYPE_CHECKING, Iterator, NoReturn, Optional
+from typing import TYPE_CHECKING, Any, Iterator, Mapping, NoReturn, Optional
 
 import numpy as np
 
@@ -34,7 +34,8 @@ from handpipe.hil.loop_cia402 import _run
 from handpipe.hil.loop_common import HIL_JSON, NO_ANSWER, ReplayResult, counts_for  # noqa: F401 - NO_ANSWER: still importable from here
 from handpipe.hil.loop_dbc import _dbc_protocol, _run_dbc
 from handpipe.hil.protocols import cia402 as p402
-from handpipe.hil.safety import BoundsError, Mode, Preflight, check_bounds, limits_from_config, preflight, violations_table
+from handpipe.hil.safety import (BoundsError, Mode, Preflight, check_bounds, clamp_report, limits_from_config, preflight,
+                                  violations_table)
 
 if TYPE_CHECKING:
     import can
@@ -55,8 +56,13 @@ def replay(
     stop: Optional[threading.Event] = None,
     enable_timeout_s: float = 2.0,
     move_to_start: bool = False,
+    record: Optional[Mapping[str, Any]] = None,
 ) -> ReplayResult:
     """Replay ``targets`` (drive name -> SI values at ``times`` [s]) on the drives of ``hw``.
+
+    ``record``: entries written into hil.json as they are, however the run ends (the CLI's
+    "target": what was replayed, of which hand). In clamp mode hil.json's "clamp" reports
+    every sample clamping changed (:func:`handpipe.hil.safety.clamp_report`).
 
     Once enabled, each drive's actual position is read: a drive more than
     ``loop.start_tolerance`` [SI] from the first sample refuses the run
@@ -80,11 +86,14 @@ def replay(
     drives = list(cfg.actuators)
     rate = cfg.loop.rate_hz
     period = 1.0 / rate
-    pre = _preflight(hw, np.asarray(times, dtype=float), targets, mode, out_dir)
+    extra = dict(record or {})
+    pre = _preflight(hw, np.asarray(times, dtype=float), targets, mode, out_dir, extra)
+    if mode == "clamp":
+        extra["clamp"] = clamp_report(pre, {d.name: "rad" if d.kind == "joint" else "m" for d in drives})
     try:
         counts = counts_for(hw, pre.setpoints)
     except HardwareError as e:
-        _refuse(out_dir, {"reason": "count_range", "detail": str(e)}, e)
+        _refuse(out_dir, {"reason": "count_range", "detail": str(e), **extra}, e)
     n = len(pre.times)
     log_path = out_dir / log_name
     if dry_run:
@@ -102,7 +111,7 @@ def replay(
                     log(can.Message(arbitration_id=0x80, data=b"", is_extended_id=False, timestamp=k * period))
         per_cycle = len(drives) + (0 if all(d.protocol == "dbc" for d in drives) else 1)
         summary = {"reason": "dry_run", "cycles": n, "frames": n * per_cycle, "log": log_name,
-                   "start": {"assumed": "every drive at rest on the first sample: a dry run reads no drive"}}
+                   "start": {"assumed": "every drive at rest on the first sample: a dry run reads no drive"}, **extra}
         atomic.write_text(out_dir / HIL_JSON, json.dumps(summary, indent=2) + "\n")
         return ReplayResult("dry_run", 0.0, n, summary)
     protocols = {d.protocol for d in drives}
@@ -110,7 +119,7 @@ def replay(
         raise HardwareError("one run drives either CiA 402 or DBC drives; this config mixes them")
     loop = _run_dbc if protocols == {"dbc"} else _run
     with _no_long_gc_pauses():
-        return loop(hw, pre, out_dir, bus, log_path, stop or threading.Event(), enable_timeout_s, move_to_start)
+        return loop(hw, pre, out_dir, bus, log_path, stop or threading.Event(), enable_timeout_s, move_to_start, extra)
 
 
 #: Bus log formats (python-can's can.Logger picks the writer by suffix); BLF and CSV keep error frames' data.
@@ -140,22 +149,24 @@ def _refuse(out_dir: Path, summary: dict, error: Exception) -> NoReturn:
     raise HardwareError(summary.get("detail") or str(error)) from error
 
 
-def _preflight(hw: "Hardware", times: np.ndarray, targets: dict[str, np.ndarray], mode: Mode, out_dir: Path) -> Preflight:
-    """The pre-flight check (bounds first, then the move to rest, then limits); hil.json and HardwareError if refused."""
+def _preflight(hw: "Hardware", times: np.ndarray, targets: dict[str, np.ndarray], mode: Mode, out_dir: Path,
+               extra: Mapping[str, Any]) -> Preflight:
+    """The pre-flight check (bounds first, then the move to rest, then limits); hil.json (with ``extra``) and
+    HardwareError if refused."""
     cfg = hw.config
     try:
         check_bounds(times, cfg.loop.rate_hz, cfg.loop.max_duration_s)
     except BoundsError as e:
-        _refuse(out_dir, {"reason": "bounds", "detail": f"refused before any allocation: {e}; nothing was sent"}, e)
+        _refuse(out_dir, {"reason": "bounds", "detail": f"refused before any allocation: {e}; nothing was sent", **extra}, e)
     if cfg.loop.on_end == "rest":
         times, targets = _with_move_to_rest(hw, times, targets)
     try:
         pre = preflight(times, targets, limits_from_config(cfg), cfg.loop.rate_hz, mode=mode, max_duration_s=math.inf)
     except BoundsError as e:  # unreachable after check_bounds above; kept so no BoundsError escapes as a traceback
-        _refuse(out_dir, {"reason": "bounds", "detail": f"{e}; nothing was sent"}, e)
+        _refuse(out_dir, {"reason": "bounds", "detail": f"{e}; nothing was sent", **extra}, e)
     if not pre.ok:
         summary = {"reason": "refused", "violations": len(pre.violations), "table": violations_table(pre),
-                   "detail": "the trajectory breaks the drives' limits; nothing was sent:\n" + violations_table(pre)}
+                   "detail": "the trajectory breaks the drives' limits; nothing was sent:\n" + violations_table(pre), **extra}
         _refuse(out_dir, summary, HardwareError(summary["detail"]))
     return pre
 

@@ -137,6 +137,8 @@ class Preflight:
             clamp mode may add cycles after the end to bring drives to rest.
         setpoints: drive -> (N,) safe positions [rad or m], read-only; None when refused.
         violations: every violating (refuse) or changed (clamp) sample, by drive then index.
+        input_cycles: cycles of the resampled targets (clamp mode's cycles to rest come after them);
+            0 when not known (a Preflight made by hand).
     """
 
     ok: bool
@@ -145,6 +147,7 @@ class Preflight:
     times: np.ndarray
     setpoints: Optional[Mapping[str, np.ndarray]]
     violations: tuple[Violation, ...]
+    input_cycles: int = 0
 
 
 # --------------------------------------------------------------------------- limiter
@@ -611,6 +614,7 @@ def preflight(
         times=out_times,
         setpoints=MappingProxyType(setpoints) if setpoints is not None else None,
         violations=tuple(violations),
+        input_cycles=len(grid),
     )
 
 
@@ -633,3 +637,85 @@ def violations_table(pre: Preflight, max_lines: int = 20) -> str:
             by_drive[v.actuator] = by_drive.get(v.actuator, 0) + 1
         lines.append(f"  ... and {rest} more ({', '.join(f'{k}: {n}' for k, n in by_drive.items())})")
     return "\n".join(lines)
+
+
+#: Changed samples (and intervals of them) hil.json's "clamp" lists per drive; the counts cover every one.
+MAX_LISTED = 1000
+
+
+def clamp_report(pre: Preflight, units: Mapping[str, str], max_listed: int = MAX_LISTED) -> dict:
+    """hil.json's "clamp": what clamp mode changed, per drive, in each drive's unit (``units``: drive -> "m" or "rad").
+
+    Per drive: ``changed`` (every sample that differs from the resampled target, the count covers all),
+    ``by_limit`` (how many per limit that bound them), ``worst`` (the largest |clamped - original|: its
+    cycle index, time [s], original, clamped, change, limit; None if nothing changed), ``first_s`` and
+    ``last_s``, ``intervals`` ([first_s, last_s, samples] of each run of consecutive changed cycles) and
+    ``samples`` ({index, time_s, original, clamped, limit} in time order), both at most ``max_listed``
+    with ``intervals_not_listed`` and ``samples_not_listed`` counting the rest. ``cycles_added_after_end``:
+    cycles clamp mode appended to bring drives to rest at the last target (not changed samples: new ones).
+    """
+    by_drive: dict[str, list[Violation]] = {name: [] for name in units}
+    for v in pre.violations:
+        by_drive.setdefault(v.actuator, []).append(v)
+    drives: dict[str, dict] = {}
+    for name, vs in by_drive.items():
+        counts = {kind: 0 for kind in ("position", "velocity", "acceleration")}
+        for v in vs:
+            counts[v.limit] += 1
+        worst = max(vs, key=lambda v: abs(v.clamped - v.value), default=None)
+        runs: list[list[float]] = []
+        prev = -2
+        for v in vs:
+            if v.index == prev + 1:
+                runs[-1][1] = v.time
+                runs[-1][2] += 1
+            else:
+                runs.append([v.time, v.time, 1])
+            prev = v.index
+        drives[name] = {
+            "unit": units.get(name, ""),
+            "changed": len(vs),
+            "by_limit": counts,
+            "worst": None if worst is None else {
+                "index": worst.index, "time_s": worst.time, "original": worst.value, "clamped": worst.clamped,
+                "change": worst.clamped - worst.value, "limit": worst.limit,
+            },
+            "first_s": vs[0].time if vs else None,
+            "last_s": vs[-1].time if vs else None,
+            "intervals": [[a, b, int(n)] for a, b, n in runs[:max_listed]],
+            "intervals_not_listed": max(len(runs) - max_listed, 0),
+            "samples": [{"index": v.index, "time_s": v.time, "original": v.value, "clamped": v.clamped, "limit": v.limit}
+                        for v in vs[:max_listed]],
+            "samples_not_listed": max(len(vs) - max_listed, 0),
+        }
+    n_in = pre.input_cycles or len(pre.times)
+    return {
+        "rate_hz": pre.rate_hz,
+        "cycles": n_in,
+        "cycles_added_after_end": len(pre.times) - n_in,
+        "changed": len(pre.violations),
+        "listed_per_drive_at_most": max_listed,
+        "drives": drives,
+    }
+
+
+def clamp_summary_lines(report: dict, where: str = "hil.json") -> list[str]:
+    """What :func:`clamp_report` found, for a terminal: a count, then per drive its count and worst change."""
+    drives = report["drives"]
+    hit = {k: d for k, d in drives.items() if d["changed"]}
+    if not hit:
+        lines = [f"clamp: no setpoint changed: all {report['cycles']} cycles were within the drives' limits"]
+    else:
+        cut = any(d["samples_not_listed"] for d in hit.values())
+        listed = (f"the first {report['listed_per_drive_at_most']} per drive listed" if cut else "every one listed")
+        lines = [f"clamp: {report['changed']} setpoint(s) of {report['cycles']} cycles changed to stay within the limits of "
+                 f"{len(hit)} of {len(drives)} drive(s) ({listed} in {where} \"clamp\"):"]
+        width = max(len(k) for k in hit)
+        for name, d in hit.items():
+            w, u = d["worst"], d["unit"]
+            kinds = ", ".join(f"{k} {n}" for k, n in d["by_limit"].items() if n)
+            lines.append(f"  {name:<{width}}  {d['changed']} changed ({kinds}) between {d['first_s']:.3f} s and {d['last_s']:.3f} s; "
+                         f"worst {abs(w['change']):.6g} {u} at {w['time_s']:.3f} s: {w['original']:.6g} {u} -> {w['clamped']:.6g} {u}")
+    if report["cycles_added_after_end"]:
+        lines.append(f"  {report['cycles_added_after_end']} cycle(s) added after the end to bring the drives to rest")
+    return lines

@@ -28,25 +28,33 @@ def replay_run(
     """Replay ``sim_dir/trajectory.parquet``; write bus.blf, feedback.parquet, hil.json into ``out_dir`` (whole).
 
     ``move_to_start``: move drives that are not at the first sample there first (else such a run is refused).
+
+    Raises:
+        ConfigError: the hardware config is for another hand than the simulation's build (or pins
+            another build of it): nothing is sent, ``out_dir`` is not touched.
     """
     from handpipe.config.hardware import load_hardware
-    from handpipe.hil.replay import targets_from_trajectory
-    from handpipe.trajectory import read_parquet
+    from handpipe.hil.target import replay_inputs
 
     logging.getLogger("canopen").setLevel(logging.ERROR)  # CSP is set once by SDO on purpose
     hw = load_hardware(hardware)
-    times, targets = targets_from_trajectory(read_parquet(Path(sim_dir) / "trajectory.parquet"), hw)
+    times, targets, target = replay_inputs(hw, Path(sim_dir))
+    record = {"target": target}
     failure: Optional[HardwareError] = None
     with atomic.staged_dir(Path(out_dir), HIL_JSON) as tmp:
         try:
-            res = replay_with_simulated_drives(hw, times, targets, tmp, mode=mode, stop=stop, move_to_start=move_to_start)
+            res = replay_with_simulated_drives(hw, times, targets, tmp, mode=mode, stop=stop, move_to_start=move_to_start,
+                                               record=record)
         except HardwareError as e:
             if not (tmp / HIL_JSON).is_file():
                 raise
             failure = e  # refused, or a drive never enabled: hil.json says why; keep it for diagnosis
     if failure is not None:
         raise failure
-    return {"complete": res.reason == "completed", "reason": res.reason, "detail": res.summary.get("detail", "")}
+    info = {"complete": res.reason == "completed", "reason": res.reason, "detail": res.summary.get("detail", "")}
+    if "clamp" in res.summary:
+        info["clamped_samples"] = res.summary["clamp"]["changed"]
+    return info
 
 
 def replay_with_simulated_drives(hw, times, targets, out_dir: Path, **kwargs):
