@@ -14,6 +14,7 @@ of a helpful message (the valid values, what was expected).
 
 from __future__ import annotations
 
+import math
 import os
 import re
 import subprocess
@@ -981,3 +982,22 @@ def test_api_unknown_type_raises_config_error_listing_types() -> None:
 def test_api_config_error_is_the_public_one() -> None:
     assert handpipe.ConfigError is ConfigError
     assert issubclass(ConfigError, handpipe.HandpipeError)
+
+
+def test_a_joint_entry_overrides_only_what_it_gives() -> None:
+    """Issue 16 (found on the gripper): a joint listed under `joints:` with a stiffness alone got
+    damping 0, not joint_defaults' 0.005 N m s/rad; now it keeps the default, and a rest or
+    damping given in the entry still wins."""
+    from handpipe.config.hand import HandConfig
+    from handpipe.model.resolve import resolve_hand
+
+    cfg = HandConfig.model_validate({
+        "name": "d", "units": "mm", "angles": "deg",
+        "fingers": [{"name": "f", "type": "index2", "lengths": [40, 30]}],
+        "joint_defaults": {"stiffness": 0.01, "damping": 0.005, "rest": 5},
+        "joints": {"f_j1": {"stiffness": 0.12}, "f_j2": {"damping": 0.002, "rest": 10}},
+    })
+    ts = resolve_hand(cfg).tendon_set
+    assert list(ts.joint_stiffness) == [0.12, 0.01]
+    assert list(ts.joint_damping) == [0.005, 0.002]
+    assert ts.joint_rest[0] == pytest.approx(math.radians(5)) and ts.joint_rest[1] == pytest.approx(math.radians(10))

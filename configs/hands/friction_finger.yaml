@@ -17,8 +17,8 @@ fingers:
 postures:
   open: {}
   close: {f: [50, 40]}
-# Each joint's entry gives all its passive properties (a joint listed here does not inherit
-# joint_defaults' damping). Without joint damping the capstan torques, which depend on the
+# A joint's entry below overrides what it gives of joint_defaults (its damping is repeated
+# there only for clarity). Without joint damping the capstan torques, which depend on the
 # posture but derive from no potential, keep a 6 Hz wobble of the two joints going while the
 # flexor releases (a flutter: velocity reversals of the proximal joint); 0.002 N m s/rad damps it.
 joint_defaults: {stiffness: 0.0, damping: 0.002}

@@ -227,7 +227,9 @@ def _merge(cfg: HandConfig, model: ImportedModel, ls: float, ang: float, add: Ad
             imported_names[("couplings", len(couplings))] = c.joint
             couplings.append(c)
     joints = dict(model.joints)
-    joints.update(own["joints"])
+    for name, given in own["joints"].items():  # what the config gives replaces the file's, field by field
+        base = joints.get(name)
+        joints[name] = base.model_copy(update={f: getattr(given, f) for f in given.model_fields_set}) if base else given
     merged = cfg.model_copy(update={**own, "tendons": tuple(tendons), "actuators": actuators, "couplings": tuple(couplings), "joints": joints})
     return merged, {"tendons": len(cfg.tendons), "couplings": len(cfg.couplings)}, imported_names
 
@@ -235,8 +237,10 @@ def _merge(cfg: HandConfig, model: ImportedModel, ls: float, ang: float, add: Ad
 def sections_si(cfg: HandConfig, ls: float, ang: float) -> dict[str, Any]:
     """The tendon-related sections of ``cfg`` (tendons, actuators, couplings, joints, joint
     defaults) in m and rad, as written (nothing resolved): ``ls`` m and ``ang`` rad per unit."""
+    from handpipe.model.resolve import scale_joint_props
+
     def joint(p: JointProps) -> JointProps:
-        return p.model_copy(update={"rest": p.rest * ang})
+        return scale_joint_props(p, ang)
 
     return {
         "tendons": tuple(tendon_scaled(t, ls, ang) for t in cfg.tendons),

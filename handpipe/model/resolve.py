@@ -646,7 +646,8 @@ def resolved_config(spec: HandSpec) -> HandConfig:
 
         return HandConfig(
             name=cfg.name, units="m", angles="rad", density=cfg.density, frame=_pose_si(cfg.frame, ls, ang),
-            model=cfg.model, postures=postures, reference_posture=cfg.reference_posture, **sections_si(cfg, ls, ang),
+            model=cfg.model, postures=postures, reference_posture=cfg.reference_posture,
+            **{**sections_si(cfg, ls, ang), "joints": effective_joints(cfg, spec)},
         )
     fingers = []
     for fc, f in zip(cfg.fingers, spec.dh_fingers):
@@ -696,7 +697,7 @@ def _tendon_sections_si(cfg: HandConfig, spec: HandSpec, ls: float, ang: float) 
     ts = spec.tendon_set
 
     def joint(p: JointProps) -> JointProps:
-        return JointProps(stiffness=p.stiffness, rest=p.rest * ang, damping=p.damping)
+        return scale_joint_props(p, ang)
 
     def actuator(a: Actuator) -> Actuator:
         return Actuator(
@@ -731,11 +732,30 @@ def _tendon_sections_si(cfg: HandConfig, spec: HandSpec, ls: float, ang: float) 
     return {
         "reference_posture": cfg.reference_posture,
         "joint_defaults": joint(cfg.joint_defaults),
-        "joints": {n: joint(p) for n, p in cfg.joints.items()},
+        "joints": effective_joints(cfg, spec),
         "couplings": tuple(c.model_copy(update={"offset": c.offset * ang}) for c in cfg.couplings),
         "actuators": {n: actuator(a) for n, a in cfg.actuators.items()},
         "tendons": tuple(tendons),
     }
+
+
+def effective_joints(cfg: HandConfig, spec: HandSpec) -> dict[str, JointProps]:
+    """The config's joint entries with the values they resolved to (SI; what an entry left out
+    is written as the default it took), so that the resolved config resolves to the same hand."""
+    ts = spec.tendon_set
+    index = {j: k for k, j in enumerate(spec.joint_names)}
+    return {
+        n: JointProps(stiffness=float(ts.joint_stiffness[index[n]]), rest=float(ts.joint_rest[index[n]]),
+                      damping=float(ts.joint_damping[index[n]]))
+        for n in cfg.joints if n in index
+    }
+
+
+def scale_joint_props(p: JointProps, ang: float) -> JointProps:
+    """A joint entry with its rest angle times ``ang`` (to rad), keeping only the fields it gives
+    (what it leaves out comes from joint_defaults)."""
+    values = {f: (getattr(p, f) * ang if f == "rest" else getattr(p, f)) for f in p.model_fields_set}
+    return JointProps(**values)
 
 
 def scale_via_point(v: ViaPoint, ls: float) -> ViaPoint:

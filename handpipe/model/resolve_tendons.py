@@ -303,7 +303,15 @@ def resolve_tendons(
             add(("joints", name), f"unknown joint {name!r}; joints: {joint_list()}")
             continue
         k = index[name]
-        stiffness[k], rest[k], damping[k] = props.stiffness, props.rest * ang, props.damping
+        # Only what the entry gives replaces joint_defaults (an entry with a stiffness alone keeps
+        # the default damping: it used to get 0, silently).
+        given = props.model_fields_set
+        if "stiffness" in given:
+            stiffness[k] = props.stiffness
+        if "rest" in given:
+            rest[k] = props.rest * ang
+        if "damping" in given:
+            damping[k] = props.damping
 
     # Couplings.
     couplings = []
