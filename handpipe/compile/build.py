@@ -4,7 +4,8 @@
 (convex), ``tendons.csv`` and ``tendons.json`` (the tendon table), ``hand.mjcf.xml``
 (MuJoCo, native tendons; see :mod:`handpipe.compile.mjcf`), ``resolved.yaml`` (the config in SI with every default filled in),
 ``links.json`` (each link's meshes and inertia under a geometry hash, so that a later build can reuse them)
-and ``build.json`` (input hash, versions, counts, DH tables, masses). The
+and ``build.json`` (input hash, versions, counts, DH tables, masses, the routing warnings of
+:mod:`handpipe.model.routing_checks`). The
 folder is assembled under a temporary name and swapped in whole, so a failed
 build leaves the previous output (or nothing) behind.
 """
@@ -30,9 +31,11 @@ from handpipe.errors import BuildError
 from handpipe.model.dh_tree import MESH_DIR, collision_mesh_path, dh_tree, link_meshes, visual_mesh
 from handpipe.model.geometry import Inertial
 from handpipe.model.resolve import FingerSpec, HandSpec, config_to_plain, resolved_config
+from handpipe.model.routing_checks import routing_warnings
 
 if TYPE_CHECKING:
     from handpipe.model.statics import FingerStructure
+    from handpipe.model.tendons import TendonKinematics
 
 URDF_NAME = "hand.urdf"
 MJCF_NAME = "hand.mjcf.xml"
@@ -186,7 +189,7 @@ def build(hand: HandSpec, out_dir: Path, reuse_meshes_from: Optional[Path] = Non
         files[LINKS_JSON] = links_json(geometry, key).encode()
         urdf = urdf_text(dh_tree(hand, {name: g.inertial for name, g in geometry.items()}))
     files[URDF_NAME] = urdf.encode()
-    structure = _tendon_tables(hand, urdf, files)
+    structure, kin = _tendon_tables(hand, urdf, files)
     files[MJCF_NAME] = mjcf_text(hand, urdf, {rel: data for rel, data in files.items() if rel.startswith(MESH_DIR)}).encode()
     resolved = config_to_plain(resolved_config(hand))
     files[RESOLVED_NAME] = (
@@ -199,6 +202,8 @@ def build(hand: HandSpec, out_dir: Path, reuse_meshes_from: Optional[Path] = Non
         "actuators": list(hand.actuator_names),
         "structure": structure_report(structure),
     }
+    # Routes that are valid but probably not what was meant (handpipe.model.routing_checks): warned, never refused.
+    summary["routing_warnings"] = [w.as_dict() for w in routing_warnings(hand, kin)]
     files[BUILD_JSON] = (json.dumps(summary, indent=2) + "\n").encode()
     try:
         with atomic.staged_dir(out_dir, BUILD_JSON) as tmp:
@@ -250,8 +255,9 @@ def _imported_files(hand: HandSpec) -> tuple[str, dict[str, bytes], dict[str, fl
     return urdf_text(tree, names), files, tree_masses(tree)
 
 
-def _tendon_tables(hand: HandSpec, urdf: str, files: dict[str, bytes]) -> "list[FingerStructure]":
-    """Add tendons.csv and tendons.json (moment arms at the reference posture) to ``files``."""
+def _tendon_tables(hand: HandSpec, urdf: str, files: dict[str, bytes]) -> "tuple[list[FingerStructure], TendonKinematics]":
+    """Add tendons.csv and tendons.json (moment arms at the reference posture) to ``files``; the
+    structure report, and the tendon kinematics of the built URDF (for the routing checks)."""
     from handpipe.model.kinematics import PinocchioHand
     from handpipe.model.statics import Statics
     from handpipe.model.tendons import TendonKinematics
@@ -261,7 +267,7 @@ def _tendon_tables(hand: HandSpec, urdf: str, files: dict[str, bytes]) -> "list[
     structure = Statics(kin).structure()
     files[CSV_NAME] = tendon_csv(hand, lengths, R).encode()  # type: ignore[arg-type]
     files[JSON_NAME] = tendon_json(hand, lengths, R, structure).encode()  # type: ignore[arg-type]
-    return structure
+    return structure, kin
 
 
 def _summary(hand: HandSpec, masses: dict[str, float], files: dict[str, bytes]) -> dict:
