@@ -95,6 +95,8 @@ def build(
         if st["returned_by"]:
             line += "; returned only by " + ", ".join(f"{j}: {w}" for j, w in st["returned_by"].items())
         _echo(line)
+    for w in art.summary["routing_warnings"]:  # routes that are valid but probably not what was meant
+        _echo(f"  WARNING   {w['message']}")
     _echo(f"  urdf      {art.urdf}")
     _echo(f"  meshes    {art.mesh_dir}/ ({c['meshes']} files)")
     _echo(f"  tendons   {art.out_dir / 'tendons.csv'}, tendons.json")
