@@ -506,8 +506,10 @@ def tendons(
             verdict = "fully controllable" if st.controllable else "not fully controllable"
             _echo(f"  {st.finger:<10} {len(st.tendons)} tendons on {len(st.joints)} joints, rank {st.rank}, {verdict}")
     friction = ", friction.csv, friction.json, hysteresis.csv" if any(t.has_friction for t in spec.tendons) else ""
-    _echo(f"  tables    {out_dir}/tendons.csv, tendons.json, excursions.csv, sweeps.csv{friction}")
+    _echo(f"  tables    {out_dir}/tendons.csv, tendons.json, excursions.csv, sweeps.csv, routing.json{friction}")
     _echo(f"  plots     {out_dir}/plots/ ({sum(1 for p in report.files if p.suffix == '.png')} PNG)")
+    for w in report.routing:  # routes that are valid but probably not what was meant (routing.json)
+        _echo(f"  {w.line}")
     for act, bad in report.untrusted.items():
         _echo(f"  WARNING   sweep of {act}: {bad} of {report.steps} steps did not converge or leave the posture "
               "undetermined (no spring, taut tendon or stop fixes some joint): see sweeps.csv 'converged', "

@@ -3,6 +3,9 @@
 Output folder:
 
 * ``tendons.csv``, ``tendons.json``: as in the build (moment arms at the reference posture).
+* ``routing.json``: the routing warnings of :mod:`handpipe.model.routing_checks` (as the build's
+  ``build.json`` lists them): ``{"hand", "routing_warnings": [{check, tendon, joint, link, where,
+  joint_values, message}, ...]}``.
 * ``excursions.csv``: pull-in [m] each tendon needs to be just taut at each named posture,
   one row per posture, columns ``pull/<tendon>``; and ``actuator/<actuator>`` (its first
   tendon to go taut, divided by the gain).
@@ -43,6 +46,7 @@ from __future__ import annotations
 
 import csv
 import io
+import json
 import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -52,6 +56,7 @@ import numpy as np
 from handpipe import atomic
 from handpipe.compile.tendon_table import CSV_NAME, JSON_NAME, tendon_csv, tendon_json
 from handpipe.model.resolve import HandSpec
+from handpipe.model.routing_checks import RoutingWarning, routing_warnings
 from handpipe.model.statics import Statics
 from handpipe.model.tendon_friction import capstan
 from handpipe.model.tendons import TendonKinematics
@@ -75,6 +80,8 @@ class TendonReport:
     #: Per actuator, how many sweep steps did not converge or left the posture undetermined.
     untrusted: dict[str, int] = field(default_factory=dict)
     steps: int = 0
+    #: The routing warnings (also in routing.json).
+    routing: tuple[RoutingWarning, ...] = ()
 
 
 def _csv(rows: list[list[object]]) -> str:
@@ -274,6 +281,8 @@ def write_report(hand: HandSpec, out_dir: Path, steps: int = 21, hysteresis_step
     for name in hand.postures:
         rows.append([name, *(repr(float(v)) for v in ex[name]), *(repr(act[name][a]) for a in hand.actuator_names)])
     files[MARKER] = _csv(rows).encode()
+    routing = tuple(routing_warnings(hand, kin))
+    files["routing.json"] = (json.dumps({"hand": hand.name, "routing_warnings": [w.as_dict() for w in routing]}, indent=1) + "\n").encode()
 
     sweep_rows: list[list[object]] = [
         ["actuator", "pull_m", "converged", "undetermined", *(f"q/{j}" for j in hand.joint_names),
@@ -305,7 +314,7 @@ def write_report(hand: HandSpec, out_dir: Path, steps: int = 21, hysteresis_step
             (tmp / rel).parent.mkdir(parents=True, exist_ok=True)
             (tmp / rel).write_bytes(data)
     return TendonReport(out_dir=out_dir, files=tuple(sorted(out_dir / r for r in files)), structure=structure,
-                        untrusted=untrusted, steps=steps)
+                        untrusted=untrusted, steps=steps, routing=routing)
 
 
 def _png(fig) -> bytes:
