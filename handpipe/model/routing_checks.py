@@ -84,6 +84,8 @@ THROUGH_TOLERANCE_M = 1e-3
 #: Check 3: spacing of the points tested along a piece [m] (at most MAX_PIECE_POINTS).
 PIECE_STEP_M = 2.5e-4
 MAX_PIECE_POINTS = 400
+#: Check 3: points along an active wrap's arc in the route polyline (not tested: the surface placed).
+ARC_SAMPLES = 12
 #: Check 4: lengths shorter than the slack length by more than this [m] are slack.
 SLACK_TOLERANCE_M = 1e-9
 #: Bisection steps locating a sign change or a slack boundary (the angle to ~1e-9 of the step).
@@ -509,19 +511,20 @@ def check_postures(hand: "HandSpec") -> list[tuple[str, np.ndarray]]:
 def _pieces(kin: "TendonKinematics", hand: "HandSpec", q: np.ndarray, frames: dict[str, np.ndarray]) -> dict[int, list[list[tuple[np.ndarray, np.ndarray]]]]:
     """Per path tendon, per route segment k (path[k] -> path[k+1]), its straight pieces (a, b) [m]:
     the segment itself, or round an active wrap the runs to and from the surface."""
-    polys = kin.route_points(q)
+    polys = kin.route_points(q, arc_samples=ARC_SAMPLES)
     out: dict[int, list[list[tuple[np.ndarray, np.ndarray]]]] = {}
     for i, t in enumerate(hand.tendons):
         poly = polys[i]
         if poly is None:
             continue
         via = [frames[link][:3, :3] @ xyz + frames[link][:3, 3] for link, xyz in t.path]
-        # where each via point sits in the polyline (arc points between them)
+        # where each via point sits in the polyline: the nearest of the next points (an active
+        # wrap's ARC_SAMPLES arc points lie between two via points)
         at, k = [], 0
         for p in via:
-            while k < len(poly) and np.linalg.norm(poly[k] - p) > 1e-7:
-                k += 1
-            at.append(min(k, len(poly) - 1))
+            window = poly[k : k + ARC_SAMPLES + 1]
+            k += int(np.argmin(np.linalg.norm(window - p, axis=1)))
+            at.append(k)
             k += 1
         segs = []
         for s in range(len(via) - 1):
