@@ -355,8 +355,8 @@ def _wrong_joint(ctx: _Context) -> list[RoutingWarning]:
                 f"tendon {t.name}: its moment arm on {names[c]} ({ctx.motion[c]}) is {ctx.R_ref[i, c] * 1e3:+.2f} mm at the "
                 f"reference posture, while on the flexion joint{'s' if len(flex) > 1 else ''} {at} it has "
                 f"{'at most ' if len(flex) > 1 else ''}{ctx.R_ref[i, biggest] * 1e3:+.2f} mm ({names[biggest]}), under half of "
-                f"that: do its via points sit on the side of the finger? (if it is meant to move {names[c]}, say so: "
-                f"acts_on: [{names[c]}])", "wrong_joint"))
+                f"that: do its via points sit on the side of the finger? (handpipe describe names each link's palmar axis; "
+                f"if it is meant to move {names[c]}, say so: acts_on: [{names[c]}])", "wrong_joint"))
     return out
 
 
