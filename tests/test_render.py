@@ -148,3 +148,204 @@ def test_render_command_on_a_build_folder(tmp_path, built):
     assert sorted(p.stem for p in (tmp_path / "g" / "postures").glob("*.png")) == sorted(spec.postures)
     assert main(["render", str(art.out_dir), "-o", str(tmp_path / "x"), "--camera", "nadir"]) == 2
     assert not (tmp_path / "x").exists()
+
+
+# ---------------------------------------------------------------- what the pictures show (issue 16)
+def _object_pixels(img: np.ndarray) -> np.ndarray:
+    """Pixels of an object: OBJECT_RGBA (0.25, 0.55, 0.85) lit or shaded keeps its hue, r : g : b
+    about 0.29 : 0.65 : 1 (the sky's blue is paler, a slack tendon's blue has no green)."""
+    f = img.astype(float)
+    r, g, b = f[..., 0], f[..., 1], f[..., 2]
+    rb, gb = r / np.maximum(b, 1.0), g / np.maximum(b, 1.0)
+    return (b > 40) & (rb > 0.12) & (rb < 0.45) & (gb > 0.45) & (gb < 0.85)
+
+
+def _floor_speckle(img: np.ndarray, threshold: float = 16.0) -> tuple[float, int]:
+    """(fraction of isolated dark pixels, pixels looked at) in the flat floor.
+
+    The floor is the grey checker (r = g = b within 5, brighter than 60): pixels that are
+    floor over their whole 9 x 9 neighbourhood (away from the hand, the objects and the
+    table, which are not grey). A pixel is an isolated dark one when it is darker (mean of
+    r, g, b) than both its horizontal or both its vertical neighbours by more than
+    ``threshold``; the checker's edges are steps and make none.
+    """
+    from scipy.ndimage import binary_erosion
+
+    f = img.astype(int)
+    r, g, b = f[..., 0], f[..., 1], f[..., 2]
+    grey = (np.abs(r - g) <= 5) & (np.abs(g - b) <= 5) & (f.min(axis=2) > 60)
+    floor = binary_erosion(grey, structure=np.ones((9, 9), dtype=bool))[1:-1, 1:-1]
+    lum = f.mean(axis=2)
+    c = lum[1:-1, 1:-1]
+    dark_h = (lum[1:-1, :-2] - c > threshold) & (lum[1:-1, 2:] - c > threshold)
+    dark_v = (lum[:-2, 1:-1] - c > threshold) & (lum[2:, 1:-1] - c > threshold)
+    n = int(floor.sum())
+    return float(((dark_h | dark_v) & floor).sum()) / max(n, 1), n
+
+
+@pytest.fixture(scope="module")
+def power_grasp_frames(tmp_path_factory):
+    """The power grasp simulated (5 s) and rendered as a user gets it: the render section's
+    defaults (640 x 480, the default camera), one frame a second, no video."""
+    from PIL import Image
+
+    from handpipe.render.stage import render_run
+    from handpipe.simulate.experiment import load_experiment
+    from handpipe.simulate.stage import run_simulation
+
+    tmp = tmp_path_factory.mktemp("power_grasp")
+    text = (ROOT / "configs" / "experiments" / "power_grasp.yaml").read_text()
+    text = text.replace("hand: ../hands/gripper3.yaml", f"hand: {HANDS_DIR / 'gripper3.yaml'}")
+    (tmp / "pg.yaml").write_text(text + "render: {fps: 1, video: false}\n")
+    run_simulation(load_experiment(tmp / "pg.yaml"), tmp / "sim")
+    render_run(tmp / "sim", tmp / "render")
+    return [np.asarray(Image.open(p)) for p in sorted((tmp / "render" / "frames").glob("*.png"))], tmp / "render"
+
+
+def test_the_default_camera_keeps_the_lifted_can_in_the_frame_and_in_view(power_grasp_frames):
+    """The can (found by its colour) lies inside the first and the last frame (lifted by 60 mm)
+    with a margin of 3 % of the frame on every side, and the default camera sees it rather than
+    the fingers in front of it: its pixels fill at least 60 % of their bounding box.
+
+    Measured (can pixels; their bounding box, columns x rows of the 640 x 480 frame; the share of
+    the box they fill), first and last frame:
+    before the fix (b738f49): 5344 px, (267..361) x (251..422), 0.33; 6940 px, (269..372) x (134..332), 0.34
+    (the iso camera looked from the palm's side, through the fingers);
+    after: 15289 px, (267..361) x (249..435), 0.86; 17673 px, (271..365) x (136..347), 0.88
+    (iso from the diagonal that shows the can: azimuth 215 deg).
+    """
+    frames, _ = power_grasp_frames
+    assert len(frames) == 6  # 0..5 s at 1 frame/s
+    for k in (0, len(frames) - 1):
+        img = frames[k]
+        h, w = img.shape[:2]
+        ys, xs = np.nonzero(_object_pixels(img))
+        assert len(xs) > 0.01 * h * w, len(xs)
+        box = (xs.min(), ys.min(), xs.max(), ys.max())
+        fill = len(xs) / ((box[2] - box[0] + 1) * (box[3] - box[1] + 1))
+        assert box[0] >= 0.03 * w and box[2] <= 0.97 * w and box[1] >= 0.03 * h and box[3] <= 0.97 * h, (k, box)
+        assert fill >= 0.6, (k, fill, box)
+
+
+def test_the_floor_has_no_shadow_acne(power_grasp_frames):
+    """No dotted moire on the floor: isolated dark pixels (:func:`_floor_speckle`) are fewer
+    than 0.1 % of the flat floor in every frame of the run.
+
+    Measured (fraction of isolated dark pixels; frames 0-2 / 3-5, the hand lifted in the latter):
+    before the fix (b738f49): 0.025 / 0.030-0.031 (the fill light cast shadows too, the floor
+    shadowed itself through a 1024-texel map over 1.5 m);
+    after: 0.0000 in every frame (one shadow-casting light, the floor casting none, a
+    4096-texel map over the hand, the can and the table).
+    """
+    for k, img in enumerate(power_grasp_frames[0]):
+        frac, n = _floor_speckle(img)
+        assert n > 0.05 * img.shape[0] * img.shape[1], n  # enough floor in view to judge
+        assert frac < 0.001, (k, frac)
+
+
+def test_the_power_grasp_render_states_its_scales(power_grasp_frames):
+    """render.json and a legend in every frame say what the colours and the arrows' lengths mean."""
+    import json
+    import re
+
+    frames, render_dir = power_grasp_frames
+    info = json.loads((render_dir / "render.json").read_text())
+    assert info["view"] == {"camera": "iso", "azimuth": 215.0, "elevation": -28.0}
+    assert info["arrow_m_per_n"] == 0.005
+    tension, force = info["legend"]
+    assert re.fullmatch(r"tendon tension: blue 0 N to red 3\d\.\d N", tension), tension
+    assert force == "contact force: arrow 5 mm per N, at least 16 px"
+    # The legend's warm-white box is in the bottom left of every frame (its left padding, free of text).
+    for img in frames:
+        assert np.all(img[-30:-6, 5] == (252, 248, 232))
+
+
+def test_tendons_show_along_their_whole_route(paper):
+    """Every point of every tendon route has the tendon's red within a pixel of it, the stretches
+    inside the fingers included (drawn over them). Before the fix, 26 of the 30 points in view had none."""
+    spec, dm, painter = paper
+    pose_frame(dm, spec.postures["curl"], _palm(spec))
+    img = painter.render(Camera("front"), tensions=np.full(len(spec.tendons), 10.0), tension_scale=10.0)
+    f = img.astype(int)
+    red = (f[..., 0] > 150) & (f[..., 1] < 90) & (f[..., 2] < 90)
+    missed = total = 0
+    for route in painter.tendon_routes():
+        for c, r in np.rint(painter.project(route)).astype(int):
+            if 1 <= c < img.shape[1] - 1 and 1 <= r < img.shape[0] - 1:
+                total += 1
+                missed += not red[r - 1 : r + 2, c - 1 : c + 2].any()
+    assert total > 20 and missed == 0, (missed, total)
+
+
+def test_a_contact_arrow_is_long_enough_to_see(paper):
+    """A 1 N contact at 1 mm/N seen end-on (pointing at the camera) is still an arrow of at least
+    ARROW_MIN_PX pixels, not a speck."""
+    from handpipe.render.images import ARROW_MIN_PX, PRESETS, view_axes
+
+    spec, dm, painter = paper
+    pose_frame(dm, spec.postures["open"], _palm(spec))
+    box = painter.scene_bounds()
+    p = box.centre + np.array([0.0, -0.1, 0.0])
+    forward = view_axes(*PRESETS["front"])[0]
+    green = []
+    for toward in (p + forward, p + np.array([1.0, 0.0, 0.0])):  # end-on, and across the view
+        img = painter.render(Camera("front"), framing=box, contacts=[(p, toward, 1.0)], arrow_scale=0.001)
+        f = img.astype(int)
+        mask = (f[..., 1] > 150) & (f[..., 0] < 90) & (f[..., 2] < 120)
+        ys, xs = np.nonzero(mask)
+        green.append(max(xs.max() - xs.min(), ys.max() - ys.min()) + 1)
+    scale = painter.height / 480
+    assert min(green) >= ARROW_MIN_PX * scale - 2, green
+
+
+def test_postures_put_the_floor_below_the_whole_hand(built):
+    """The floor lies below the lowest point of the hand in every posture (not at the palm's
+    bottom: the paper hand's thumb reaches lower in `spread`)."""
+    from handpipe.render.scene import geom_bounds
+    from handpipe.render.stage import _bounds
+
+    spec, art = built("paper_hand")
+    dm = draw_model(spec, art.urdf, width=160, height=120)
+    painter = Painter(dm, spec, 160, 120)
+    qs = list(spec.postures.values())
+    painter.fit(_bounds(painter, lambda k: pose_frame(dm, qs[k], _palm(spec)), len(qs)))
+    floor = dm.model.geom_pos[dm.floor_geom, 2]
+    lowest = []
+    for q in qs:
+        pose_frame(dm, q, _palm(spec))
+        lowest.append(geom_bounds(dm, dm.hand_geoms)[0][2])
+    assert floor < min(lowest) and min(lowest) - floor < 0.01, (floor, lowest)
+    palm_bottom = geom_bounds(dm, [g for g in dm.hand_geoms if dm.model.geom_bodyid[g] == dm.body_id[spec.palm_link]])[0][2]
+    assert min(lowest) < palm_bottom - 0.005  # the thumb reaches below the palm: the old floor hid it
+    painter.close()
+
+
+def _readme_posture_commands() -> list[str]:
+    """The shell lines of the README's code block that regenerates docs/img/paper_hand_postures.png."""
+    text = (ROOT / "README.md").read_text()
+    blocks = text.split("```")[1::2]
+    block = next(b for b in blocks if "docs/img/paper_hand_postures.png" in b and "handpipe render" in b)
+    return [line.strip() for line in block.splitlines()[1:] if line.strip() and not line.strip().startswith("#")]
+
+
+def test_the_readme_posture_picture_is_what_its_command_renders(tmp_path):
+    """The README's command, run here (into a tmp folder), gives the committed picture (mean
+    absolute difference below 2/255; renders are deterministic on one machine)."""
+    import shlex
+
+    from PIL import Image
+
+    from handpipe.cli import main
+
+    render, copy = _readme_posture_commands()
+    args = shlex.split(render)
+    assert args[:2] == [".venv/bin/handpipe", "render"] and args[2] == "configs/hands/paper_hand.yaml", args
+    out = args[args.index("-o") + 1]
+    assert shlex.split(copy) == ["cp", f"{out}/contact_sheet.png", "docs/img/paper_hand_postures.png"]
+    args[2] = str(ROOT / args[2])
+    args[args.index("-o") + 1] = str(tmp_path / "render")
+    assert main(args[1:]) == 0
+    made = np.asarray(Image.open(tmp_path / "render" / "contact_sheet.png").convert("RGB"), dtype=float)
+    committed = np.asarray(Image.open(ROOT / "docs" / "img" / "paper_hand_postures.png").convert("RGB"), dtype=float)
+    assert made.shape == committed.shape
+    assert np.abs(made - committed).mean() < 2.0, np.abs(made - committed).mean()

@@ -16,13 +16,16 @@ import math
 import os
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING, Callable, Optional, Sequence
 
 import numpy as np
 
 from handpipe import atomic
-from handpipe.render.images import Camera, Painter, contact_sheet, png_bytes
+from handpipe.render.images import (
+    ARROW_MIN_PX, PRESETS, Bounds, Camera, Painter, arrow_scale_for, contact_sheet, draw_legend, png_bytes,
+)
 from handpipe.render.scene import draw_model, pose_frame
 from handpipe.render.video import encode_mp4
 from handpipe.model.resolve import HandSpec
@@ -43,15 +46,16 @@ class RenderArtifacts:
     seconds: float
 
 
-def _framing(dm, pose: Callable[[int], None], n: int) -> tuple[np.ndarray, float]:
-    """One camera framing (centre, half-extent [m]) that fits the hand in all n poses, so pictures compare."""
-    lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
+def _bounds(painter: Painter, pose: Callable[[int], None], n: int) -> Bounds:
+    """The box [m] around the hand (its drawn shapes and link origins), the objects and the tendon
+    routes over all n poses: one camera framing for all of them, so pictures compare and nothing
+    leaves the frame."""
+    pts = []
     for k in range(n):
         pose(k)
-        pts = np.array([dm.data.xpos[b] for b in dm.body_id.values()])
-        lo, hi = np.minimum(lo, pts.min(axis=0)), np.maximum(hi, pts.max(axis=0))
-    # Link frames are on the joint axes: add room for the phalanges' thickness and the palm.
-    return (lo + hi) / 2, max(float(np.max(hi - lo)) / 2, 0.02) * 1.15 + 0.02
+        pts.append(painter.scene_bounds().fit_points())
+    p = np.concatenate(pts)
+    return Bounds(p.min(axis=0), p.max(axis=0), p).reduced()
 
 
 def render_postures(
@@ -68,11 +72,12 @@ def render_postures(
     files: dict[str, bytes] = {}
     try:
         qs = list(postures.values())
-        framing = _framing(dm, lambda k: pose_frame(dm, qs[k], palm), len(qs))
+        # Floor, camera and shadows fitted to the whole hand in every posture (a thumb pointing down included).
+        painter.fit(_bounds(painter, lambda k: pose_frame(dm, qs[k], palm), len(qs)), light_camera=camera)
         images = []
         for name, q in postures.items():
             pose_frame(dm, q, palm)
-            img = painter.render(camera, framing=framing)
+            img = painter.render(camera)
             images.append(img)
             files[f"postures/{name}.png"] = png_bytes(img)
     finally:
@@ -130,7 +135,7 @@ def render_run(
             results = list(pool.map(_render_frames, *zip(*args)))
     for cam in cameras:
         ordered: list[Optional[np.ndarray]] = [None] * n_frames
-        for idx, res in zip(chunks, results):
+        for idx, (res, _) in zip(chunks, results):
             for i, img in zip(idx, res[cam.name]):
                 ordered[i] = img
         frames[cam.name] = ordered  # type: ignore[assignment]
@@ -146,13 +151,13 @@ def render_run(
             files[name] = encode_mp4(frames[cam.name], rc.fps, Path(out_dir).parent)
     key_times = sorted({round(float(t), 9) for t in exp.keyframe_times if t <= traj.time[-1]} | {round(float(traj.time[-1]), 9)})
     labels = [f"t = {t:.2f} s" + _keyframe_label(exp, t) for t in key_times]
-    sheet = _render_frames(str(run_dir), cameras[:1], key_times, rc.width, rc.height, rc.tendons, rc.contacts)
+    sheet, info = _render_frames(str(run_dir), cameras[:1], key_times, rc.width, rc.height, rc.tendons, rc.contacts)
     files["contact_sheet.png"] = png_bytes(
         contact_sheet(sheet[cameras[0].name], labels, columns=min(4, len(key_times)), title=f"{exp.name} ({exp.hand.name})")
     )
     seconds = time.perf_counter() - t0
     files[MARKER] = json.dumps(
-        {"experiment": exp.name, "frames": n_frames, "fps": rc.fps, "cameras": [c.name for c in cameras], "seconds": seconds},
+        {"experiment": exp.name, "frames": n_frames, "fps": rc.fps, "cameras": [c.name for c in cameras], **info, "seconds": seconds},
         indent=2,
     ).encode()
     return _write(out_dir, files, n_frames, seconds, lambda tmp: _extras(exp, run_dir, traj, metrics, tmp))
@@ -180,8 +185,13 @@ def _keyframe_label(exp, t: float) -> str:
 
 
 def _render_frames(run_dir: str, cameras: list[Camera], times: list[float], width: int, height: int,
-                   tendons: bool, contacts: bool) -> dict[str, list[np.ndarray]]:
-    """Render the run at the given times from every camera (runs in a worker process too)."""
+                   tendons: bool, contacts: bool) -> tuple[dict[str, list[np.ndarray]], dict]:
+    """Render the run at the given times from every camera (runs in a worker process too).
+
+    The framing, the iso camera's side, the lights and the arrow scale depend on the whole run,
+    never on ``times``: every process draws the same picture of a frame. Returns the pictures
+    per camera and what was chosen (the first camera's view, the arrow scale, the legend's lines,
+    the share of the objects each iso azimuth sees)."""
     from handpipe.simulate.experiment import load_recorded_experiment
     from handpipe.trajectory import read_parquet
 
@@ -192,20 +202,53 @@ def _render_frames(run_dir: str, cameras: list[Camera], times: list[float], widt
     painter = Painter(dm, hand, width, height)
     out: dict[str, list[np.ndarray]] = {c.name: [] for c in cameras}
     fmax = float(traj.matrix("tension").max()) if traj.tendon_names() else 1.0
-    # A fixed framing over the whole run: the camera does not follow the hand.
-    sample = traj.sample(np.linspace(traj.time[0], traj.time[-1], 12))
     try:
-        framing = _framing(dm, lambda k: _pose_at(dm, sample, k, exp), len(sample))
+        # A fixed camera over the whole run (it does not follow the hand), fitted to every sample.
+        run = _RunPoses(traj, exp)
+        n = len(traj.time)
+        picks = sorted({int(k) for k in np.linspace(0, n - 1, 5).round()})
+        painter.fit(_bounds(painter, lambda k: run.pose(dm, k), n), poses=[partial(run.pose, dm, k) for k in picks],
+                    light_camera=cameras[0])
+        assert painter.bounds is not None
+        forces = [traj.columns[f"contact/{link}/force"] for link in traj.contact_links()]
+        force_max = float(np.nanmax(np.concatenate(forces))) if forces else 0.0
+        arrow_scale = arrow_scale_for(force_max, painter.bounds)
+        legend = []
+        if tendons and traj.tendon_names():
+            legend.append(f"tendon tension: blue 0 N to red {fmax:.3g} N" if fmax > 0 else "tendon tension: 0 N (all slack)")
+        if contacts and force_max > 0:
+            legend.append(f"contact force: arrow {arrow_scale * 1e3:g} mm per N, at least {ARROW_MIN_PX:g} px")
         at = traj.sample(np.asarray(times))
+        frames = _RunPoses(at, exp)
         for k in range(len(times)):
-            _pose_at(dm, at, k, exp)
+            frames.pose(dm, k)
             f = at.matrix("tension")[k] if (tendons and traj.tendon_names()) else None
             arrows = _arrows(at, k, exp) if contacts else []
             for cam in cameras:
-                out[cam.name].append(painter.render(cam, tensions=f, tension_scale=max(fmax, 1e-6), contacts=arrows, framing=framing))
+                img = painter.render(cam, tensions=f, tension_scale=max(fmax, 1e-6), contacts=arrows, arrow_scale=arrow_scale)
+                out[cam.name].append(draw_legend(img, legend))
+        first = cameras[0]
+        view = {"camera": first.name, "azimuth": round(painter.view_azimuth(first), 6)}
+        if first.position is None:
+            view["elevation"] = PRESETS[first.name][1]
+        info = {"view": view, "arrow_m_per_n": arrow_scale, "legend": legend,
+                "iso_object_share": {f"{az:g}": round(v, 4) for az, v in painter.iso_shares.items()}}
     finally:
         painter.close()
-    return out
+    return out, info
+
+
+class _RunPoses:
+    """The hand's, the palm's and the objects' poses of every sample of a trajectory."""
+
+    def __init__(self, traj, exp):
+        cols = ["x", "y", "z", "qx", "qy", "qz", "qw"]
+        self.q = traj.matrix("q")
+        self.palm = traj.matrix("base/palm", cols) if "base/palm/x" in traj.columns else None
+        self.objects = {o.name: traj.matrix(f"object/{o.name}", cols) for o in exp.objects}
+
+    def pose(self, dm, k: int) -> None:
+        pose_frame(dm, self.q[k], None if self.palm is None else self.palm[k], {n: p[k] for n, p in self.objects.items()})
 
 
 def _pose_at(dm, traj, k: int, exp) -> None:
