@@ -655,7 +655,8 @@ LEGEND_TEXT_RGB = (45, 35, 25)
 
 
 def draw_legend(image: np.ndarray, lines: Sequence[str]) -> np.ndarray:
-    """``image`` with ``lines`` of text in a box at its bottom left (what the colours and arrows mean)."""
+    """``image`` with ``lines`` of text in a box at its bottom left (what the colours and arrows mean);
+    ``image`` itself when the box would not fit (a thumbnail)."""
     from PIL import Image, ImageDraw, ImageFont
 
     if not lines:
@@ -668,6 +669,8 @@ def draw_legend(image: np.ndarray, lines: Sequence[str]) -> np.ndarray:
     pad, gap = max(3, size // 3), max(2, size // 4)
     widths = [draw.textbbox((0, 0), t, font=font)[2] for t in lines]
     box_w, box_h = max(widths) + 2 * pad, len(lines) * (size + gap) - gap + 2 * pad
+    if box_w + 2 * pad > image.shape[1] or box_h + 2 * pad > h / 2:
+        return image  # too small a picture to read it in (render.json and report.md state it)
     x0, y0 = pad, h - pad - box_h
     draw.rectangle((x0, y0, x0 + box_w, y0 + box_h), fill=LEGEND_RGB)
     for k, t in enumerate(lines):

@@ -297,8 +297,10 @@ def _files(title: str, entries: Sequence[tuple[str, Path]], run_dir: Path) -> li
 
 
 # ----------------------------------------------------------------------- public
-def report_markdown(run_dir: Path, metrics: Mapping[str, Any], images: Optional[Mapping[str, Path]] = None, plots: Sequence[Path] = ()) -> str:
-    """The text of ``report.md`` (see the module docstring); links are relative to ``run_dir``."""
+def report_markdown(run_dir: Path, metrics: Mapping[str, Any], images: Optional[Mapping[str, Path]] = None, plots: Sequence[Path] = (),
+                    legend: Sequence[str] = ()) -> str:
+    """The text of ``report.md`` (see the module docstring); links are relative to ``run_dir``;
+    ``legend``: what the pictures' colours and arrows mean (a line under the images)."""
     run_dir = Path(run_dir)
     images = dict(images or {})
     missing = [str(p) for p in [*plots, *images.values()] if not Path(p).is_file()]
@@ -313,21 +315,24 @@ def report_markdown(run_dir: Path, metrics: Mapping[str, Any], images: Optional[
     lines += _tracking(m) + _tendons(m) + _contacts(m) + _objects(m)
     lines += _files("Plots", [(Path(p).stem, Path(p)) for p in plots], run_dir)
     lines += _files("Images and video", [(str(k), Path(p)) for k, p in images.items()], run_dir)
+    if legend:
+        lines += ["In the pictures: " + "; ".join(legend) + ".", ""]
     while lines and lines[-1] == "":
         lines.pop()
     return "\n".join(lines) + "\n"
 
 
-def write_report(run_dir: Path, metrics: Mapping[str, Any], images: Mapping[str, Path], plots: Sequence[Path]) -> Path:
+def write_report(run_dir: Path, metrics: Mapping[str, Any], images: Mapping[str, Path], plots: Sequence[Path],
+                 legend: Sequence[str] = ()) -> Path:
     """Write ``<run_dir>/report.md`` atomically and return its path.
 
     ``images`` maps a label to a file (e.g. ``{"contact sheet": run_dir / "contact_sheet.png",
     "video": run_dir / "video.mp4"}``), ``plots`` lists the PNGs of
-    :func:`handpipe.render.plots.run_plots`. Raises ``FileNotFoundError`` for a
-    plot or image that does not exist (nothing is written then).
+    :func:`handpipe.render.plots.run_plots`; ``legend`` the scales the pictures are drawn at.
+    Raises ``FileNotFoundError`` for a plot or image that does not exist (nothing is written then).
     """
     run_dir = Path(run_dir)
-    text = report_markdown(run_dir, metrics, images, plots)
+    text = report_markdown(run_dir, metrics, images, plots, legend)
     path = run_dir / REPORT
     atomic.write_text(path, text)
     return path

@@ -160,10 +160,10 @@ def render_run(
         {"experiment": exp.name, "frames": n_frames, "fps": rc.fps, "cameras": [c.name for c in cameras], **info, "seconds": seconds},
         indent=2,
     ).encode()
-    return _write(out_dir, files, n_frames, seconds, lambda tmp: _extras(exp, run_dir, traj, metrics, tmp))
+    return _write(out_dir, files, n_frames, seconds, lambda tmp: _extras(exp, run_dir, traj, metrics, tmp, info["legend"]))
 
 
-def _extras(exp, run_dir: Path, traj, metrics: dict, out_dir: Path) -> None:
+def _extras(exp, run_dir: Path, traj, metrics: dict, out_dir: Path, legend: Sequence[str] = ()) -> None:
     """rerun log, plots and report, written into the (already complete) render folder."""
     from handpipe.render.plots import run_plots
     from handpipe.render.report import write_report
@@ -174,7 +174,7 @@ def _extras(exp, run_dir: Path, traj, metrics: dict, out_dir: Path) -> None:
     tendons_of = {a.name: list(a.tendons) for a in exp.hand.tendon_set.actuators.values()}
     plots = run_plots(traj, metrics, out_dir / "plots", tendons_of=tendons_of)
     images = {p.name: p for p in (out_dir / "contact_sheet.png", out_dir / "video.mp4") if p.exists()}
-    write_report(out_dir, metrics, images, plots)
+    write_report(out_dir, metrics, images, plots, legend)
 
 
 def _keyframe_label(exp, t: float) -> str:
