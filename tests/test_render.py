@@ -235,7 +235,7 @@ def test_the_floor_has_no_shadow_acne(power_grasp_frames):
     before the fix (b738f49): 0.025 / 0.030-0.031 (the fill light cast shadows too, the floor
     shadowed itself through a 1024-texel map over 1.5 m);
     after: 0.0000 in every frame (one shadow-casting light, the floor casting none, a
-    4096-texel map over the hand, the can and the table).
+    2048-texel map over the hand, the can and the table).
     """
     for k, img in enumerate(power_grasp_frames[0]):
         frac, n = _floor_speckle(img)

@@ -36,8 +36,9 @@ TABLE_RGBA = (0.55, 0.45, 0.35, 1.0)
 #: Geom group of the objects (the hand's visual shapes are group 1, hidden ones 3): rays that
 #: test whether an object is in view can look for the objects alone.
 OBJECT_GROUP = 2
-#: Shadow map [texels a side]: over the fitted box, about 0.1 mm a texel for a hand on a table.
-SHADOW_MAP_PX = 4096
+#: Shadow map [texels a side]: over the fitted box, about 0.3 mm a texel for a hand on a table
+#: (4096 looks the same and costs OSMesa ~20 ms more a frame).
+SHADOW_MAP_PX = 2048
 #: The floor: this far below the lowest point of what is framed [m], and at least this far
 #: below a table's top [m].
 FLOOR_GAP_M = 0.004
