@@ -211,7 +211,7 @@ def test_the_default_camera_keeps_the_lifted_can_in_the_frame_and_in_view(power_
     the box they fill), first and last frame:
     before the fix (b738f49): 5344 px, (267..361) x (251..422), 0.33; 6940 px, (269..372) x (134..332), 0.34
     (the iso camera looked from the palm's side, through the fingers);
-    after: 15289 px, (267..361) x (249..435), 0.86; 17673 px, (271..365) x (136..347), 0.88
+    after: 15285 px, (267..361) x (249..435), 0.86; 17673 px, (271..365) x (136..347), 0.88
     (iso from the diagonal that shows the can: azimuth 215 deg).
     """
     frames, _ = power_grasp_frames
