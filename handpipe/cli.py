@@ -517,6 +517,32 @@ def tendons(
 
 
 @app.command()
+def fit(
+    fit_file: Path = typer.Argument(..., help="Fit config (YAML): a hand, parameters with bounds, targets."),
+    out: Optional[Path] = typer.Option(None, "-o", "--out", help="Output folder. Default: outputs/<fit>/."),
+) -> None:
+    """Vary a hand's parameters to meet static targets (weighted least squares); write fit.json,
+    the fitted hand YAML, a plot and report.md. Exit 3 when a target is not met."""
+    from handpipe.config.fit import FitConfig
+    from handpipe.config.load import load_model
+    from handpipe.fit import run_fit
+
+    cfg, _ = load_model(FitConfig, fit_file)
+    out_dir = out if out is not None else Path("outputs") / cfg.name
+    res = run_fit(fit_file, out_dir)
+    _echo(f"fit {cfg.name!r}: {res.evaluations} evaluations, {'every target met' if res.met else 'NOT every target met'}")
+    for name, v in res.parameters.items():
+        _echo(f"  {name} = {v:.6g}")
+    for t, b, a in zip(cfg.targets, res.before, res.after):
+        ok = "PASS" if abs(a - t.value) <= t.tolerance else "FAIL"
+        _echo(f"  {ok}  {t.kind} {t.tendon or ''} {t.joint or ''}: {b:.4g} -> {a:.4g} (target {t.value:g} +- {t.tolerance:g})")
+    _echo(f"  report    {out_dir / 'report.md'}")
+    _echo(f"  fitted    {next(out_dir.glob('*.fitted.yaml'))}")
+    if not res.met:
+        raise typer.Exit(EXIT_CRITERIA)
+
+
+@app.command()
 def describe(
     hand: Path = typer.Argument(..., help="Hand config (YAML)."),
     plot: Optional[Path] = typer.Option(None, "--plot", help="Also write a picture of every link's distal and palmar axis (PNG)."),

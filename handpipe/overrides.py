@@ -39,6 +39,7 @@ from handpipe.errors import ConfigError, Issue
 from handpipe.model.resolve import config_to_plain, plain_data
 
 if TYPE_CHECKING:
+    from handpipe.model.resolve import HandSpec
     from handpipe.simulate.experiment import ExperimentSpec
 
 #: The documents an override may start with.
@@ -417,3 +418,20 @@ def _read(path: Path) -> tuple[Any, Marks]:
         _CACHE[key] = read_yaml(path)
     data, marks = _CACHE[key]
     return copy.deepcopy(data), marks
+
+
+def load_hand_with(path: Path, overrides: Mapping[str, Any], *, root: Optional[ConfigRoot] = None) -> "HandSpec":
+    """Read a hand file, apply ``hand.<path>`` overrides (the file's units), validate and resolve it."""
+    from handpipe.config.hand import HandConfig
+    from handpipe.model.resolve import resolve_hand
+
+    path = Path(path)
+    root = root or config_root(path)
+    split = _split(overrides, None, None)
+    if split["experiment"]:
+        raise ConfigError([Issue(("parameters",), f"a hand's parameters start with 'hand.', got {', '.join(split['experiment'])}")])
+    data, marks = _read(path)
+    applied = _apply_all(data, HandConfig, split["hand"], None, None, "hand")
+    with _blame(applied, "hand", path, None, None):
+        cfg = validate(HandConfig, data, marks)
+        return resolve_hand(cfg, marks=marks, base_dir=path.parent, source=path, root=root)
