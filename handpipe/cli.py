@@ -324,7 +324,8 @@ def run_cmd(
     overrides = {"experiment.physics.engine": _engine(engine)} if engine is not None else None
     failed = False
     for experiment in experiments:
-        run_dir = out / load_experiment(experiment).name / run_id
+        exp_cfg = load_experiment(experiment).config  # its name, units and angles: read once
+        run_dir = out / exp_cfg.name / run_id
         _echo(f"run {experiment} -> {run_dir}")
         bar = _LazyBar(f"simulate {run_dir.parent.name}")
 
@@ -341,7 +342,6 @@ def run_cmd(
         from handpipe.simulate.physics_checks import check_lines
         from handpipe.simulate.verdict import artifact_lines, criteria_lines
 
-        exp_cfg = load_experiment(experiment).config
         if res.metrics:
             # Every criterion and every failed physics check by name, in the file's units.
             for line in criteria_lines(res.metrics, exp_cfg.units, exp_cfg.angles):

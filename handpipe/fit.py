@@ -94,7 +94,7 @@ def run_fit(path: Path, out_dir: Path) -> FitResult:
     hi = np.array([cfg.parameters[n].max for n in names])
     start_hand = load_hand_with(hand_path, {})
     _check_names(start_hand, cfg, path)
-    x0 = np.array([_current(hand_path, n) for n in names], dtype=float)
+    x0 = np.array([_current(start_hand, n) for n in names], dtype=float)
     outside = [n for n, v, a, b in zip(names, x0, lo, hi) if not a <= v <= b]
     if outside:
         raise ConfigError([Issue(("parameters", n), f"its value in the hand file, {v:g}, is outside the bounds [{a:g}, {b:g}]", file=path)
@@ -145,11 +145,8 @@ def run_fit(path: Path, out_dir: Path) -> FitResult:
     return FitResult(Path(out_dir), dict(zip(names, (float(v) for v in res.x))), before.tolist(), after.tolist(), met, evaluations)
 
 
-def _current(hand_path: Path, key: str) -> float:
+def _current(hand: HandSpec, key: str) -> float:
     """The value a ``hand.`` path has in the hand file (as validated)."""
-    from handpipe.overrides import load_hand_with
-
-    hand = load_hand_with(hand_path, {})
     node: Any = hand.config
     for part in key.split(".")[1:]:
         if isinstance(node, (list, tuple)):

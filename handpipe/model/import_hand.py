@@ -67,8 +67,6 @@ class ImportedHand:
     tree: KinematicTree
     fingers: tuple[ChainSpec, ...]
     notes: tuple[ImportNote, ...]
-    #: How many entries of each merged section came from the config (the rest were imported).
-    from_config: dict[str, int]
     #: Imported entries of the merged sections, by (section, index in the merged list): their names.
     imported_names: dict[tuple[str, int], str]
 
@@ -193,12 +191,12 @@ def import_hand(cfg: HandConfig, base_dir: Path, add: AddIssue, ls: float, ang: 
         return None
     tree = KinematicTree(palm, tuple(links), tuple(joints), tuple(sites), full.name)
 
-    merged, from_config, imported_names = _merge(cfg, model, ls, ang, add)
-    hand = ImportedHand(model, tree, tuple(fingers), tuple(notes), from_config, imported_names)
+    merged, imported_names = _merge(cfg, model, ls, ang, add)
+    hand = ImportedHand(model, tree, tuple(fingers), tuple(notes), imported_names)
     return merged, hand
 
 
-def _merge(cfg: HandConfig, model: ImportedModel, ls: float, ang: float, add: AddIssue) -> tuple[HandConfig, dict[str, int], dict[tuple[str, int], str]]:
+def _merge(cfg: HandConfig, model: ImportedModel, ls: float, ang: float, add: AddIssue) -> tuple[HandConfig, dict[tuple[str, int], str]]:
     """``cfg``'s tendon sections in SI with the imported ones added (config entries first, then the
     imported ones it does not replace). Resolving it with unit scales 1 needs no conversion of the
     imported values, so that a build from ``resolved.yaml`` gives the same hand, bit for bit."""
@@ -231,7 +229,7 @@ def _merge(cfg: HandConfig, model: ImportedModel, ls: float, ang: float, add: Ad
         base = joints.get(name)
         joints[name] = base.model_copy(update={f: getattr(given, f) for f in given.model_fields_set}) if base else given
     merged = cfg.model_copy(update={**own, "tendons": tuple(tendons), "actuators": actuators, "couplings": tuple(couplings), "joints": joints})
-    return merged, {"tendons": len(cfg.tendons), "couplings": len(cfg.couplings)}, imported_names
+    return merged, imported_names
 
 
 def sections_si(cfg: HandConfig, ls: float, ang: float) -> dict[str, Any]:
