@@ -16,6 +16,9 @@ Cases:
   (e0) baseline for (e): MuJoCo's mj_kinematics + mj_comPos + mj_tendon on the exported MJCF of the
        same hand (lengths and the tendon Jacobian, the same quantities)
   (f) (e) plus the friction along the routes (contact angles, R_eff), per posture
+  (g) (e) for all postures in one call, TendonKinematics.evaluate_batch (issue 18), per posture
+  (h) (b) for all postures in one call, evaluate_batch, per posture
+  (h0) baseline for (h): MuJoCo's mj_kinematics + mj_comPos + mj_tendon on the gripper's exported MJCF
 """
 
 from __future__ import annotations
@@ -89,39 +92,21 @@ def main(argv: list[str] | None = None) -> int:
     t_d0 = C.per_call_us(energy_eval(human, sh), Qh, a.repeats)
     res_c, res_d = solve_grip(None), solve_human(None)
 
-    import tempfile
-
-    import mujoco
-
-    from handpipe.compile.build import build
-
     fing = TendonKinematics(load_hand(C.CONFIGS / "friction_finger.yaml"))
     Qf = postures(fing)
-    with tempfile.TemporaryDirectory() as tmp:
-        art = build(fing.hand, Path(tmp) / "build")
-        mj_model = mujoco.MjModel.from_xml_path(str(art.out_dir / "hand.mjcf.xml"))
-    mj_data = mujoco.MjData(mj_model)
-    adr = [mj_model.jnt_qposadr[mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_JOINT, j)] for j in fing.hand.joint_names]
-    Qf_mj = []
-    for q in Qf:
-        qpos = np.zeros(mj_model.nq)
-        qpos[adr] = q
-        Qf_mj.append(qpos)
-
-    def mj_tendons(qpos):  # type: ignore[no-untyped-def]
-        mj_data.qpos[:] = qpos
-        mujoco.mj_kinematics(mj_model, mj_data)
-        mujoco.mj_comPos(mj_model, mj_data)
-        mujoco.mj_tendon(mj_model, mj_data)
+    mj_tendons, Qf_mj = _mujoco_tendons(fing, Qf)
+    mj_grip, Qg_mj = _mujoco_tendons(grip, Qg)
 
     sigma = np.ones(len(fing.hand.tendons))
     t_e = C.per_call_us(fing.evaluate, Qf, a.repeats)
     t_e0 = C.per_call_us(mj_tendons, Qf_mj, a.repeats)
     t_f = C.per_call_us(lambda q: fing.friction(q, sigma), Qf, a.repeats)
-    err = 0.0
-    for q, qpos in zip(Qf[:20], Qf_mj[:20]):
-        mj_tendons(qpos)
-        err = max(err, float(np.abs(mj_data.ten_length - fing.evaluate(q)[0]).max()))
+    Qf_all, Qg_all = np.array(Qf), np.array(Qg)
+    t_g = [t / len(Qf) for t in C.per_call_us(fing.evaluate_batch, [Qf_all], a.repeats)]
+    t_h = [t / len(Qg) for t in C.per_call_us(grip.evaluate_batch, [Qg_all], a.repeats)]
+    t_h0 = C.per_call_us(mj_grip, Qg_mj, a.repeats)
+    err = _max_error(fing, Qf_all[:50], Qf_mj[:50], mj_tendons)
+    err_g = _max_error(grip, Qg_all[:50], Qg_mj[:50], mj_grip)
 
     rows = [
         ["(a) human hand: 25 pulley tendons, l + R", C.median(t_a), "us/posture", None, ""],
@@ -134,6 +119,9 @@ def main(argv: list[str] | None = None) -> int:
         ["(e) friction finger: 2 tendons, 3 cylinder wraps, l + R", C.median(t_e), "us/posture", C.median(t_e) / C.median(t_e0), f"vs (e0); max |l - ten_length| {err:.1e} m"],
         ["(e0) MuJoCo mj_kinematics + mj_comPos + mj_tendon", C.median(t_e0), "us/posture", 1.0, ""],
         ["(f) (e) + friction along the routes (R_eff)", C.median(t_f), "us/posture", C.median(t_f) / C.median(t_e0), "vs (e0)"],
+        ["(g) (e), all postures in one evaluate_batch", C.median(t_g), "us/posture", C.median(t_g) / C.median(t_e0), f"vs (e0); max |l - ten_length|, |R + ten_J| {err:.1e} m"],
+        ["(h) (b), all postures in one evaluate_batch", C.median(t_h), "us/posture", C.median(t_h) / C.median(t_h0), f"vs (h0); max |l - ten_length|, |R + ten_J| {err_g:.1e} m"],
+        ["(h0) MuJoCo tendons of the gripper's MJCF", C.median(t_h0), "us/posture", 1.0, ""],
     ]
     env = C.environment()
     print(C.format_environment(env))
@@ -145,6 +133,60 @@ def main(argv: list[str] | None = None) -> int:
     ))
     C.write_json(a.json, {"environment": env, "rows": [dict(zip(["case", "value", "unit", "ratio", "note"], r)) for r in rows]})
     return 0
+
+
+def _mujoco_tendons(kin, Q):  # type: ignore[no-untyped-def]
+    """MuJoCo's mj_kinematics + mj_comPos + mj_tendon on the hand's exported MJCF, and each
+    posture as its qpos: what (e0) and (h0) time."""
+    import tempfile
+
+    import mujoco
+
+    from handpipe.compile.build import build
+
+    with tempfile.TemporaryDirectory() as tmp:
+        art = build(kin.hand, Path(tmp) / "build")
+        model = mujoco.MjModel.from_xml_path(str(art.out_dir / "hand.mjcf.xml"))
+    data = mujoco.MjData(model)
+    adr = [model.jnt_qposadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, j)] for j in kin.hand.joint_names]
+    dof = [model.jnt_dofadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, j)] for j in kin.hand.joint_names]
+    rows = []
+    for q in Q:
+        qpos = np.zeros(model.nq)
+        qpos[adr] = q
+        rows.append(qpos)
+
+    def run(qpos):  # type: ignore[no-untyped-def]
+        data.qpos[:] = qpos
+        mujoco.mj_kinematics(model, data)
+        mujoco.mj_comPos(model, data)
+        mujoco.mj_tendon(model, data)
+
+    run.model, run.data, run.dof = model, data, dof  # type: ignore[attr-defined]
+    return run, rows
+
+
+def _dense_ten_J(model, data) -> np.ndarray:  # type: ignore[no-untyped-def]
+    """MuJoCo's tendon Jacobian dl/dq (ntendon, nv), dense (MuJoCo 3 may keep it sparse)."""
+    import mujoco
+
+    if data.ten_J.size == model.ntendon * model.nv:
+        return data.ten_J.reshape(model.ntendon, model.nv)
+    J = np.zeros((model.ntendon, model.nv))
+    mujoco.mju_sparse2dense(J, data.ten_J, model.ten_J_rownnz, model.ten_J_rowadr, model.ten_J_colind)
+    return J
+
+
+def _max_error(kin, Q, Q_mj, mj) -> float:  # type: ignore[no-untyped-def]
+    """Largest difference of evaluate_batch's lengths and moment arms from MuJoCo's (ten_length,
+    -ten_J) over the postures [m]: the batched numbers checked before they are timed."""
+    L, R = kin.evaluate_batch(Q)
+    err = 0.0
+    for k, qpos in enumerate(Q_mj):
+        mj(qpos)
+        J = _dense_ten_J(mj.model, mj.data)[:, mj.dof]
+        err = max(err, float(np.abs(mj.data.ten_length - L[k]).max()), float(np.abs(-J - R[k]).max()))
+    return err
 
 
 if __name__ == "__main__":

@@ -68,6 +68,43 @@ def test_pinocchio_fk_matches_dh(built, hand):
 
 
 @pytest.mark.parametrize("hand", SHIPPED_HANDS)
+def test_batched_placements_and_jacobians_match_pinocchio(built, hand):
+    """placements_batch's two backends (numpy over postures, Pinocchio posture by posture) and
+    jacobian_batch against Pinocchio's own frame Jacobians, and the twists against finite
+    differences of the frames' motion."""
+    import pinocchio as pin
+
+    spec, _ = built(hand)
+    ph = spec.kinematics()
+    Q = random_postures(spec)
+    assert len(Q) >= ph.SMALL_BATCH  # (the numpy pass)
+    fids = list(ph._frame_ids)
+    rot, pos, tw = ph.placements_batch(Q, fids)
+    rot1, pos1, tw1 = ph.placements_batch(Q[:1], fids)  # one posture: through Pinocchio
+    assert np.abs(rot[:1] - rot1).max() < 1e-12 and np.abs(pos[:1] - pos1).max() < 1e-12 and np.abs(tw[:1] - tw1).max() < 1e-12
+    worst = 0.0
+    for k, q in enumerate(Q):
+        qp = ph.to_pinocchio_q(q)
+        for f, name in zip(fids, ph.frame_names):
+            J = pin.computeFrameJacobian(ph.model, ph.data, qp, f, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)[:, ph._q_index]
+            Jb = ph.jacobian_batch(Q[k : k + 2], name)[0]
+            worst = max(worst, float(np.abs(J - Jb).max()))
+    assert worst < 1e-12, worst
+    # Twist columns by finite differences: a point p on a frame moves at sum_j A_j (v_j + w_j x p).
+    A = ph.supports(fids)
+    h = 1e-6
+    q = Q[0]
+    for j in range(spec.n_joints):
+        dq = np.zeros(spec.n_joints)
+        dq[j] = h
+        _, p_plus, _ = ph.placements_batch(np.array([q + dq] * ph.SMALL_BATCH), fids)
+        _, p_minus, _ = ph.placements_batch(np.array([q - dq] * ph.SMALL_BATCH), fids)
+        fd = (p_plus[0] - p_minus[0]) / (2 * h)
+        v = A[:, j, None] * (tw[0, j, :3] + np.cross(tw[0, j, 3:], pos[0]))
+        assert np.abs(fd - v).max() < 1e-7, (spec.joint_names[j], np.abs(fd - v).max())
+
+
+@pytest.mark.parametrize("hand", SHIPPED_HANDS)
 def test_pybullet_fk_and_masses_match(built, hand):
     import pybullet as p
 

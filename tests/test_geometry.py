@@ -111,3 +111,29 @@ def test_the_palm_length_is_measured_from_the_fingers_not_a_low_thumb():
     assert -0.065 - 0.015 < lo <= thumb_z + 1e-9
     old = palm_mesh(_hand_with_low_thumb({"length_from": ["index", "middle", "thumb"]}))
     assert old.bounds[0, 2] == pytest.approx(lo - 0.065, abs=0.002)  # the old rule: 65 mm below the thumb
+
+
+def test_made_once_shapes_and_inertias_are_copies_and_follow_the_mesh():
+    """canonical_shape and inertial keep what they made (a fit rebuilds the same links at every
+    evaluation); what they hand out is a copy, and another mesh or density gets its own values."""
+    from handpipe.model.geometry import _mesh_inertial
+
+    a = canonical_shape("box", None, "middle", L, W, H)
+    a.apply_translation([1.0, 0.0, 0.0])  # a caller changing its mesh ...
+    b = canonical_shape("box", None, "middle", L, W, H)
+    np.testing.assert_allclose(b.bounds, [[0, -H / 2, -W / 2], [L, H / 2, W / 2]], atol=1e-12)  # ... changes no other
+    # The face normals trimesh made with the primitive travel with it (the STL's bytes keep them).
+    fresh = trimesh.creation.box(extents=[L, H, W])
+    fresh.apply_translation([L / 2, 0.0, 0.0])
+    assert trimesh.exchange.stl.export_stl(b) == trimesh.exchange.stl.export_stl(fresh)
+    m = inertial(b, 1000.0)
+    m.inertia[0, 0] = -1.0  # a caller changing its copy
+    again = inertial(b, 1000.0)
+    direct = _mesh_inertial(b, 1000.0)
+    assert again.mass == direct.mass and np.array_equal(again.inertia, direct.inertia) and np.array_equal(again.com, direct.com)
+    # the analytic box: m = rho L H W, Ixx = m (H^2 + W^2) / 12
+    assert again.mass == pytest.approx(1000.0 * L * H * W, rel=1e-12)
+    assert again.inertia[0, 0] == pytest.approx(again.mass * (H * H + W * W) / 12, rel=1e-9)
+    assert inertial(b, 2000.0).mass == pytest.approx(2 * again.mass, rel=1e-12)
+    b.apply_translation([0.01, 0.0, 0.0])  # another mesh: another centre of mass
+    np.testing.assert_allclose(inertial(b, 1000.0).com, again.com + [0.01, 0.0, 0.0], atol=1e-12)

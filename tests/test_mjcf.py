@@ -152,13 +152,17 @@ def test_tendon_lengths_and_moment_arms_match_handpipe(exported, name):
     offset = np.array([length_offset(t) for t in hand.tendons])
     spatial = np.array([t.kind == "path" for t in hand.tendons])
     assert np.all(offset[spatial] == 0.0)
-    for q in _postures(hand):
+    Q = _postures(hand)
+    # All postures in one call (vectorised numpy) as well as one by one (through Pinocchio).
+    L_all, R_all = kin.evaluate_batch(Q)
+    for k, q in enumerate(Q):
         mj.set(q)
         lengths, R = kin.evaluate(q)
-        # spatial tendons: the same length; fixed tendons: MuJoCo has no constant term, l - free_length.
-        np.testing.assert_allclose(mj.d.ten_length[mj.tid], lengths + offset, rtol=0, atol=TOL)
-        # MuJoCo's ten_J = dl/dq, handpipe's R = -dl/dq.
-        np.testing.assert_allclose(-mj.ten_J(), R, rtol=0, atol=TOL)
+        for l_k, R_k in ((lengths, R), (L_all[k], R_all[k])):
+            # spatial tendons: the same length; fixed tendons: MuJoCo has no constant term, l - free_length.
+            np.testing.assert_allclose(mj.d.ten_length[mj.tid], l_k + offset, rtol=0, atol=TOL)
+            # MuJoCo's ten_J = dl/dq, handpipe's R = -dl/dq.
+            np.testing.assert_allclose(-mj.ten_J(), R_k, rtol=0, atol=TOL)
 
 
 @pytest.mark.parametrize("name", TENDON_HANDS)

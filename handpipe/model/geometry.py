@@ -121,8 +121,6 @@ def canonical_shape(style: str, entry: "Optional[StyleEntry]", phalanx_type: str
 
     A zero ``length`` makes a knuckle centred on the origin.
     """
-    import trimesh
-
     knuckle = length <= 0.0
     stl = entry.file_for(phalanx_type) if entry is not None else None
     if entry is not None and stl is not None:
@@ -135,6 +133,23 @@ def canonical_shape(style: str, entry: "Optional[StyleEntry]", phalanx_type: str
         return fit_box(mesh, np.array([0.0, -height / 2, -width / 2]), np.array([length, height, width]))
     if entry is not None:
         style = FALLBACK_STYLE  # an STL style without a file for this phalanx type
+    # With its cache: trimesh's primitives carry their own face normals, which the STL keeps
+    # (recomputed ones differ in the last bits and would change the meshes' bytes).
+    return _procedural_shape(style, float(length), float(width), float(height)).copy(include_cache=True)
+
+
+@functools.lru_cache(maxsize=256)
+def _procedural_shape(style: str, length: float, width: float, height: float) -> "trimesh.Trimesh":
+    """A procedural phalanx (:func:`canonical_shape`), made once per shape (never changed: callers
+    get copies): trimesh's primitives cost ~1 ms each, and a fit rebuilds the same links at every
+    evaluation."""
+    return _procedural_mesh(style, length, width, height)
+
+
+def _procedural_mesh(style: str, length: float, width: float, height: float) -> "trimesh.Trimesh":
+    import trimesh
+
+    knuckle = length <= 0.0
     if knuckle:
         s = KNUCKLE_FRACTION * min(width, height)
         if style == "box":
@@ -281,12 +296,36 @@ def box_inertial(mass: float, extents: Sequence[float], pose: np.ndarray) -> Ine
     return Inertial(mass=mass, com=pose[:3, 3].copy(), inertia=R @ I @ R.T)
 
 
+#: Mass properties already computed, by the mesh's vertices, faces and density (a fit rebuilds
+#: the same link meshes for every parameter vector; trimesh's volume checks and integrals were
+#: two thirds of the rebuild). Bounded: a sweep over link sizes makes a new mesh per point.
+_INERTIALS: "dict[bytes, Inertial]" = {}
+_INERTIALS_MAX = 512
+
+
 def inertial(mesh: "trimesh.Trimesh", density: float) -> Inertial:
     """Mass properties from the mesh volume and a density [kg/m^3].
 
     A mesh that is not closed uses its convex hull, so that every link gets a
     real, positive inertia.
     """
+    import hashlib
+
+    v = np.ascontiguousarray(mesh.vertices, dtype=float)
+    f = np.ascontiguousarray(mesh.faces, dtype=np.int64)
+    key = hashlib.blake2b(v.tobytes() + b"|" + f.tobytes() + b"|" + np.float64(density).tobytes(), digest_size=20).digest()
+    got = _INERTIALS.get(key)
+    if got is None:
+        got = _mesh_inertial(mesh, density)
+        if len(_INERTIALS) >= _INERTIALS_MAX:
+            _INERTIALS.pop(next(iter(_INERTIALS)))  # the oldest
+        _INERTIALS[key] = got
+    # copies: a caller may change its arrays
+    return Inertial(mass=got.mass, com=got.com.copy(), inertia=got.inertia.copy())
+
+
+def _mesh_inertial(mesh: "trimesh.Trimesh", density: float) -> Inertial:
+    """:func:`inertial`, computed."""
     solid = mesh if mesh.is_volume else mesh.convex_hull
     solid = solid.copy()
     solid.density = density

@@ -135,6 +135,18 @@ def joint_origin(table: "DHTable", k: int, base: np.ndarray) -> np.ndarray:
     return parent @ rotation("z", table.theta[k])
 
 
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a x b`` over the last axis (length 3) of broadcasting arrays: np.cross without its
+    per-call axis handling (~10 us, most of a one-posture tendon evaluation)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    np.subtract(a1 * b2, a2 * b1, out=out[..., 0])
+    np.subtract(a2 * b0, a0 * b2, out=out[..., 1])
+    np.subtract(a0 * b1, a1 * b0, out=out[..., 2])
+    return out
+
+
 def _frame_with_z(k: np.ndarray) -> np.ndarray:
     """A rotation whose third column is the unit vector ``k`` (any first two completing it)."""
     a = np.array([1.0, 0.0, 0.0]) if abs(k[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
@@ -231,14 +243,111 @@ class PinocchioHand:
 
         Vectorised numpy over the postures through the Pinocchio model's own joint placements,
         axes and frame placements: one pass over the joints for all N postures, no Python per
-        posture or frame. Each joint's frame is kept turned so that its axis is z (the turn folded
-        into its children's placements once), so a joint's rotation is two columns' sines and
-        cosines, and every constant product is one matrix product over all N rows."""
+        posture or frame (see :meth:`_joint_frames`)."""
         Q = np.atleast_2d(np.asarray(Q, dtype=float))
         n = len(Q)
-        joints, frames = self._batch_plan()
+        G, p = self._joint_frames(Q)
+        out = np.empty((len(self._frame_ids), n, 4, 4))  # frame-major while filling: each frame's block contiguous
+        out[:, :, 3, :3] = 0.0
+        out[:, :, 3, 3] = 1.0
+        for k, (joint, RFt) in enumerate(self._frame_plan(self._frame_ids)):
+            out[k, :, :3, :] = (G[joint].reshape(-1, 3) @ RFt).reshape(n, 3, 4)
+            out[k, :, :3, 3] += p[joint]
+        return out.transpose(1, 0, 2, 3)
+
+    def placements_batch(self, Q: npt.ArrayLike, frame_ids: Sequence[int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """For postures ``Q`` (N, n_joints) [rad, m]: the rotations (N, F, 3, 3) and origins
+        (N, F, 3) [m] of the Pinocchio frames ``frame_ids`` in the hand frame, and every handpipe
+        joint's twist (N, n_joints, 6) [v; w] (the velocity of the hand-frame origin's point
+        and the angular velocity for a unit joint rate: ``o x z`` and ``z`` for a revolute joint
+        about the unit axis ``z`` through ``o``, ``z`` and 0 for a prismatic one).
+
+        The velocity of a point ``p`` on a frame is then ``sum_j A_fj (v_j + w_j x p) qd_j``
+        (A: :meth:`supports`), and a straight tendon piece along the unit ``u`` through ``p``
+        changes length by ``(u, p x u) . (v_j, w_j)`` per unit joint rate of every joint between
+        its two ends. Below :attr:`SMALL_BATCH` postures Pinocchio's own FK is read out (fewer
+        numpy calls), from it the numpy pass of :meth:`_joint_frames`; the two agree to 1e-15
+        (tests/test_backends.py)."""
+        Q = np.atleast_2d(np.asarray(Q, dtype=float))
+        n, fids = len(Q), tuple(int(f) for f in frame_ids)
+        cols, jids, local = self._twist_plan()
+        if n < self.SMALL_BATCH:
+            return self._placements_pinocchio(Q, fids)
+        G, p = self._joint_frames(Q)
+        plan = self._frame_plan(fids)
+        rot = np.empty((n, len(fids), 3, 3))
+        pos = np.empty((n, len(fids), 3))
+        for k, (joint, RFt) in enumerate(plan):
+            RT = (G[joint].reshape(-1, 3) @ RFt).reshape(n, 3, 4)
+            rot[:, k] = RT[:, :, :3]
+            pos[:, k] = RT[:, :, 3] + p[joint]
+        # The turned frame's z is a revolute joint's axis; a prismatic joint's axis is `local` in it.
+        axes = np.einsum("jnab,jb->nja", G[jids], local)
+        return rot, pos, self._twists(axes, p[jids].transpose(1, 0, 2), cols)
+
+    SMALL_BATCH = 8  # postures below which placements_batch reads Pinocchio (one posture: 20-50 us against 100-300 us)
+
+    def _placements_pinocchio(self, Q: np.ndarray, fids: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`placements_batch` through Pinocchio, posture by posture: its joint Jacobians
+        in the WORLD frame are the joints' twists [v; w] at the hand-frame origin."""
+        import pinocchio as pin
+
+        model, data = self.model, self.data
+        rot, pos, tw = [], [], []
+        for q in Q:
+            pin.computeJointJacobians(model, data, self.to_pinocchio_q(q))  # (and the joints' placements)
+            pin.updateFramePlacements(model, data)
+            oMf = data.oMf  # type: ignore[attr-defined]
+            # copied now: eigenpy hands out views of data that the next posture overwrites
+            rot.append(np.array([oMf[f].rotation for f in fids]))
+            pos.append(np.array([oMf[f].translation for f in fids]))
+            # Pinocchio's columns are in velocity order; a revolute or prismatic joint has idx_v == idx_q.
+            # (reshape: eigenpy returns a one-joint model's 6 x 1 matrix as a vector)
+            tw.append(data.J.reshape(6, -1)[:, self._q_index].T)  # type: ignore[attr-defined]
+        n, F = len(Q), len(fids)
+        return np.array(rot).reshape(n, F, 3, 3), np.array(pos).reshape(n, F, 3), np.array(tw)
+
+    def _twists(self, axes: np.ndarray, origins: np.ndarray, cols: np.ndarray) -> np.ndarray:
+        """(N, n_joints, 6) joint twists [v; w] from each joint's axis and origin (N, J, 3) in
+        the hand frame; ``cols`` (J,) marks revolute (1) and prismatic (0) joints."""
+        tw = np.empty(axes.shape[:2] + (6,))
+        rev = cols.astype(bool)
+        tw[:, :, :3] = np.where(rev[None, :, None], cross(origins, axes), axes)
+        tw[:, :, 3:] = axes * cols[None, :, None]
+        return tw
+
+    def supports(self, frame_ids: Sequence[int]) -> np.ndarray:
+        """(F, n_joints) 1.0 where a handpipe joint moves the Pinocchio frame (is on its chain), else 0."""
+        model = self.model
+        jid_of = {int(model.joints[model.getJointId(n)].id): k for k, n in enumerate(self.joint_names)}  # type: ignore[attr-defined]
+        out = np.zeros((len(frame_ids), len(self.joint_names)))
+        for r, f in enumerate(frame_ids):
+            for j in model.supports[int(model.frames[int(f)].parentJoint)]:  # type: ignore[attr-defined]
+                if int(j) in jid_of:
+                    out[r, jid_of[int(j)]] = 1.0
+        return out
+
+    def jacobian_batch(self, Q: npt.ArrayLike, frame: str) -> np.ndarray:
+        """(N, 6, n_joints) Jacobians of ``frame`` at postures ``Q`` (N, n_joints): rows [v; w] at
+        the frame's origin in hand-aligned axes (as :meth:`jacobian`, row by row) [m/rad, 1]."""
+        if frame not in self.frame_names:
+            raise KeyError(f"no frame {frame!r}; frames: {', '.join(self.frame_names)}")
+        fid = self._frame_ids[self.frame_names.index(frame)]
+        _, pos, tw = self.placements_batch(Q, [fid])
+        A = self.supports([fid])[0]
+        v = tw[:, :, :3] + cross(tw[:, :, 3:], pos[:, 0, None, :])  # the point's velocity per joint
+        return np.concatenate([v, tw[:, :, 3:]], axis=2).transpose(0, 2, 1) * A
+
+    def _joint_frames(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Every Pinocchio joint's frame, turned so its axis is z (index 0: the root), for the
+        postures ``Q`` (N, n_joints): rotations (J + 1, N, 3, 3) and origins (J + 1, N, 3) [m].
+
+        A joint's rotation is then two columns' sines and cosines, and each constant product
+        one matrix product over all N rows."""
+        n = len(Q)
+        joints = self._joint_plan()
         cos, sin = np.cos(Q), np.sin(Q)  # every joint's at once (one call each, not one per joint)
-        G = np.empty((len(joints) + 1, n, 3, 3))  # each joint's frame, turned (axis along z)
+        G = np.empty((len(joints) + 1, n, 3, 3))
         p = np.empty((len(joints) + 1, n, 3))
         G[0], p[0] = np.eye(3), 0.0
         for i, (parent, Ct, revolute, axis, col) in enumerate(joints, start=1):
@@ -258,25 +367,20 @@ class PinocchioHand:
             G[i, :, :, 0] = c * B[:, :, 0] + s_ * B[:, :, 1]
             G[i, :, :, 1] = c * B[:, :, 1] - s_ * B[:, :, 0]
             G[i, :, :, 2] = B[:, :, 2]
-        out = np.empty((len(frames), n, 4, 4))  # frame-major while filling: each frame's block contiguous
-        out[:, :, 3, :3] = 0.0
-        out[:, :, 3, 3] = 1.0
-        for k, (joint, RFt) in enumerate(frames):
-            out[k, :, :3, :] = (G[joint].reshape(-1, 3) @ RFt).reshape(n, 3, 4)
-            out[k, :, :3, 3] += p[joint]
-        return out.transpose(1, 0, 2, 3)
+        return G, p
 
-    def _batch_plan(self) -> tuple[list, list]:
-        """The constants of :meth:`fk_batch`, read from the model once: per Pinocchio joint its
-        parent, its placement in the parent's turned frame as [rotation (already times its own
-        turn) | translation] (3 x 4), whether it is revolute, its axis (prismatic: in its frame), handpipe's column of its
-        q (-1: not one of handpipe's joints, held at 0); per returned frame its joint and placement
-        [rotation | translation] in that joint's turned frame."""
+    def _joint_plan(self) -> list:
+        """The joint constants of :meth:`_joint_frames`, read from the model once: per Pinocchio
+        joint its parent, its placement in the parent's turned frame as [rotation (already
+        times its own turn) | translation] (3 x 4), whether it is revolute, its axis (in its
+        turned frame), handpipe's column of its q (-1: not one of handpipe's joints, held at 0).
+        Also kept: each joint's turn (joint frame -> turned frame) and its axis in its own frame."""
         plan = self.__dict__.get("_plan")
         if plan is None:
             model = self.model
             col_of = {int(iq): k for k, iq in enumerate(self._q_index)}
             turn = [np.eye(3)]  # A_i: joint frame -> turned frame (z along the axis)
+            own_axis = [np.zeros(3)]
             joints = []
             for i in range(1, model.njoints):  # type: ignore[attr-defined]
                 jm = model.joints[i]  # type: ignore[attr-defined]
@@ -292,15 +396,46 @@ class PinocchioHand:
                 joints.append((parent, np.column_stack([back @ np.array(M.rotation) @ A, back @ np.array(M.translation)]),
                                revolute, A.T @ axis, col_of.get(int(jm.idx_q), -1)))
                 turn.append(A)
-            frames = []
-            for fid in self._frame_ids:
-                f = model.frames[fid]  # type: ignore[attr-defined]
-                j = int(f.parentJoint)
-                frames.append((j, np.column_stack([turn[j].T @ np.array(f.placement.rotation),
-                                                   turn[j].T @ np.array(f.placement.translation)])))
-            plan = (joints, frames)
-            self.__dict__["_plan"] = plan
+                own_axis.append(axis)
+            self.__dict__["_turn"], self.__dict__["_own_axis"] = turn, own_axis
+            self.__dict__["_plan"] = plan = joints
         return plan
+
+    def _frame_plan(self, fids: tuple[int, ...]) -> list:
+        """Per Pinocchio frame of ``fids``: its joint and its placement [rotation | translation]
+        (3 x 4) in that joint's turned frame (cached per tuple of frames)."""
+        cache = self.__dict__.setdefault("_frame_plans", {})
+        plan = cache.get(fids)
+        if plan is None:
+            self._joint_plan()
+            turn = self.__dict__["_turn"]
+            plan = []
+            for fid in fids:
+                f = self.model.frames[fid]  # type: ignore[attr-defined]
+                j = int(f.parentJoint)
+                plan.append((j, np.column_stack([turn[j].T @ np.array(f.placement.rotation),
+                                                 turn[j].T @ np.array(f.placement.translation)])))
+            cache[fids] = plan
+        return plan
+
+    def _twist_plan(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per handpipe joint: 1.0 if revolute else 0.0, its Pinocchio joint id, and its axis in
+        its turned frame (z for a revolute joint)."""
+        plan = self.__dict__.get("_twist")
+        if plan is None:
+            joints = self._joint_plan()
+            model = self.model
+            jids = np.array([int(model.getJointId(n)) for n in self.joint_names], dtype=np.int64)  # type: ignore[attr-defined]
+            rev = np.array([1.0 if joints[j - 1][2] else 0.0 for j in jids])
+            local = np.array([joints[j - 1][3] for j in jids]).reshape(-1, 3)
+            self.__dict__["_twist"] = plan = (rev, jids, local)
+        return plan
+
+    def _axis_plan(self) -> np.ndarray:
+        """(n_joints, 3) each handpipe joint's axis in its own (Pinocchio) joint frame."""
+        _, jids, _ = self._twist_plan()
+        own = self.__dict__["_own_axis"]
+        return np.array([own[j] for j in jids]).reshape(-1, 3)
 
     def jacobian(self, q: npt.ArrayLike, frame: str) -> np.ndarray:
         """6 x n Jacobian of ``frame`` at ``q``: rows [v; w] in the hand-aligned frame at the frame's origin.

@@ -7,6 +7,8 @@ checked and listed when it is wrong.
 
 from __future__ import annotations
 
+import functools
+
 import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Callable, Mapping, Optional, Protocol, Sequence
@@ -280,6 +282,10 @@ def resolve_tendons(
     if frames is None:
         raise ValueError("resolve_tendons needs the hand's link frames (frames=...)")
     frames_at = frames
+    if axes is not None:
+        # Made once, on the first via point given by anatomical directions (each call is a
+        # hand's forward kinematics: once per such point was half of a fit's evaluation).
+        axes = functools.cache(axes)
     n = len(joints)
     limits = np.concatenate([f.joint_limits for f in fingers]) if fingers else np.zeros((0, 2))
 

@@ -7,8 +7,12 @@ tendon tensions ``f`` [N] are ``tau = R(q)^T f``.
 
 * Pulley routing: ``l = free_length - R q`` with constant ``R``.
 * Via points: ``l = sum_k |p_{k+1}(q) - p_k(q)|``; ``dl/dq = sum_k u_k^T (J_{k+1} - J_k)``
-  with ``u_k`` the unit vector along segment k and ``J`` the point Jacobians,
-  from Pinocchio's frame Jacobians (``LOCAL_WORLD_ALIGNED``).
+  with ``u_k`` the unit vector along segment k and ``J`` the point Jacobians. A point's
+  Jacobian column for joint j is ``v_j + w_j x p`` (the joint's twist, zero where j does not
+  move the point), so segment k's term is ``(u_k, p_k x u_k) . (v_j, w_j)`` times (1 if j
+  moves the far end) - (1 if it moves the near end): the line of the segment against the
+  joint's twist, one product for all segments, joints and postures at once
+  (:meth:`TendonKinematics.evaluate_batch`; one posture is a batch of one).
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ from typing import TYPE_CHECKING, Mapping, Optional, Sequence
 import numpy as np
 import numpy.typing as npt
 
+from handpipe.model.kinematics import cross
 from handpipe.model.tendon_friction import capstan
 
 if TYPE_CHECKING:
@@ -114,6 +119,17 @@ class TendonKinematics:
         ).reshape(-1, 3)
         kinds = [w.kind for w in specs]
         self._wrap_kinds = [(k, np.array([i for i, x in enumerate(kinds) if x == k], dtype=int)) for k in sorted(set(kinds))]
+        # Which handpipe joints move each node (rows: via points, then per wrap its two nodes on
+        # the wrap's link and, for an idle wrap, on the via point before it), and the pieces' ends.
+        supports = pin.supports(self._frame_ids)
+        self._A_via = supports[self._pt_frame].reshape(n_pts, hand.n_joints)
+        self._A_wrap = np.repeat(supports[self._wrap_frame], 2, axis=0).reshape(-1, hand.n_joints)
+        self._A_idle = np.repeat(self._A_via[self._wrap_first], 2, axis=0).reshape(-1, hand.n_joints)
+        A_all = np.concatenate([self._A_via, self._A_wrap])
+        self._D_via = A_all[self._seg_end] - A_all[self._seg]  # (no wraps: the pieces are constant)
+        self._wrap_to_path = np.zeros((len(self._wraps), len(paths)))  # a wrap's arc adds to its tendon
+        for k, (row, _, _) in enumerate(self._wraps):
+            self._wrap_to_path[k, row] = 1.0
         self._friction = any(t.has_friction for t in tendons)
         if self._friction:
             self._setup_friction(paths, starts, piece_count)
@@ -129,116 +145,111 @@ class TendonKinematics:
 
     def evaluate(self, q: npt.ArrayLike, jacobian: bool = True) -> tuple[np.ndarray, Optional[np.ndarray]]:
         """Lengths (m,) [m] and, if asked, moment arms (m, n) [m] at one posture ``q`` [rad]."""
-        lengths, R, _ = self._evaluate(q, jacobian)
-        return lengths, R
+        L, R, _ = self._evaluate(q, jacobian)
+        return L, R
+
+    def evaluate_batch(self, Q: npt.ArrayLike, jacobian: bool = True) -> tuple[np.ndarray, Optional[np.ndarray]]:
+        """Lengths (N, m) [m] and, if asked, moment arms (N, m, n) [m] at postures ``Q`` (N, n) [rad],
+        all at once (vectorised over the postures; equal to :meth:`evaluate` row by row)."""
+        L, R, _ = self._evaluate_batch(np.atleast_2d(np.asarray(Q, dtype=float)), jacobian)
+        return L, R
 
     def _evaluate(self, q: npt.ArrayLike, jacobian: bool) -> tuple[np.ndarray, Optional[np.ndarray], Optional[dict]]:
         """evaluate(), and the route's pieces (unit vectors, per-piece dl/dq, wrap turns) for friction."""
-        import pinocchio as pin
+        L, R, route = self._evaluate_batch(np.asarray(q, dtype=float)[None, :], jacobian)
+        return L[0], None if R is None else R[0], None if route is None else {k: v[0] for k, v in route.items()}
 
-        q = np.asarray(q, dtype=float)
-        lengths = self._l_free - self._R_const @ q
-        R = self._R_const.copy() if jacobian else None
+    def _evaluate_batch(self, Q: np.ndarray, jacobian: bool) -> tuple[np.ndarray, Optional[np.ndarray], Optional[dict]]:
+        """Lengths (N, m), moment arms (N, m, n) and the route's pieces per posture of ``Q`` (N, n).
+
+        A straight piece along the unit ``u`` through ``p`` changes length by ``(u, p x u) . xi_j``
+        per unit rate of each joint j between its two ends (``xi_j`` the joint's twist [v; w]:
+        :meth:`PinocchioHand.placements_batch`): the velocity of its far end minus its near end,
+        projected on ``u``, for any point of the line."""
+        N = len(Q)
+        lengths = self._l_free[None, :] - Q @ self._R_const.T
+        R = np.broadcast_to(self._R_const, (N,) + self._R_const.shape).copy() if jacobian else None
         if not self._path_tendons:
             return lengths, R, None
-        model, data = self.pin.model, self.pin.data
-        qp = self.pin.to_pinocchio_q(q)
-        rot_f, origin_f, arm = self._frames(qp)
-        origin = origin_f[self._pt_frame]
-        pts = origin + arm
+        rot_f, origin_f, twist = self.pin.placements_batch(Q, self._frame_ids)
+        pts = self._via_points(rot_f, origin_f)
         route: dict = {}
         if self._has_wraps:
             pts, active, arcs, turns = self._wrap_nodes(pts, rot_f, origin_f)
             route.update(active=active, turns=turns)
-        segs = pts[self._seg_end] - pts[self._seg]
-        seg_len = np.linalg.norm(segs, axis=1)
-        lengths[self._path_tendons] = np.add.reduceat(seg_len, self._seg_start)
+        segs = pts[:, self._seg_end] - pts[:, self._seg]
+        seg_len = np.sqrt(np.einsum("nsi,nsi->ns", segs, segs))
+        path_len = np.add.reduceat(seg_len, self._seg_start, axis=1)
         if self._has_wraps:
-            np.add.at(lengths, [self._path_tendons[row] for row, _, _ in self._wraps], arcs)
-        unit = segs / np.where(seg_len > 0, seg_len, 1.0)[:, None]
+            path_len += arcs @ self._wrap_to_path
+        lengths[:, self._path_tendons] = path_len
+        unit = segs / np.where(seg_len > 0, seg_len, 1.0)[:, :, None]
         route["unit"] = unit
         if jacobian:
             assert R is not None
-            pin.computeJointJacobians(model, data, qp)
-            ref = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-            cols = self.pin._q_index
-            # reshape: eigenpy returns a one-joint model's 6x1 Jacobian as a vector.
-            nv = model.nv  # type: ignore[attr-defined]
-            J_f = np.array([pin.getFrameJacobian(model, data, f, ref).reshape(6, nv)[:, cols] for f in self._frame_ids])
-            J = J_f[self._pt_frame]
+            # Which joints move each node: a via point's link's chain; a node where the path meets
+            # or leaves a wrap moves with the wrap's link (the tangency makes the length stationary
+            # in where along the surface it sits: the envelope theorem, as MuJoCo's tendon
+            # Jacobian), an idle wrap's nodes with the via point before them.
             if self._has_wraps:
-                # A node where the path meets or leaves a wrap moves with the wrap's link (the
-                # tangency makes the length stationary in where along the surface it sits: the
-                # envelope theorem, as MuJoCo's tendon Jacobian); an idle wrap's nodes sit on
-                # the via point before it and move with it.
-                n_w = len(self._wraps)
-                first = np.array([a for _, a, _ in self._wraps], dtype=int)
-                Jw = np.repeat(J_f[self._wrap_frame], 2, axis=0)
-                Jw = np.where(np.repeat(route["active"], 2)[:, None, None], Jw, np.repeat(J[first], 2, axis=0))
-                owner = np.where(np.repeat(route["active"], 2), np.repeat(self._wrap_frame, 2), -1)
-                w_origin = np.where((owner >= 0)[:, None], origin_f[np.maximum(owner, 0)], np.repeat(origin[first], 2, axis=0))
-                J = np.concatenate([J, Jw])
-                arm = np.concatenate([arm, pts[-2 * n_w :] - w_origin])
-            # v_p = v_o + w x (p - o): per joint column, Jv + Jw x arm.
-            w = J[:, 3:, :]
-            ax, ay, az = arm[:, 0, None], arm[:, 1, None], arm[:, 2, None]
-            Jp = J[:, :3, :] + np.stack(
-                [w[:, 1] * az - w[:, 2] * ay, w[:, 2] * ax - w[:, 0] * az, w[:, 0] * ay - w[:, 1] * ax], axis=1
-            )
-            dl = np.einsum("si,sin->sn", unit, Jp[self._seg_end] - Jp[self._seg])
-            R[self._path_tendons] = -np.add.reduceat(dl, self._seg_start, axis=0)
+                on = np.repeat(active, 2, axis=1)[:, :, None]
+                A = np.concatenate([np.broadcast_to(self._A_via, (N,) + self._A_via.shape),
+                                    np.where(on, self._A_wrap, self._A_idle)], axis=1)
+                D = A[:, self._seg_end] - A[:, self._seg]
+            else:
+                D = self._D_via
+            line = np.concatenate([unit, cross(pts[:, self._seg], unit)], axis=2)  # (u, p x u)
+            dl = np.matmul(line, twist.transpose(0, 2, 1)) * D
+            R[:, self._path_tendons] = -np.add.reduceat(dl, self._seg_start, axis=1)
             route["dl"] = dl
         return lengths, R, route
 
+    def _via_points(self, rot_f: np.ndarray, origin_f: np.ndarray) -> np.ndarray:
+        """(N, P, 3) every via point in the hand frame [m] from its link's rotations and origins."""
+        return origin_f[:, self._pt_frame] + np.einsum("npij,pj->npi", rot_f[:, self._pt_frame], self._pt_xyz)
+
     def _solve_wraps(self, pts: np.ndarray, rot_f: np.ndarray, origin_f: np.ndarray) -> tuple[np.ndarray, np.ndarray, list]:
-        """Every wrap's frame in the hand frame (rotations (W, 3, 3), centres (W, 3) [m]) and the
-        wrap geometry of the segment it sits on, one call per kind: [(kind, rows, WrapResult)]."""
+        """Every wrap's frame in the hand frame per posture (rotations (N, W, 3, 3), centres
+        (N, W, 3) [m]) and the wrap geometry of the segment it sits on, one call per kind for all
+        postures: [(kind, rows, WrapResult of N * len(rows) rows, posture-major)]."""
         from handpipe.model.wrapping import wrap
 
         f = self._wrap_frame
-        Rw = rot_f[f] @ self._wrap_rot
-        c = origin_f[f] + np.einsum("wij,wj->wi", rot_f[f], self._wrap_pos)
+        Rw = rot_f[:, f] @ self._wrap_rot
+        c = origin_f[:, f] + np.einsum("nwij,wj->nwi", rot_f[:, f], self._wrap_pos)
         a = self._wrap_first
-        p0 = np.einsum("wi,wij->wj", pts[a] - c, Rw)
-        p1 = np.einsum("wi,wij->wj", pts[a + 1] - c, Rw)
-        solved = [
-            (kind, rows, wrap(kind, p0[rows], p1[rows], self._wrap_radius[rows], self._wrap_side[rows]))
-            for kind, rows in self._wrap_kinds
-        ]
+        p0 = np.einsum("nwi,nwij->nwj", pts[:, a] - c, Rw)
+        p1 = np.einsum("nwi,nwij->nwj", pts[:, a + 1] - c, Rw)
+        N = len(pts)
+        solved = []
+        for kind, rows in self._wrap_kinds:
+            k = len(rows)
+            radius = np.tile(self._wrap_radius[rows], N) if N > 1 else self._wrap_radius[rows]
+            side = np.tile(self._wrap_side[rows], (N, 1)) if N > 1 else self._wrap_side[rows]
+            solved.append((kind, rows, wrap(kind, p0[:, rows].reshape(N * k, 3), p1[:, rows].reshape(N * k, 3), radius, side)))
         return Rw, c, solved
 
     def _wrap_nodes(
         self, pts: np.ndarray, rot_f: np.ndarray, origin_f: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Via points plus every wrap's two nodes [m] (an idle wrap's both on the via point
-        before it), whether each wrap is active, its arc length [m] and turning angle [rad].
-        All wraps of a kind go through one call of the wrap geometry (rows: radius, side)."""
-        n_w = len(self._wraps)
+        """Via points plus every wrap's two nodes (N, P + 2 W, 3) [m] (an idle wrap's both on the
+        via point before it), whether each wrap is active (N, W), its arc length (N, W) [m] and
+        turning angle (N, W) [rad]. All wraps of a kind go through one call of the wrap geometry."""
+        N, n_w = len(pts), len(self._wraps)
         Rw, c, solved = self._solve_wraps(pts, rot_f, origin_f)
         a = self._wrap_first
-        active = np.zeros(n_w, dtype=bool)
-        t0, t1 = np.empty((n_w, 3)), np.empty((n_w, 3))
-        arcs, turns = np.zeros(n_w), np.zeros(n_w)
+        active = np.zeros((N, n_w), dtype=bool)
+        t0, t1 = np.empty((N, n_w, 3)), np.empty((N, n_w, 3))
+        arcs, turns = np.zeros((N, n_w)), np.zeros((N, n_w))
         for _, rows, res in solved:
-            active[rows], t0[rows], t1[rows] = res.active, res.t0, res.t1
-            arcs[rows], turns[rows] = res.arc, res.turn
-        nodes = np.empty((2 * n_w, 3))
-        nodes[0::2] = np.where(active[:, None], c + np.einsum("wij,wj->wi", Rw, np.where(active[:, None], t0, 0.0)), pts[a])
-        nodes[1::2] = np.where(active[:, None], c + np.einsum("wij,wj->wi", Rw, np.where(active[:, None], t1, 0.0)), pts[a])
-        return np.concatenate([pts, nodes]), active, np.where(active, arcs, 0.0), np.where(active, turns, 0.0)
-
-    def _frames(self, qp: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """After Pinocchio's FK at ``qp``: the route links' rotations and origins and every via
-        point's offset from its link's origin, all in the hand frame [m]."""
-        import pinocchio as pin
-
-        pin.forwardKinematics(self.pin.model, self.pin.data, qp)
-        pin.updateFramePlacements(self.pin.model, self.pin.data)
-        oMf = self.pin.data.oMf  # type: ignore[attr-defined]
-        rot_f = np.array([oMf[f].rotation for f in self._frame_ids])
-        origin_f = np.array([oMf[f].translation for f in self._frame_ids])
-        arm = np.einsum("pij,pj->pi", rot_f[self._pt_frame], self._pt_xyz)  # point minus its frame origin
-        return rot_f, origin_f, arm
+            k = len(rows)
+            active[:, rows], t0[:, rows], t1[:, rows] = res.active.reshape(N, k), res.t0.reshape(N, k, 3), res.t1.reshape(N, k, 3)
+            arcs[:, rows], turns[:, rows] = res.arc.reshape(N, k), res.turn.reshape(N, k)
+        on = active[:, :, None]
+        nodes = np.empty((N, 2 * n_w, 3))
+        nodes[:, 0::2] = np.where(on, c + np.einsum("nwij,nwj->nwi", Rw, np.where(on, t0, 0.0)), pts[:, a])
+        nodes[:, 1::2] = np.where(on, c + np.einsum("nwij,nwj->nwi", Rw, np.where(on, t1, 0.0)), pts[:, a])
+        return np.concatenate([pts, nodes], axis=1), active, np.where(active, arcs, 0.0), np.where(active, turns, 0.0)
 
     def route_points(self, q: npt.ArrayLike, arc_samples: int = 12) -> list[Optional[np.ndarray]]:
         """Per tendon, its route as a polyline (P, 3) in the hand frame [m] at ``q`` [rad]: via
@@ -249,8 +260,8 @@ class TendonKinematics:
         out: list[Optional[np.ndarray]] = [None] * len(self.hand.tendons)
         if not self._path_tendons:
             return out
-        rot_f, origin_f, arm = self._frames(self.pin.to_pinocchio_q(np.asarray(q, dtype=float)))
-        pts = origin_f[self._pt_frame] + arm
+        rot_f, origin_f, _ = self.pin.placements_batch(np.asarray(q, dtype=float)[None, :], self._frame_ids)
+        pts = self._via_points(rot_f, origin_f)
         arcs: dict[int, np.ndarray] = {}
         if self._has_wraps:
             Rw, c, solved = self._solve_wraps(pts, rot_f, origin_f)
@@ -258,13 +269,13 @@ class TendonKinematics:
                 on_arc = arc_points(kind, res, self._wrap_radius[rows], arc_samples)
                 for k, w in enumerate(rows):
                     if res.active[k]:
-                        arcs[int(self._wrap_first[w])] = c[w] + on_arc[k] @ Rw[w].T
+                        arcs[int(self._wrap_first[w])] = c[0, w] + on_arc[k] @ Rw[0, w].T
         counts = [len(self.hand.tendons[i].path) for i in self._path_tendons]
         start = 0
         for i, n in zip(self._path_tendons, counts):
             rows_out = []
             for v in range(start, start + n):
-                rows_out.append(pts[v][None])
+                rows_out.append(pts[0, v][None])
                 if v in arcs:
                     rows_out.append(arcs[v])
             out[i] = np.concatenate(rows_out)
@@ -286,21 +297,10 @@ class TendonKinematics:
         return -self.moment_arms(q) @ np.asarray(qd, dtype=float)
 
     def batch(self, Q: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
-        """Lengths (T, m) and moment arms (T, m, n) over many postures ``Q`` (T, n) [rad].
-
-        Pulley tendons are evaluated for all postures at once; via-point tendons
-        take one Pinocchio pass per posture.
-        """
-        Q = np.atleast_2d(np.asarray(Q, dtype=float))
-        T, m, n = len(Q), len(self.hand.tendons), self.hand.n_joints
-        L = self._l_free[None, :] - Q @ self._R_const.T
-        R = np.broadcast_to(self._R_const, (T, m, n)).copy()
-        if self._path_tendons:
-            for k, q in enumerate(Q):
-                lk, Rk = self.evaluate(q)
-                assert Rk is not None
-                L[k, self._path_tendons] = lk[self._path_tendons]
-                R[k, self._path_tendons] = Rk[self._path_tendons]
+        """Lengths (T, m) [m] and moment arms (T, m, n) [m] over many postures ``Q`` (T, n) [rad]
+        (:meth:`evaluate_batch`)."""
+        L, R = self.evaluate_batch(Q)
+        assert R is not None
         return L, R
 
     # ---------------------------------------------------------------- friction
