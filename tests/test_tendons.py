@@ -77,15 +77,27 @@ def test_via_point_lengths_are_sums_of_segment_distances(kinematics):
     assert t.rest_length == pytest.approx(kin.lengths(np.zeros(spec.n_joints))[0])  # taut at the reference posture
 
 
-def test_batch_equals_single_postures(kinematics):
-    for hand in ("gripper3", "human_hand"):
-        kin = kinematics(hand)
-        Q = postures(kin.hand, 7, seed=8)
-        L, R = kin.batch(Q)
-        for k, q in enumerate(Q):
-            l1, R1 = kin.evaluate(q)
-            np.testing.assert_allclose(L[k], l1, rtol=0, atol=1e-15)
-            np.testing.assert_allclose(R[k], R1, rtol=0, atol=1e-15)
+@pytest.mark.parametrize("hand", ["gripper3", "human_hand", "friction_finger", "aero_hand"])
+def test_batch_equals_single_postures(kinematics, hand):
+    """Many postures in one call (numpy over the postures) equal one call each (a batch of one,
+    through Pinocchio's FK): lengths, moment arms and the drawn routes with their wrap arcs."""
+    kin = kinematics(hand)
+    Q = postures(kin.hand, 2 * kin.pin.SMALL_BATCH, seed=8)
+    L, R = kin.batch(Q)
+    routes = kin.route_points_batch(Q, arc_samples=6)
+    for k, q in enumerate(Q):
+        l1, R1 = kin.evaluate(q)
+        np.testing.assert_allclose(L[k], l1, rtol=0, atol=1e-15)
+        np.testing.assert_allclose(R[k], R1, rtol=0, atol=1e-15)
+        for i, (one, many) in enumerate(zip(kin.route_points(q, arc_samples=6), routes)):
+            assert (one is None) == (many is None) == (kin.hand.tendons[i].kind == "pulley")
+            if one is not None:
+                assert many is not None and one.shape == many[k].shape
+                np.testing.assert_allclose(many[k], one, rtol=0, atol=1e-15)
+                # the polyline through the arc samples is the route: never longer, and within the
+                # chords' shortfall (6 samples over half a turn: 1.6 % of the arc)
+                drawn = np.linalg.norm(np.diff(one, axis=0), axis=1).sum()
+                assert 0.98 * l1[i] <= drawn <= l1[i] + 1e-15
 
 
 def test_length_rate_is_minus_R_qd(kinematics):

@@ -255,30 +255,44 @@ class TendonKinematics:
         """Per tendon, its route as a polyline (P, 3) in the hand frame [m] at ``q`` [rad]: via
         points, and along each active wrap ``arc_samples`` points on the surface; None for a
         pulley tendon (no geometry)."""
+        batch = self.route_points_batch(np.asarray(q, dtype=float)[None, :], arc_samples)
+        return [None if r is None else r[0] for r in batch]
+
+    def route_points_batch(self, Q: npt.ArrayLike, arc_samples: int = 12) -> list[Optional[list[np.ndarray]]]:
+        """:meth:`route_points` at every posture of ``Q`` (N, n) [rad] in one pass: per tendon a
+        list of N polylines (P_k, 3) [m] (P_k changes with the wraps active at posture k), None
+        for a pulley tendon."""
         from handpipe.model.wrapping import arc_points
 
-        out: list[Optional[np.ndarray]] = [None] * len(self.hand.tendons)
+        Q = np.atleast_2d(np.asarray(Q, dtype=float))
+        N = len(Q)
+        out: list[Optional[list[np.ndarray]]] = [None] * len(self.hand.tendons)
         if not self._path_tendons:
             return out
-        rot_f, origin_f, _ = self.pin.placements_batch(np.asarray(q, dtype=float)[None, :], self._frame_ids)
+        rot_f, origin_f, _ = self.pin.placements_batch(Q, self._frame_ids)
         pts = self._via_points(rot_f, origin_f)
-        arcs: dict[int, np.ndarray] = {}
+        arcs: list[dict[int, np.ndarray]] = [{} for _ in range(N)]  # per posture: first via node -> arc points
         if self._has_wraps:
             Rw, c, solved = self._solve_wraps(pts, rot_f, origin_f)
             for kind, rows, res in solved:
-                on_arc = arc_points(kind, res, self._wrap_radius[rows], arc_samples)
-                for k, w in enumerate(rows):
-                    if res.active[k]:
-                        arcs[int(self._wrap_first[w])] = c[0, w] + on_arc[k] @ Rw[0, w].T
+                k_w = len(rows)
+                on_arc = arc_points(kind, res, np.tile(self._wrap_radius[rows], N), arc_samples).reshape(N, k_w, arc_samples, 3)
+                active = res.active.reshape(N, k_w)
+                for n_k, r_k in zip(*np.nonzero(active)):
+                    w = rows[r_k]
+                    arcs[n_k][int(self._wrap_first[w])] = c[n_k, w] + on_arc[n_k, r_k] @ Rw[n_k, w].T
         counts = [len(self.hand.tendons[i].path) for i in self._path_tendons]
         start = 0
         for i, n in zip(self._path_tendons, counts):
-            rows_out = []
-            for v in range(start, start + n):
-                rows_out.append(pts[0, v][None])
-                if v in arcs:
-                    rows_out.append(arcs[v])
-            out[i] = np.concatenate(rows_out)
+            routes = []
+            for k in range(N):
+                rows_out = []
+                for v in range(start, start + n):
+                    rows_out.append(pts[k, v][None])
+                    if v in arcs[k]:
+                        rows_out.append(arcs[k][v])
+                routes.append(np.concatenate(rows_out))
+            out[i] = routes
             start += n
         return out
 
