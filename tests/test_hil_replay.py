@@ -306,6 +306,146 @@ exit $RC
     assert ids.count(0x80) >= 90 and ids.count(0x201) >= 90 and ids.count(0x181) >= 80 and ids.count(0x701) >= 5
 
 
+#: The replay in a network namespace with the drives in a process of their own (handpipe.hil.simdrive.DriveProcess),
+#: over udp_multicast; argv[1]: JSON {hw, trajectory (.npz), out, drive_kwargs, fault (optional)}; prints a JSON line.
+_DRIVE_PROCESS_REPLAY = """
+import json, sys, threading, time
+import can, numpy as np
+from handpipe.config.hardware import load_hardware
+from handpipe.hil.replay import replay
+from handpipe.hil.simdrive import DriveProcess
+
+a = json.loads(sys.argv[1])
+hw = load_hardware(a["hw"])
+data = np.load(a["trajectory"])
+targets = {k: data[k] for k in data.files if k != "t"}
+nodes = [d.node_id for d in hw.config.actuators]
+injected = {}
+with DriveProcess(hw.config.bus.interface, hw.config.bus.channel, nodes, **a["drive_kwargs"]) as drives:
+    fault = a.get("fault")
+    if fault:  # once every drive is enabled and some SYNCs of the run went by (as _Injector does)
+        watch = can.Bus(interface="udp_multicast", channel=hw.config.bus.channel)
+
+        def inject():
+            deadline = time.monotonic() + 30
+            while not all(drives.call(n, "state") == "OPERATION ENABLED" for n in nodes):
+                if time.monotonic() > deadline:
+                    return
+                time.sleep(0.005)
+            while watch.recv(0) is not None:
+                pass
+            seen = 0
+            while seen < fault["after_syncs"] and time.monotonic() < deadline:
+                m = watch.recv(0.05)
+                seen += m is not None and not m.is_error_frame and m.arbitration_id == 0x80
+            injected.update(at=time.perf_counter(), wall=time.time())
+            drives.call(fault["node"], fault["call"], *fault["args"])
+
+        injector = threading.Thread(target=inject, daemon=True)
+        injector.start()
+    res = replay(hw, data["t"], targets, a["out"], mode="clamp")
+    if fault:
+        injector.join(5)
+        watch.shutdown()
+    states = {n: drives.call(n, "state") for n in nodes}
+print(json.dumps({"reason": res.reason, "injected": injected, "drive_states": states}))
+"""
+
+#: The drive model's arguments of _rig, for the drive process too.
+_RIG_DRIVES = {"time_constant_s": TAU, "following_error_window": 100_000, "max_speed_counts_s": 100_000_000}
+
+
+def _replay_with_drive_process(hw_path: Path, t, targets, out: Path, fault=None) -> dict:
+    """Run _DRIVE_PROCESS_REPLAY under NETNS (loopback up, multicast routed to it); what it printed."""
+    import subprocess
+    import sys
+
+    np.savez(out.parent / f"{out.name}-trajectory.npz", t=t, **targets)
+    hw = load_hardware(hw_path)
+    args = {"hw": str(hw_path), "trajectory": str(out.parent / f"{out.name}-trajectory.npz"), "out": str(out),
+            "drive_kwargs": {**_RIG_DRIVES, "heartbeat_ms": hw.config.loop.heartbeat_ms}, "fault": fault}
+    (out.parent / f"{out.name}-replay.py").write_text(_DRIVE_PROCESS_REPLAY)
+    script = ("ip link set lo up multicast on && ip route add 224.0.0.0/4 dev lo && "
+              f"exec {sys.executable} {out.parent / f'{out.name}-replay.py'} '{json.dumps(args)}'")
+    res = subprocess.run([*NETNS, "bash", "-c", script], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stdout + res.stderr
+    return json.loads(res.stdout.strip().splitlines()[-1])
+
+
+def _udp_paper_hw(folder: Path, group: str):
+    """The paper rig of _paper_hw on udp_multicast (group ``group``, inside a network namespace)."""
+    _paper_hw(folder)
+    text = (folder / "paper_rig.yaml").read_text().replace("interface: virtual", "interface: udp_multicast")
+    text = text.replace("channel: handpipe_sim", f"channel: '{group}'")
+    (folder / "paper_rig_udp.yaml").write_text(text)
+    return folder / "paper_rig_udp.yaml"
+
+
+def _tpdo_positions(path: Path, node_id: int) -> list[int]:
+    """The position actual value of every TPDO 1 (statusword u16, position i32) of ``node_id`` in a bus log, in order."""
+    return [int.from_bytes(m.data[2:6], "little", signed=True) for m in can.BLFReader(str(path))
+            if m.arbitration_id == 0x180 + node_id and not m.is_error_frame and len(m.data) >= 6]
+
+
+def _moving_part(seq: list[int]) -> tuple[int, list[int], int]:
+    """(first value, what lies between its leading and trailing repeats, last value): the repeats count the SYNCs
+    of enabling and of the stop, which depend on timing; the motion between them does not."""
+    i, j = 0, len(seq)
+    while i < j and seq[i] == seq[0]:
+        i += 1
+    while j > i and seq[j - 1] == seq[-1]:
+        j -= 1
+    return seq[0], seq[i:j], seq[-1]
+
+
+@pytest.mark.skipif(not NETNS, reason=NETNS_WHY or "no network namespace")
+def test_drives_in_their_own_process_answer_frame_for_frame_as_in_the_replay_s_process(paper_rig, tmp_path):
+    """The same replay with the drives in the replay's process (virtual bus) and in a DriveProcess (udp_multicast,
+    in a network namespace): the same setpoints go out, and each drive answers the k-th SYNC of the run with the
+    same position (the model steps by the configured cycle period, applying the RPDO that came before its SYNC)."""
+    from handpipe.trajectory import read_parquet
+
+    hw, bus, host = paper_rig
+    t, targets = _ramp(hw)
+    here = replay(hw, t, targets, tmp_path / "here", bus=bus, mode="clamp")
+    there = _replay_with_drive_process(_udp_paper_hw(tmp_path, "239.74.163.3"), t, targets, tmp_path / "there")
+    assert here.reason == "completed" and there["reason"] == "completed", (here.summary["detail"], there)
+    summary = json.loads((tmp_path / "there" / "hil.json").read_text())
+    assert summary["all_disabled"] and set(there["drive_states"].values()) == {"SWITCH ON DISABLED"}
+    fb_here, fb_there = read_parquet(tmp_path / "here" / "feedback.parquet"), read_parquet(tmp_path / "there" / "feedback.parquet")
+    names = [d.name for d in hw.config.actuators]
+    # A cycle a busy host skipped is sent by the next one: the commanded stream is the same sample for sample.
+    assert np.array_equal(fb_here.matrix("q_ref", names), fb_there.matrix("q_ref", names))
+    for d in hw.config.actuators:
+        first, moving, last = _moving_part(_tpdo_positions(tmp_path / "there" / "bus.blf", d.node_id))
+        assert (first, moving, last) == _moving_part(_tpdo_positions(tmp_path / "here" / "bus.blf", d.node_id)), d.name
+        assert first == 0 and len(moving) > 100 and d.from_counts(last) == pytest.approx(fb_there.matrix("q_ref", [d.name])[-1, 0], abs=2e-3)
+        # hil.json's tracking is that of the feedback.parquet the drives' TPDOs filled, as in the replay's own process.
+        worst, rms, n = _tracking_from_feedback(fb_there, "q", d.name)
+        assert summary["tracking"][d.name] == {"max": pytest.approx(worst, abs=1e-15), "rms": pytest.approx(rms, abs=1e-15), "samples": n}
+        assert n >= 0.9 * summary["cycles_sent"]
+
+
+@pytest.mark.skipif(not NETNS, reason=NETNS_WHY or "no network namespace")
+def test_an_emcy_from_a_drive_in_its_own_process_ends_in_the_quick_stop_within_the_counted_cycles(tmp_path):
+    """An EMCY raised in the drive process mid-run (DriveProcess.call): the replay reacts as to one from a drive in
+    its own process: at most two setpoints per drive after it, then quick stop and disable, every drive out of
+    OPERATION ENABLED, no setpoint beyond the limits."""
+    hw_path = _udp_paper_hw(tmp_path, "239.74.163.4")
+    hw = load_hardware(hw_path)
+    t, targets = _ramp(hw, seconds=1.5)
+    got = _replay_with_drive_process(hw_path, t, targets, tmp_path / "out",
+                                     fault={"node": hw.config.actuators[1].node_id, "call": "raise_emcy", "args": [0x3210], "after_syncs": 50})
+    assert got["injected"], got
+    summary = json.loads((tmp_path / "out" / "hil.json").read_text())
+    assert got["reason"] in ("emcy", "fault"), summary["detail"]
+    assert summary["stopped_at_perf_counter_s"] >= got["injected"]["at"]
+    _assert_stopped_after(hw, tmp_path / "out" / "bus.blf", got["injected"]["wall"], cycles=2)
+    assert summary["stop"]["kind"] == "quick_stop"
+    assert "OPERATION ENABLED" not in got["drive_states"].values()
+    _assert_no_setpoint_beyond_limits(hw, tmp_path / "out" / "bus.blf")
+
+
 def test_on_end_rest_moves_to_the_rest_posture_then_disables(paper_rig, tmp_path):
     hw, bus, host = paper_rig
     assert hw.config.loop.on_end == "rest"

@@ -23,7 +23,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Mapping, Optional
+from typing import TYPE_CHECKING, Any, Callable, Mapping, Optional
 
 from handpipe.hil.bus import SOCKETCAN_LAYOUT, BusMonitor
 from handpipe.hil.loop_common import (NO_ANSWER, ReplayResult, _ChannelFreeLog, _classify, _EnableFailed, _finish, _open_own_bus,
@@ -70,11 +70,15 @@ def _run(hw: "Hardware", pre: "Preflight", out_dir: Path, bus: "Optional[can.Bus
     net.NOTIFIER_CYCLE = 0.05
     # canopen infers Network.listeners as list[MessageListener] (unannotated); can.Notifier takes any listener.
     net.listeners.extend([logger, monitor])  # type: ignore[list-item]
-    send = net.send_message
-
     def logged_send(can_id: int, data: bytes, remote: bool = False) -> None:
-        send(can_id, data, remote)
-        logger(can.Message(arbitration_id=can_id, data=bytes(data), is_extended_id=can_id > 0x7FF, timestamp=time.time()))
+        # canopen's Network.send_message (one frame under its send lock, then its receive-thread check), with
+        # that same frame logged: building and copying a second one for the log was ~5 us of ~20 per frame.
+        msg = can.Message(arbitration_id=can_id, data=bytes(data), is_extended_id=can_id > 0x7FF, is_remote_frame=remote)
+        with net.send_lock:
+            bus.send(msg)
+        net.check()
+        msg.timestamp = time.time()
+        logger.write(msg)  # a frame built here has no channel: no copy without it needed
 
     net.send_message = logged_send  # type: ignore[method-assign]
     net.connect()
@@ -93,6 +97,8 @@ def _run(hw: "Hardware", pre: "Preflight", out_dir: Path, bus: "Optional[can.Bus
         _add_402_nodes(net, drives, nodes, watch, enable_timeout_s)
         _enable_402(net, drives, nodes, watch, period, enable_timeout_s, answered)
         stream, start = _plan_start(hw, pre, _actual_positions(drives, nodes), move_to_start)
+        setpoint_pdos = {d.name: _SetpointPdo(nodes[d.name]) for d in drives}
+        enable_operation = p402.controlword(p402.Command.ENABLE_OPERATION)
         t0 = time.perf_counter()
         with watch.lock:  # a drive that has not beaten yet gets the timeout from now
             for d in drives:
@@ -105,10 +111,7 @@ def _run(hw: "Hardware", pre: "Preflight", out_dir: Path, bus: "Optional[can.Bus
             with watch.lock:  # the feedback to the previous SYNC, before this cycle's SYNC brings new
                 fbs = {d.name: watch.feedback.get(d.node_id) for d in drives}
             for d in drives:
-                node = nodes[d.name]
-                node.rpdo[1]["Controlword"].raw = p402.controlword(p402.Command.ENABLE_OPERATION)
-                node.rpdo[1]["Target position"].raw = int(stream.counts[d.name][k])
-                node.rpdo[1].transmit()
+                setpoint_pdos[d.name].send(enable_operation, int(stream.counts[d.name][k]))
             syncs.append(time.perf_counter())  # before the SYNC: its answer can only come later
             net.sync.transmit()
             # Recorded once the SYNC went out: synchronous RPDOs take effect at the SYNC, so a cycle
@@ -135,8 +138,12 @@ def _run(hw: "Hardware", pre: "Preflight", out_dir: Path, bus: "Optional[can.Bus
         # Quick stop first unless the drives are at rest (a ramp brought them there) or nothing moved yet
         # (enabling failed, a refused start); a ramp's disable goes out on the loop's clock, a cycle after its last setpoint.
         quick = not (at_rest or reason in ("enable_failed", "start_mismatch"))
-        stop_failures = _controlled_stop(net, nodes, period, quick=quick, not_before=None if quick or end is None else end.next_due)
-        final = _states_by_sdo(nodes, answered | _beating(watch, drives)) if reason == "enable_failed" else _states_by_tpdo(nodes)
+        stop_failures, last_sync = _controlled_stop(net, nodes, period, quick=quick, not_before=None if quick or end is None else end.next_due)
+        if reason == "enable_failed":
+            final = _states_by_sdo(nodes, answered | _beating(watch, drives))
+        else:
+            _await_answers(watch, drives, last_sync, timeout)
+            final = _states_by_tpdo(nodes)
         net.sync.stop()
         net.disconnect()  # its notifier stops (and closes) the bus log it was given
         if own_bus:
@@ -192,7 +199,7 @@ def _enable_402(net, drives, nodes: dict, watch: _Watch, period: float, timeout_
         answered.add(d.name)
         node.sdo[p402.OD_MODES_OF_OPERATION].raw = p402.MODE_CSP
         node.sdo[p402.OD_COMM_CYCLE_PERIOD].raw = int(period * 1e6)
-        node.tpdo[1].add_callback(lambda m, nid=node.id: _feedback(watch, nid, m))
+        node.tpdo[1].add_callback(_feedback_callback(watch, node.id, node.tpdo[1]))
     net.nmt.state = "OPERATIONAL"
     net.sync.start(period)
     for d in drives:
@@ -230,9 +237,39 @@ def _emcy(watch: _Watch, nid: int, err) -> None:
         watch.emcy.append((nid, int(err.code), time.perf_counter()))
 
 
-def _feedback(watch: _Watch, nid: int, pdo) -> None:
-    with watch.lock:
-        watch.feedback[nid] = (time.perf_counter(), int(pdo["Statusword"].raw), int(pdo["Position actual value"].raw))
+def _feedback_callback(watch: _Watch, nid: int, pdo) -> Callable[[Any], None]:
+    """The TPDO callback that puts (time [perf_counter s], statusword, position [counts]) of node ``nid`` into ``watch``.
+
+    The two variables are looked up once and decoded from the map's data by their object dictionary
+    entries: canopen's ``.raw`` getter formats a debug message on every read, logged or not (~8 us of
+    the ~30 a TPDO cost the master at 265 Hz).
+    """
+    sw, pos = pdo["Statusword"], pdo["Position actual value"]
+
+    def on_tpdo(_pdo) -> None:
+        with watch.lock:
+            watch.feedback[nid] = (time.perf_counter(), int(sw.od.decode_raw(sw.get_data())), int(pos.od.decode_raw(pos.get_data())))
+
+    return on_tpdo
+
+
+class _SetpointPdo:
+    """A drive's RPDO 1 (controlword, target position [counts]) written and sent each cycle.
+
+    The values are encoded by their object dictionary entries into canopen's own map
+    (``PdoVariable.set_data``: what the ``.raw`` setter does, without formatting a debug message per
+    write), so ``node.rpdo[1]`` holds what went out last, as the stop's controlwords expect.
+    """
+
+    def __init__(self, node) -> None:
+        self.pdo = node.rpdo[1]
+        self.controlword, self.target = self.pdo["Controlword"], self.pdo["Target position"]
+
+    def send(self, controlword: int, target: int) -> None:
+        """Set both values and transmit the RPDO once."""
+        self.controlword.set_data(self.controlword.od.encode_raw(controlword))
+        self.target.set_data(self.target.od.encode_raw(target))
+        self.pdo.transmit()
 
 
 def _unanswered_for(syncs: list[float], answered_at: float, now: float) -> float:
@@ -286,8 +323,9 @@ def _hold(net, nodes, drives, counts, period: float, seconds: float, stop, monit
     return "completed", ""
 
 
-def _controlled_stop(net, nodes, period: float, quick: bool, not_before: float | None = None) -> int:
-    """Quick stop (after a fault), then disable every drive [period: s]; the number of sends that failed.
+def _controlled_stop(net, nodes, period: float, quick: bool, not_before: float | None = None) -> tuple[int, float]:
+    """Quick stop (after a fault), then disable every drive [period: s]; the number of sends that failed, and
+    when [perf_counter s] the last SYNC went out (the drives' final TPDOs answer it).
 
     ``not_before`` [perf_counter s]: the first command waits until then (the next cycle after a stop
     ramp: its last setpoint gets its cycle before the drives are disabled).
@@ -302,12 +340,30 @@ def _controlled_stop(net, nodes, period: float, quick: bool, not_before: float |
                 node.rpdo[1].transmit()
             except Exception:  # a dead bus: nothing more can be sent; the others are still tried
                 failures += 1
+        last_sync = time.perf_counter()
         try:
             net.sync.transmit()
         except Exception:
             failures += 1
         time.sleep(2 * period)
-    return failures
+    return failures, last_sync
+
+
+def _await_answers(watch: _Watch, drives, since: float, timeout_s: float) -> None:
+    """Wait until every drive's TPDO came after ``since`` [perf_counter s] or ``timeout_s`` [s] went by.
+
+    The final states are read from the TPDOs that answer the stop's last SYNC; two periods after it were not
+    always enough for them at 265 Hz with the drives in another process on a busy host (a run that had
+    disabled every drive reported OPERATION ENABLED). A drive that no longer answers costs the timeout.
+    """
+    deadline = time.perf_counter() + timeout_s
+    while True:
+        with watch.lock:
+            if all(watch.feedback.get(d.node_id, (-math.inf,))[0] > since for d in drives):
+                return
+        if time.perf_counter() > deadline:
+            return
+        time.sleep(0.001)
 
 
 def _states_by_tpdo(nodes) -> dict[str, str]:

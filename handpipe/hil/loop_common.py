@@ -45,12 +45,14 @@ How each ending stops the drives (hil.json "stop"):
 
 from __future__ import annotations
 
+import contextlib
+import gc
 import json
 import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Callable, Mapping, NamedTuple, Optional
+from typing import TYPE_CHECKING, Any, Callable, Iterator, Mapping, NamedTuple, Optional
 
 import numpy as np
 
@@ -61,6 +63,7 @@ from handpipe.config.hardware import INT32_RANGE
 from handpipe.hil.protocols import cia402 as p402
 from handpipe.hil.records import cycle_stats, tracking
 from handpipe.hil.safety import Preflight, holds, limits_from_config, plan_start, plan_stop, start_table
+from handpipe.hil.timing import sleep_until
 
 if TYPE_CHECKING:
     import can
@@ -224,6 +227,7 @@ def _run_cycles(
     """
     cycle, reacted = 0, None
     detail = ""
+    _freeze_setup()
     while True:
         if stream.k == stream.n:
             if stream.stopping or not stream.moving(stream.k):
@@ -285,15 +289,50 @@ class _EnableFailed(Exception):
 NO_ANSWER = "no answer"
 
 
+_FREEZE_OWNED = threading.Event()  # set while a replay's no_long_gc_pauses froze the objects (and will unfreeze them)
+
+
+@contextlib.contextmanager
+def no_long_gc_pauses() -> Iterator[None]:
+    """Collect, then freeze what is alive for the run: the collector's full passes then skip it.
+
+    A full pass over a process with many objects (a pipeline that built and
+    simulated first, a test session) holds the GIL for 100 ms and more: every
+    thread stops, SYNCs and feedback stall, and the watchdog stops the run.
+    gc.freeze is process-wide, so it is undone after the run, and left alone
+    if someone else froze objects already. What the loop sets up is frozen too
+    once its cycles start (:func:`_freeze_setup`).
+    """
+    if gc.get_freeze_count():
+        yield
+        return
+    gc.collect()
+    gc.freeze()
+    _FREEZE_OWNED.set()
+    try:
+        yield
+    finally:
+        _FREEZE_OWNED.clear()
+        gc.unfreeze()
+
+
+def _freeze_setup() -> None:
+    """Freeze what the loop set up (canopen's network and nodes with their object dictionaries, the bus
+    threads' state) when :func:`no_long_gc_pauses` owns the freeze: left young, the first generation-1 pass
+    over it took 2.4-7 ms at about 1 s into a 265 Hz run of 16 drives (the worst late cycles of those runs),
+    and a full pass later could take tens. gc.freeze only moves lists: no pause of its own."""
+    if _FREEZE_OWNED.is_set():
+        gc.freeze()
+
+
 def _wait_for_cycle(t0: float, k: int, period: float) -> Optional[float]:
-    """Sleep until cycle k is due (t0 + k period [s]); its start time, or None if it is already a period late."""
+    """Wait until cycle k is due (t0 + k period [s], a fixed schedule that never drifts); its start time,
+    or None if it is already a period late."""
     due = t0 + k * period
+    # A wait on the clock alone: waking early on a bus alarm (threading.Event, select) cut the reaction to
+    # an error frame from ~1 period to ~1 ms but tripled the cycle jitter of 16 drives in bench_hil.
+    sleep_until(due)
     now = time.perf_counter()
-    if now < due:
-        # A plain sleep: waking early on a bus alarm (threading.Event, select) cut the reaction to an
-        # error frame from ~1 period to ~1 ms but tripled the cycle jitter of 16 drives in bench_hil.
-        time.sleep(due - now)
-        now = time.perf_counter()
     return None if now - due > period else now
 
 
@@ -315,27 +354,38 @@ def _open_own_bus(cfg: "HardwareConfig") -> "can.BusABC":
 
 
 class _ChannelFreeLog:
-    """Forwards frames to a python-can log writer without their channel.
+    """Forwards frames to a python-can log writer without their channel, one frame at a time.
 
     A virtual bus names its channel with a string; BLF stores a 16-bit channel
     number and python-can parses trailing digits of the name into it, which can
-    overflow. The log has one bus anyway.
+    overflow. The log has one bus anyway. Frames come from two threads (the loop
+    logs what it sends, the bus's receive thread what it hears); python-can's
+    writers are not thread-safe (BLFWriter's container flush can drop the header
+    of a frame appended meanwhile: one 265 Hz bench_hil log no longer parsed), so
+    a lock keeps them apart.
     """
 
     def __init__(self, writer):
         self.writer = writer
+        self._lock = threading.Lock()
 
     def __call__(self, msg) -> None:
         import copy
 
         m = copy.copy(msg)
         m.channel = None
-        self.writer(m)
+        self.write(m)
+
+    def write(self, msg) -> None:
+        """Log ``msg`` as it is (a frame without a channel: one built by the loop)."""
+        with self._lock:
+            self.writer(msg)
 
     on_message_received = __call__
 
     def stop(self) -> None:
-        self.writer.stop()
+        with self._lock:
+            self.writer.stop()
 
     def on_error(self, exc: Exception) -> None:  # python-can's Listener interface
         raise exc

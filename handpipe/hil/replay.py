@@ -18,22 +18,22 @@ sent. hil.json is written however a run that opened the bus ends.
 
 from __future__ import annotations
 
-import contextlib
-import gc
 import json
 import math
 import threading
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Iterator, Mapping, NoReturn, Optional
+from typing import TYPE_CHECKING, Any, Mapping, NoReturn, Optional
 
 import numpy as np
 
 from handpipe import atomic
 from handpipe.errors import ConfigError, HardwareError, Issue
 from handpipe.hil.loop_cia402 import _run
-from handpipe.hil.loop_common import HIL_JSON, NO_ANSWER, ReplayResult, counts_for  # noqa: F401 - NO_ANSWER: still importable from here
+from handpipe.hil.loop_common import HIL_JSON, NO_ANSWER, ReplayResult, counts_for, no_long_gc_pauses  # noqa: F401 - NO_ANSWER: still importable from here
+from handpipe.hil import timing
 from handpipe.hil.loop_dbc import _dbc_protocol, _run_dbc
 from handpipe.hil.protocols import cia402 as p402
+from handpipe.hil.timing import realtime, switch_interval
 from handpipe.hil.safety import (BoundsError, Mode, Preflight, check_bounds, clamp_report, limits_from_config, preflight,
                                   violations_table)
 
@@ -57,6 +57,7 @@ def replay(
     enable_timeout_s: float = 2.0,
     move_to_start: bool = False,
     record: Optional[Mapping[str, Any]] = None,
+    realtime_priority: Optional[int] = None,
 ) -> ReplayResult:
     """Replay ``targets`` (drive name -> SI values at ``times`` [s]) on the drives of ``hw``.
 
@@ -68,6 +69,11 @@ def replay(
     ``loop.start_tolerance`` [SI] from the first sample refuses the run
     ("start_mismatch") unless ``move_to_start``, which moves it there at its
     limits first. The way there is rate limited either way.
+
+    ``realtime_priority`` (1-99, Linux, root or CAP_SYS_NICE): the loop's thread, and the bus threads it
+    starts, run under SCHED_FIFO at that priority for the run, so other processes on the host cannot
+    delay a cycle (:func:`handpipe.hil.timing.realtime`); hil.json's "realtime" says what was asked and got. Default: the
+    ordinary scheduler, and no "realtime" entry.
 
     Raises:
         ConfigError: ``log_name`` is not a plain file name with a suffix of LOG_SUFFIXES
@@ -118,7 +124,9 @@ def replay(
     if protocols not in ({"dbc"}, {"cia402"}):
         raise HardwareError("one run drives either CiA 402 or DBC drives; this config mixes them")
     loop = _run_dbc if protocols == {"dbc"} else _run
-    with _no_long_gc_pauses():
+    with no_long_gc_pauses(), switch_interval(timing.SWITCH_INTERVAL_S), realtime(realtime_priority) as got:
+        if realtime_priority is not None:
+            extra["realtime"] = got
         return loop(hw, pre, out_dir, bus, log_path, stop or threading.Event(), enable_timeout_s, move_to_start, extra)
 
 
@@ -169,27 +177,6 @@ def _preflight(hw: "Hardware", times: np.ndarray, targets: dict[str, np.ndarray]
                    "detail": "the trajectory breaks the drives' limits; nothing was sent:\n" + violations_table(pre), **extra}
         _refuse(out_dir, summary, HardwareError(summary["detail"]))
     return pre
-
-
-@contextlib.contextmanager
-def _no_long_gc_pauses() -> Iterator[None]:
-    """Collect, then freeze what is alive for the run: the collector's full passes then skip it.
-
-    A full pass over a process with many objects (a pipeline that built and
-    simulated first, a test session) holds the GIL for 100 ms and more: every
-    thread stops, SYNCs and feedback stall, and the watchdog stops the run.
-    gc.freeze is process-wide, so it is undone after the run, and left alone
-    if someone else froze objects already.
-    """
-    if gc.get_freeze_count():
-        yield
-        return
-    gc.collect()
-    gc.freeze()
-    try:
-        yield
-    finally:
-        gc.unfreeze()
 
 
 def _with_move_to_rest(hw: "Hardware", times: np.ndarray, targets: dict[str, np.ndarray]) -> tuple[np.ndarray, dict[str, np.ndarray]]:

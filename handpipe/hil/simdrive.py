@@ -17,12 +17,16 @@ canopen 2.4 quirks handled here:
 
 from __future__ import annotations
 
+import gc
+import json
 import math
 import struct
+import subprocess
+import sys
 import threading
 from importlib import resources
 from pathlib import Path
-from typing import Iterable
+from typing import Any, Iterable, Optional
 
 import can
 import canopen
@@ -30,7 +34,7 @@ import canopen
 from handpipe.hil.protocols import cia402 as p
 from handpipe.hil.protocols.cia402 import State
 
-__all__ = ["EDS_PATH", "SimulatedCiA402Drive", "SimDriveHost", "run_drives",
+__all__ = ["EDS_PATH", "SimulatedCiA402Drive", "SimDriveHost", "run_drives", "DriveProcess",
            "EMCY_FOLLOWING_ERROR"]
 
 EDS_PATH = Path(str(resources.files("handpipe") / "data" / "cia402_drive.eds"))
@@ -371,3 +375,133 @@ def run_drives(bus: can.BusABC, node_ids: Iterable[int], **drive_kwargs) -> SimD
     The bus is not shut down by ``close()`` (it belongs to the caller).
     """
     return SimDriveHost(bus, node_ids, **drive_kwargs)
+
+
+#: What :meth:`DriveProcess.call` may ask of a drive in the child process (its fault injection and state).
+_CALLS = frozenset({"raise_emcy", "freeze", "resume", "stop_heartbeat", "start_heartbeat", "safe_torque_off",
+                    "state", "position", "nmt_state"})
+
+
+class DriveProcess:
+    """Simulated drives in a process of their own (``python -m handpipe.hil.simdrive``), on a python-can bus
+    they open there: the master's process then runs no drive model.
+
+    A bus that reaches across processes is needed: python-can's ``udp_multicast`` (in a private network
+    namespace for tests and benchmarks) or SocketCAN. The child reads one JSON request a line from its
+    stdin (:meth:`call`) and answers on its stdout; it closes its drives and its bus when stdin closes.
+
+    Args:
+        interface, channel: the python-can bus (udp_multicast: wrapped in NoEcho, as a master's is).
+        node_ids: the drives' node ids.
+        ready_timeout_s: how long [s] the child may take to import, open its bus and boot its drives.
+        realtime_priority: the child's threads under SCHED_FIFO at this priority (handpipe.hil.replay.realtime;
+            the ready answer says what it got); None: the ordinary scheduler.
+        drive_kwargs: :class:`SimulatedCiA402Drive`'s keyword arguments (JSON values).
+    """
+
+    def __init__(self, interface: str, channel: str, node_ids: Iterable[int], *, ready_timeout_s: float = 30.0,
+                 realtime_priority: Optional[int] = None, **drive_kwargs: Any):
+        self.node_ids = [int(n) for n in node_ids]
+        spec = {"interface": interface, "channel": channel, "node_ids": self.node_ids, "drive_kwargs": drive_kwargs,
+                "realtime_priority": realtime_priority}
+        self.proc = subprocess.Popen([sys.executable, "-m", "handpipe.hil.simdrive", json.dumps(spec)],
+                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, bufsize=1)
+        self.pid = self.proc.pid
+        self._lock = threading.Lock()
+        answer = self._answer(ready_timeout_s)
+        if answer.get("ready") != sorted(self.node_ids):
+            self.close()
+            raise RuntimeError(f"the drive process did not start its drives: {answer}")
+        self.realtime: dict = answer.get("realtime", {})
+
+    def _answer(self, timeout_s: float) -> dict:
+        """The child's next answer line; RuntimeError if it exits or says nothing within ``timeout_s`` [s]."""
+        out = self.proc.stdout
+        assert out is not None  # opened with stdout=PIPE
+        box: list[str] = []
+        reader = threading.Thread(target=lambda: box.append(out.readline()), daemon=True)
+        reader.start()
+        reader.join(timeout_s)
+        if not box or not box[0]:
+            raise RuntimeError(f"the drive process (pid {self.pid}) gave no answer within {timeout_s:g} s "
+                               f"(exit code {self.proc.poll()})")
+        return json.loads(box[0])
+
+    def call(self, node_id: int, name: str, *args: Any, timeout_s: float = 10.0) -> Any:
+        """Call drive ``node_id``'s method ``name`` (one of _CALLS; a property is read) in the child; its result.
+
+        Returns once the child did it: a fault injected here is on the bus when this returns.
+        """
+        if name not in _CALLS:
+            raise ValueError(f"{name!r} is not one of {sorted(_CALLS)}")
+        with self._lock:
+            stdin = self.proc.stdin
+            assert stdin is not None  # opened with stdin=PIPE
+            stdin.write(json.dumps({"node": int(node_id), "call": name, "args": list(args)}) + "\n")
+            stdin.flush()
+            answer = self._answer(timeout_s)
+        if "error" in answer:
+            raise RuntimeError(f"drive {node_id}: {name}{tuple(args)} failed in the drive process: {answer['error']}")
+        return answer.get("result")
+
+    def __enter__(self) -> "DriveProcess":
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+    def close(self, timeout_s: float = 10.0) -> None:
+        """Close stdin (the child closes its drives and bus, then exits) and wait; killed after ``timeout_s`` [s]."""
+        if self.proc.poll() is None:
+            try:
+                if self.proc.stdin is not None:
+                    self.proc.stdin.close()
+                self.proc.wait(timeout_s)
+            except (OSError, subprocess.TimeoutExpired):
+                self.proc.kill()
+                self.proc.wait()
+        if self.proc.stdout is not None:
+            self.proc.stdout.close()
+
+
+def _serve(spec: dict, requests: Any, answers: Any) -> None:
+    """The child of :class:`DriveProcess`: host the drives on their bus, answer requests until ``requests`` ends."""
+    import logging
+
+    from handpipe.hil.bus import NoEcho
+
+    from handpipe.hil.timing import realtime
+
+    logging.getLogger("canopen").setLevel(logging.ERROR)  # canopen's per-frame debug and info lines
+    with realtime(spec.get("realtime_priority")) as got:  # before any thread starts: they all inherit it
+        raw = can.Bus(interface=spec["interface"], channel=spec["channel"])
+        bus: can.BusABC = NoEcho(raw).bus if spec["interface"] == "udp_multicast" else raw
+        host = run_drives(bus, spec["node_ids"], **spec["drive_kwargs"])
+    # The drives' object dictionaries (thousands of objects) out of the collector's reach: a pass over them
+    # holds the GIL for milliseconds, and every SYNC's answer waits (this process lives for them alone).
+    gc.collect()
+    gc.freeze()
+
+    def say(answer: dict) -> None:
+        answers.write(json.dumps(answer) + "\n")
+        answers.flush()
+
+    try:
+        say({"ready": sorted(host.drives), "realtime": got})
+        for line in requests:
+            req = json.loads(line)
+            try:
+                if req["call"] not in _CALLS:
+                    raise ValueError(f"{req['call']!r} is not one of {sorted(_CALLS)}")
+                attr = getattr(host[int(req["node"])], req["call"])
+                result: Optional[Any] = attr(*req["args"]) if callable(attr) else attr
+                say({"result": result.value if isinstance(result, State) else result})
+            except Exception as e:  # noqa: BLE001 - the parent gets it as its answer
+                say({"error": f"{type(e).__name__}: {e}"})
+    finally:
+        host.close()
+        bus.shutdown()
+
+
+if __name__ == "__main__":
+    _serve(json.loads(sys.argv[1]), sys.stdin, sys.stdout)
