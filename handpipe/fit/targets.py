@@ -30,30 +30,69 @@ def measure_all(hand: HandSpec, targets: Sequence[Target]) -> np.ndarray:
     kin = TendonKinematics(hand)
     statics = Statics(kin)
     out = np.full(len(targets), np.nan)
+    # Moment arms and excursions over ranges are tendon kinematics alone: every posture they
+    # need in one batched evaluation (a table's 35 rows were 70 single calls, 40 % of a fit's
+    # evaluation), each target then reads its rows.
+    kinematic = [(i, _kinematic_postures(hand, t)) for i, t in enumerate(targets) if _is_kinematic(t)]
+    if kinematic:
+        L, R = kin.evaluate_batch(np.concatenate([Q for _, Q in kinematic]))
+        assert R is not None
+        row = 0
+        for i, Q in kinematic:
+            out[i] = _kinematic_value(hand, targets[i], L[row : row + len(Q)], R[row : row + len(Q)])
+            row += len(Q)
     for i, t in enumerate(targets):
+        if _is_kinematic(t):
+            continue
         try:
-            out[i] = _measure(hand, kin, statics, t)
+            out[i] = _measure(hand, statics, t)
         except TargetError:
             pass
     return out
 
 
-def _measure(hand: HandSpec, kin, statics, t: Target) -> float:
+def _is_kinematic(t: Target) -> bool:
+    """A target measured from tendon lengths and moment arms alone (no statics)."""
+    return t.range is not None or t.kind == "moment_arm"
+
+
+def _posture(hand: HandSpec, t: Target) -> np.ndarray:
+    """The target's posture [rad] (the tendon set's reference when it names none)."""
+    return np.array(hand.postures[t.posture] if t.posture else hand.tendon_set.reference, dtype=float)
+
+
+def _kinematic_postures(hand: HandSpec, t: Target) -> np.ndarray:
+    """The postures (k, n) [rad] a kinematic target is measured at: the range's two ends, or its posture."""
+    q = _posture(hand, t)
+    if t.range is None:
+        return q[None, :]
+    ang = ANGLE_SCALE[hand.config.angles]
+    j = hand.joint_names.index(str(t.joint))
+    Q = np.array([q, q])
+    Q[0, j], Q[1, j] = t.range[0] * ang, t.range[1] * ang
+    return Q
+
+
+def _kinematic_value(hand: HandSpec, t: Target, L: np.ndarray, R: np.ndarray) -> float:
+    """A kinematic target's value in the hand file's units from the lengths (k, m) [m] and moment
+    arms (k, m, n) [m] at :func:`_kinematic_postures`."""
     ls, ang = LENGTH_SCALE[hand.config.units], ANGLE_SCALE[hand.config.angles]
-    q = np.array(hand.postures[t.posture] if t.posture else hand.tendon_set.reference, dtype=float)
-    i = hand.tendon_names.index(str(t.tendon)) if t.tendon else -1
-    j = hand.joint_names.index(str(t.joint)) if t.joint else -1
+    i = hand.tendon_names.index(str(t.tendon))
+    j = hand.joint_names.index(str(t.joint))
     if t.range is not None:
         # R = -dl/dq, so the mean moment arm over [a, b] is (l(a) - l(b)) / (b - a) exactly, and
         # the pull-in over the range is l(a) - l(b): two lengths, no sampling.
-        qa, qb = q.copy(), q.copy()
-        qa[j], qb[j] = t.range[0] * ang, t.range[1] * ang
-        drop = float(kin.lengths(qa)[i] - kin.lengths(qb)[i])
+        drop = float(L[0, i] - L[1, i])
         return drop / ((t.range[1] - t.range[0]) * ang) / ls if t.kind == "moment_arm" else drop / ls
-    if t.kind == "moment_arm":
-        _, R = kin.evaluate(q)
-        assert R is not None
-        return float(R[i, j]) / ls
+    return float(R[0, i, j]) / ls
+
+
+def _measure(hand: HandSpec, statics, t: Target) -> float:
+    """A target measured through the statics (excursion at a posture, tension, angle, angle ratio)."""
+    ls, ang = LENGTH_SCALE[hand.config.units], ANGLE_SCALE[hand.config.angles]
+    q = _posture(hand, t)
+    i = hand.tendon_names.index(str(t.tendon)) if t.tendon else -1
+    j = hand.joint_names.index(str(t.joint)) if t.joint else -1
     if t.kind == "excursion":
         return float(statics.excursions({"p": q})["p"][i]) / ls
     if t.kind == "tension":
