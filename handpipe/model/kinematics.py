@@ -148,7 +148,11 @@ def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def _frame_with_z(k: np.ndarray) -> np.ndarray:
-    """A rotation whose third column is the unit vector ``k`` (any first two completing it)."""
+    """A rotation whose third column is the unit vector ``k`` (any first two completing it; the
+    identity when ``k`` is z already, as for every DH joint: then nothing is turned and a link
+    frame on its joint is read out by a copy, not a product)."""
+    if np.array_equal(k, [0.0, 0.0, 1.0]):
+        return np.eye(3)
     a = np.array([1.0, 0.0, 0.0]) if abs(k[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
     x = np.cross(a, k)
     x /= np.linalg.norm(x)
@@ -251,6 +255,10 @@ class PinocchioHand:
         out[:, :, 3, :3] = 0.0
         out[:, :, 3, 3] = 1.0
         for k, (joint, RFt) in enumerate(self._frame_plan(self._frame_ids)):
+            if RFt is None:  # the frame is its joint's (turned) frame
+                out[k, :, :3, :3] = G[joint]
+                out[k, :, :3, 3] = p[joint]
+                continue
             out[k, :, :3, :] = (G[joint].reshape(-1, 3) @ RFt).reshape(n, 3, 4)
             out[k, :, :3, 3] += p[joint]
         return out.transpose(1, 0, 2, 3)
@@ -278,6 +286,9 @@ class PinocchioHand:
         rot = np.empty((n, len(fids), 3, 3))
         pos = np.empty((n, len(fids), 3))
         for k, (joint, RFt) in enumerate(plan):
+            if RFt is None:  # the frame is its joint's (turned) frame
+                rot[:, k], pos[:, k] = G[joint], p[joint]
+                continue
             RT = (G[joint].reshape(-1, 3) @ RFt).reshape(n, 3, 4)
             rot[:, k] = RT[:, :, :3]
             pos[:, k] = RT[:, :, 3] + p[joint]
@@ -351,10 +362,13 @@ class PinocchioHand:
         p = np.empty((len(joints) + 1, n, 3))
         G[0], p[0] = np.eye(3), 0.0
         for i, (parent, Ct, revolute, axis, col) in enumerate(joints, start=1):
-            # [G_p C | G_p p_M]: the placement's rotation and translation in one product
-            BT = (G[parent].reshape(-1, 3) @ Ct).reshape(n, 3, 4)
-            p[i] = p[parent] + BT[:, :, 3]
-            B = BT[:, :, :3]
+            if Ct.shape[1] == 1:  # the placement turns nothing: only its translation is a product
+                B = G[parent]
+                p[i] = p[parent] + (B.reshape(-1, 3) @ Ct).reshape(n, 3)
+            else:  # [G_p C | G_p p_M]: the placement's rotation and translation in one product
+                BT = (G[parent].reshape(-1, 3) @ Ct).reshape(n, 3, 4)
+                p[i] = p[parent] + BT[:, :, 3]
+                B = BT[:, :, :3]
             if not revolute:  # prismatic: a translation along the axis
                 G[i] = B
                 if col >= 0:
@@ -372,7 +386,8 @@ class PinocchioHand:
     def _joint_plan(self) -> list:
         """The joint constants of :meth:`_joint_frames`, read from the model once: per Pinocchio
         joint its parent, its placement in the parent's turned frame as [rotation (already
-        times its own turn) | translation] (3 x 4), whether it is revolute, its axis (in its
+        times its own turn) | translation] (3 x 4; 3 x 1, the translation, where the rotation
+        is the identity), whether it is revolute, its axis (in its
         turned frame), handpipe's column of its q (-1: not one of handpipe's joints, held at 0).
         Also kept: each joint's turn (joint frame -> turned frame) and its axis in its own frame."""
         plan = self.__dict__.get("_plan")
@@ -393,8 +408,10 @@ class PinocchioHand:
                 parent = int(model.parents[i])  # type: ignore[attr-defined]
                 M = model.jointPlacements[i]  # type: ignore[attr-defined]
                 back = turn[parent].T  # the parent's turned frame -> its joint frame
-                joints.append((parent, np.column_stack([back @ np.array(M.rotation) @ A, back @ np.array(M.translation)]),
-                               revolute, A.T @ axis, col_of.get(int(jm.idx_q), -1)))
+                Ct = np.column_stack([back @ np.array(M.rotation) @ A, back @ np.array(M.translation)])
+                if np.array_equal(Ct[:, :3], np.eye(3)):
+                    Ct = Ct[:, 3:]  # (3 x 1): the translation alone (6 of the human hand's 20 joints)
+                joints.append((parent, Ct, revolute, A.T @ axis, col_of.get(int(jm.idx_q), -1)))
                 turn.append(A)
                 own_axis.append(axis)
             self.__dict__["_turn"], self.__dict__["_own_axis"] = turn, own_axis
@@ -403,7 +420,8 @@ class PinocchioHand:
 
     def _frame_plan(self, fids: tuple[int, ...]) -> list:
         """Per Pinocchio frame of ``fids``: its joint and its placement [rotation | translation]
-        (3 x 4) in that joint's turned frame (cached per tuple of frames)."""
+        (3 x 4) in that joint's turned frame, None where that is the identity (cached per tuple
+        of frames)."""
         cache = self.__dict__.setdefault("_frame_plans", {})
         plan = cache.get(fids)
         if plan is None:
@@ -413,8 +431,9 @@ class PinocchioHand:
             for fid in fids:
                 f = self.model.frames[fid]  # type: ignore[attr-defined]
                 j = int(f.parentJoint)
-                plan.append((j, np.column_stack([turn[j].T @ np.array(f.placement.rotation),
-                                                 turn[j].T @ np.array(f.placement.translation)])))
+                RFt = np.column_stack([turn[j].T @ np.array(f.placement.rotation), turn[j].T @ np.array(f.placement.translation)])
+                # None: the frame is the turned joint frame itself (exactly: a copy, no product)
+                plan.append((j, None if np.array_equal(RFt, np.eye(3, 4)) else RFt))
             cache[fids] = plan
         return plan
 
