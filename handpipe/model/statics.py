@@ -591,8 +591,11 @@ class Statics:
         tendon held by an elastic law needs its stretch on top; see :meth:`inverse`.
         """
         postures = self.hand.postures if postures is None else postures
+        if not postures:
+            return {}
         rest = np.array([t.rest_length for t in self.hand.tendons])
-        return {name: _frozen(rest - self.kin.lengths(q)) for name, q in postures.items()}
+        L, _ = self.kin.evaluate_batch(np.array([np.asarray(q, dtype=float) for q in postures.values()]), jacobian=False)
+        return {name: _frozen(rest - l) for name, l in zip(postures, L)}
 
     def actuator_excursions(self, postures: Optional[Mapping[str, np.ndarray]] = None) -> dict[str, dict[str, float]]:
         """Per posture, each actuator's pull-in [m]: the largest of its tendons' (first to go taut), over gain."""
