@@ -109,15 +109,22 @@ def swept_run(tmp_path_factory):
     return tmp / "sim"
 
 
+@pytest.fixture(scope="module")
+def swept_renders(swept_run, tmp_path_factory):
+    """The swept run rendered in one process (-j 1) and on two worker processes (-j 2)."""
+    from handpipe.render.stage import render_run
+
+    tmp = tmp_path_factory.mktemp("swept_renders")
+    return {jobs: render_run(swept_run, tmp / f"r{jobs}", jobs=jobs) for jobs in (1, 2)}
+
+
 @pytest.mark.parametrize("jobs", [1, 2])
-def test_render_run_writes_frames_video_sheet_log_plots_report(tmp_path, swept_run, jobs):
+def test_render_run_writes_frames_video_sheet_log_plots_report(swept_renders, jobs):
     import imageio.v3 as iio
     from PIL import Image
 
-    from handpipe.render.stage import render_run
-
-    out = tmp_path / f"r{jobs}"
-    art = render_run(swept_run, out, jobs=jobs)
+    art = swept_renders[jobs]
+    out = art.out_dir
     n = int(5.0 * 8) + 1  # duration 5 s at 8 frames/s, both ends included
     assert art.frames == n
     for cam in ("iso", "wide"):
@@ -130,14 +137,78 @@ def test_render_run_writes_frames_video_sheet_log_plots_report(tmp_path, swept_r
     assert np.abs(first - last).mean() > 2
     assert (out / "contact_sheet.png").is_file() and (out / "run.rrd").stat().st_size > 10_000
     assert (out / "plots" / "joints.png").is_file() and "contact_sheet.png" in (out / "report.md").read_text()
+    assert sorted(art.files) == sorted(p for p in out.rglob("*") if p.suffix in (".png", ".mp4", ".json") and "plots" not in p.parts)
 
 
-def test_split_frames_equal_single_process_frames(tmp_path, swept_run):
+def _same_render(a, b) -> None:
+    """Two render folders hold the same files: every PNG (frames, contact sheet, plots) with the same
+    pixels, every video read back by ffmpeg with the same frame count and frames, the same report and
+    the same render.json but for its timing."""
+    import json
+
+    import imageio.v3 as iio
+    from PIL import Image
+
+    files = sorted(p.relative_to(a).as_posix() for p in a.rglob("*") if p.is_file())
+    assert files == sorted(p.relative_to(b).as_posix() for p in b.rglob("*") if p.is_file())
+    ja, jb = (json.loads((d / "render.json").read_text()) for d in (a, b))
+    for rel in files:
+        if rel.endswith(".png"):
+            np.testing.assert_array_equal(np.asarray(Image.open(a / rel)), np.asarray(Image.open(b / rel)), err_msg=rel)
+        elif rel.endswith(".mp4"):
+            va, vb = (iio.imread(d / rel, plugin="FFMPEG", index=None) for d in (a, b))
+            assert va.shape[0] == vb.shape[0] == ja["frames"], rel
+            np.testing.assert_array_equal(va, vb, err_msg=rel)
+    assert ja.pop("seconds") > 0 and jb.pop("seconds") > 0
+    assert ja == jb
+    assert (a / "report.md").read_text() == (b / "report.md").read_text()
+
+
+def test_two_workers_render_what_one_process_renders(swept_renders):
+    """-j 2 (frames split over two worker processes, each with its own OSMesa context and one GL
+    thread, the video piped to one ffmpeg in frame order) writes the files -j 1 writes."""
+    _same_render(swept_renders[1].out_dir, swept_renders[2].out_dir)
+    # The PNGs are the same bytes, not only the same pixels.
+    for p in sorted((swept_renders[1].out_dir / "frames").rglob("*.png")):
+        assert p.read_bytes() == (swept_renders[2].out_dir / p.relative_to(swept_renders[1].out_dir)).read_bytes()
+
+
+def test_a_batch_on_shared_workers_renders_each_run_as_alone(swept_run, swept_renders, tmp_path):
+    """Three runs on one pool of two workers (two rendered whole by a worker each, the third split
+    over both) give each run's -j 1 render; the workers run with one GL thread unless the
+    environment says otherwise."""
+    import os
+    import shutil
+
+    from handpipe.render.stage import RenderPool, render_targets
+
+    runs = [swept_run] + [tmp_path / f"other{k}" for k in (1, 2)]  # a run's folder is named after its target
+    for r in runs[1:]:
+        shutil.copytree(swept_run, r)
+    with RenderPool(2, gl_threads=0) as pool:
+        assert pool.submit(os.getenv, "LP_NUM_THREADS").result() == os.environ.get("LP_NUM_THREADS", "0")
+        done = dict(render_targets(runs, tmp_path / "batch", pool=pool))
+    assert set(done) == set(runs)
+    for t in runs:
+        _same_render(swept_renders[1].out_dir, done[t].out_dir)
+
+
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_a_failed_render_leaves_no_folder(swept_run, tmp_path, jobs):
+    """A run whose build is gone fails (in a worker with -j 2) and leaves neither its folder nor a
+    temporary next to it."""
+    import shutil
+
     from handpipe.render.stage import render_run
 
-    a, b = render_run(swept_run, tmp_path / "a", jobs=1), render_run(swept_run, tmp_path / "b", jobs=2)
-    for k in (0, 7, 20, 40):
-        assert (a.out_dir / "frames/iso" / f"{k:05d}.png").read_bytes() == (b.out_dir / "frames/iso" / f"{k:05d}.png").read_bytes()
+    broken = tmp_path / "broken" / "sim"
+    shutil.copytree(swept_run, broken)
+    (broken / "build" / "hand.urdf").unlink()
+    out = tmp_path / "out" / "render"
+    out.parent.mkdir()
+    with pytest.raises(Exception):
+        render_run(broken, out, jobs=jobs)
+    assert list(out.parent.iterdir()) == []
 
 
 def test_render_command_on_a_build_folder(tmp_path, built):
