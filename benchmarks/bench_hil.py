@@ -31,7 +31,8 @@ the first and the last cyclic SYNC; for (b*) the frames sent and received), and 
 and the drives used over the cycles [% of one core] (per-thread run time from /proc/<pid>/task/*/schedstat,
 sampled every 20 ms). A classic 1 Mbit/s CAN bus carries at most ~8770 frames/s (6 data bytes,
 11-bit identifier: 44 + 48 = 92 bits + up to 19 stuff bits + 3 interframe bits = 114 bits), so 33 frames
-a cycle fit up to ~265 Hz. Also measured once per run: time.sleep's overshoot on this machine.
+a cycle fit up to ~265 Hz. Also measured once per run: time.sleep's overshoot on this machine, and the CPU of
+the master's per-cycle canopen work (master_parts: RPDOs out, TPDOs in) the old way and handpipe's.
 """
 
 from __future__ import annotations
@@ -341,6 +342,77 @@ def case_floor(rate: float, seconds: float) -> dict:
             "cpu_master": None, "cpu_drives": None, "realtime": got}
 
 
+def master_parts(repeats: int = 7, cycles: int = 300) -> dict[str, list[float]]:
+    """CPU [us per cycle, time.thread_time] of the master's per-cycle canopen work for 16 drives, one repeat a value:
+    the RPDOs written and sent by canopen's ``.raw`` setters and ``transmit`` (handpipe before issue 18) against
+    loop_cia402._SetpointPdo, and 16 TPDOs through canopen (with p402's own callback) read by ``.raw`` against
+    loop_cia402._feedback_callback; on a virtual bus nobody reads (drained between repeats)."""
+    import struct
+
+    import can
+    import canopen
+
+    from handpipe.hil.loop_cia402 import _feedback_callback, _SetpointPdo, _Watch
+    from handpipe.hil.simdrive import EDS_PATH
+
+    channel = f"bench-{uuid.uuid4().hex}"
+    bus, sink = can.Bus(interface="virtual", channel=channel), can.Bus(interface="virtual", channel=channel)
+    out: dict[str, list[float]] = {k: [] for k in ("rpdo .raw", "rpdo _SetpointPdo", "tpdo .raw", "tpdo _feedback_callback")}
+    try:
+        nets = {}
+        for kind in ("raw", "new"):
+            net = canopen.Network(bus)
+            nodes = [canopen.BaseNode402(i, str(EDS_PATH)) for i in range(1, N_DRIVES + 1)]
+            watch = _Watch()
+            for n in nodes:
+                net.add_node(n)
+                n.rpdo.read(from_od=True)
+                n.tpdo.read(from_od=True)
+                n._init_tpdo_values()  # p402's TPDO callback, as setup_402_state_machine adds it
+                m = n.tpdo[1]
+                if kind == "raw":
+                    def read_raw(pdo, nid=n.id):  # what loop_cia402 read before issue 18
+                        with watch.lock:
+                            watch.feedback[nid] = (time.perf_counter(), int(pdo["Statusword"].raw), int(pdo["Position actual value"].raw))
+                    m.add_callback(read_raw)
+                else:
+                    m.add_callback(_feedback_callback(watch, n.id, m))
+            nets[kind] = (net, nodes, [_SetpointPdo(n) for n in nodes])
+        tpdo = struct.pack("<Hi", 0x27, 12345)
+
+        def rpdo_raw(k: int) -> None:
+            for n in nets["raw"][1]:
+                n.rpdo[1]["Controlword"].raw = 15
+                n.rpdo[1]["Target position"].raw = 1000 + k
+                n.rpdo[1].transmit()
+
+        def rpdo_new(k: int) -> None:
+            for sp in nets["new"][2]:
+                sp.send(15, 1000 + k)
+
+        def tpdos(kind: str) -> Callable[[int], None]:
+            maps = [n.tpdo[1] for n in nets[kind][1]]
+
+            def receive(_k: int) -> None:
+                for m in maps:
+                    m.on_message(m.cob_id, tpdo, 1.0)
+            return receive
+
+        cases = {"rpdo .raw": rpdo_raw, "rpdo _SetpointPdo": rpdo_new, "tpdo .raw": tpdos("raw"), "tpdo _feedback_callback": tpdos("new")}
+        for _ in range(repeats):
+            for name, fn in cases.items():
+                a = time.thread_time()
+                for k in range(cycles):
+                    fn(k)
+                out[name].append((time.thread_time() - a) / cycles * 1e6)
+                while sink.recv(0) is not None:
+                    pass
+    finally:
+        bus.shutdown()
+        sink.shutdown()
+    return out
+
+
 def sleep_overshoot(requested_s: float, n: int = 300) -> dict[str, float]:
     """time.sleep(requested_s) minus what was asked [s]: median, p99, max over n calls."""
     over = []
@@ -450,6 +522,7 @@ def main(argv: list[str] | None = None) -> int:
         against_env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tree), os.environ.get("PYTHONPATH", "")])}
     env = C.environment()
     overshoot = [sleep_overshoot(s) for s in (1.0 / 265 - 0.0002, 0.001)]
+    parts = master_parts(repeats=1 if a.quick else 7)
     rows: list[dict] = []
     loads = [_load()]
     for rep in range(a.repeats):
@@ -471,6 +544,8 @@ def main(argv: list[str] | None = None) -> int:
     for o in overshoot:
         print(f"time.sleep({o['requested_s'] * 1e3:.2f} ms) overshoot: median {o['median_s'] * 1e6:.0f} us, p99 {o['p99_s'] * 1e6:.0f} us, "
               f"max {o['max_s'] * 1e6:.0f} us")
+    print("the master's canopen work per cycle for 16 drives, CPU [us], median (range) of the repeats: " + "; ".join(
+        f"{k} {np.median(v):.0f} ({min(v):.0f}-{max(v):.0f})" for k, v in parts.items()))
     print("load average before / after each repeat: " + ", ".join("/".join(f"{x:.2f}" for x in ld["loadavg"]) for ld in loads))
     for k, ld in enumerate(loads):
         if ld["busy"]:
@@ -492,8 +567,8 @@ def main(argv: list[str] | None = None) -> int:
                       "-" if fps is None else f"{fps / theoretical:.0%}", pct(r["cpu_master"]), pct(r["cpu_drives"])])
     print(C.table(["rep", "rate [Hz]", "case", "end", "p99 period [ms]", "p99 jitter", "missed", "frames/s", "of 1 Mbit/s",
                    "CPU master", "CPU drives"], table, align="rrllrrrrrrr"))
-    print("\nhighest rate with p99 jitter < 10 % and no missed cycle in every repeat, and the p99 jitter at each rate "
-          "(range over the repeats; ratio: of (b0) at that rate, same run):")
+    print("\nthe rates with p99 jitter < 10 % and no missed cycle in every repeat, and the p99 jitter at each rate "
+          "(range over the repeats; ratio: median of the repeats over (b0)'s at that rate, same run):")
     for case in cases:
         mine = [r for r in rows if r["case"] == case]
         if not mine:
@@ -507,9 +582,9 @@ def main(argv: list[str] | None = None) -> int:
             missed = [r["missed"] for r in mine if r["rate"] == rate]
             ratio = f", {np.median(js) / np.median(base):.2f}x (b0)" if base and case != "b0" and np.median(base) > 0 else ""
             parts.append(f"{rate:g} Hz {min(js):.1%}-{max(js):.1%} (missed {min(missed)}-{max(missed)}{ratio})")
-        best = max(ok, default=None)
-        print(f"  ({case}) {CASES[case]}: " + (f"{best:g} Hz" if best else "none") + "; " + "; ".join(parts))
-    C.write_json(a.json, {"environment": env, "command": sys.argv, "sleep_overshoot": overshoot, "load": loads, "rows": rows,
+        print(f"  ({case}) {CASES[case]}: " + (", ".join(f"{r:g}" for r in ok) + " Hz" if ok else "none") + "; " + "; ".join(parts))
+    C.write_json(a.json, {"environment": env, "command": sys.argv, "sleep_overshoot": overshoot, "master_parts_us": parts,
+                          "load": loads, "rows": rows,
                           "netns": netns or why})
     return 0
 
