@@ -523,7 +523,20 @@ def test_dbc_replay_decodes_back_to_the_commanded_values(tmp_path):
         # skipped is the scheduler's business: bench_hil.py measures it)
         assert cycles == sorted(set(cycles)) and len(cycles) == res.summary["cycles_sent"] and cycles[-1] < len(expected)
         assert [p for _, p in sent[d.name]] == [expected[k] for k in cycles]
-    assert res.summary["tracking"]["f2_j1"]["max"] < 0.8 * (TAU + 0.03) * 2.5  # lag of a first-order drive
+    # The device's lag is its own thread's (200 Hz on the wall clock: a loaded host makes it lag more),
+    # so what is checked is what holds at any speed: hil.json's tracking is feedback.parquet's, and the
+    # feedback of a first-order drive under a rising command rises and never passes the command's end.
+    from handpipe.trajectory import read_parquet
+
+    fb = read_parquet(tmp_path / "out" / "feedback.parquet")
+    count = 1.0e-5  # units_per_count of both axes
+    for name, end in (("f2_j1", 0.8), ("f2_j2", 0.5)):
+        worst, _, n = _tracking_from_feedback(fb, "q", name)
+        assert n > 0 and worst == pytest.approx(res.summary["tracking"][name]["max"], abs=1e-12), name
+        q = fb.matrix("q", [name])[:, 0]
+        q = q[np.isfinite(q)]
+        assert np.all(np.diff(q) >= -count) and q.min() >= -count and q.max() <= end + count, name
+        assert q.max() >= 0.5 * end, (name, q.max())  # it did follow (lagging by 0.11 at worst beside two busy loops)
 
 
 def test_dry_run_frames_equal_the_real_run_setpoints(paper_rig, tmp_path):
