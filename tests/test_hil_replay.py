@@ -446,6 +446,23 @@ def test_an_emcy_from_a_drive_in_its_own_process_ends_in_the_quick_stop_within_t
     _assert_no_setpoint_beyond_limits(hw, tmp_path / "out" / "bus.blf")
 
 
+def test_a_replay_asked_to_run_under_sched_fifo_says_what_it_got_and_gives_the_thread_back(paper_rig, tmp_path):
+    """realtime_priority: the run completes as any other, hil.json's "realtime" says what the system granted (SCHED_FIFO
+    as root or with CAP_SYS_NICE, else why not) and the calling thread has its old scheduler back; without it hil.json
+    has no "realtime" (the default output is as it was)."""
+    hw, bus, host = paper_rig
+    t, targets = _ramp(hw)
+    before = os.sched_getscheduler(0), os.sched_getparam(0).sched_priority
+    res = replay(hw, t, targets, tmp_path / "rt", bus=bus, mode="clamp", realtime_priority=10)
+    assert res.reason == "completed" and res.summary["all_disabled"], res.summary["detail"]
+    got = json.loads((tmp_path / "rt" / "hil.json").read_text())["realtime"]
+    assert got == {"policy": "SCHED_FIFO", "priority": 10} or (got["priority"] == 10 and got["error"]), got
+    assert (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority) == before
+    with _rig(hw, [d.node_id for d in hw.config.actuators]) as (bus2, _host2):  # a replay closes the bus it was given
+        plain = replay(hw, t, targets, tmp_path / "plain", bus=bus2, mode="clamp")
+    assert plain.reason == "completed" and "realtime" not in json.loads((tmp_path / "plain" / "hil.json").read_text())
+
+
 def test_on_end_rest_moves_to_the_rest_posture_then_disables(paper_rig, tmp_path):
     hw, bus, host = paper_rig
     assert hw.config.loop.on_end == "rest"
