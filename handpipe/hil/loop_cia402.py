@@ -72,7 +72,7 @@ def _run(hw: "Hardware", pre: "Preflight", out_dir: Path, bus: "Optional[can.Bus
     net.listeners.extend([logger, monitor])  # type: ignore[list-item]
     def logged_send(can_id: int, data: bytes, remote: bool = False) -> None:
         # canopen's Network.send_message (one frame under its send lock, then its receive-thread check), with
-        # that same frame logged: building and copying a second one for the log was ~5 us of ~20 per frame.
+        # that same frame logged: no second can.Message and copy of it per frame for the log.
         msg = can.Message(arbitration_id=can_id, data=bytes(data), is_extended_id=can_id > 0x7FF, is_remote_frame=remote)
         with net.send_lock:
             bus.send(msg)
@@ -241,8 +241,8 @@ def _feedback_callback(watch: _Watch, nid: int, pdo) -> Callable[[Any], None]:
     """The TPDO callback that puts (time [perf_counter s], statusword, position [counts]) of node ``nid`` into ``watch``.
 
     The two variables are looked up once and decoded from the map's data by their object dictionary
-    entries: canopen's ``.raw`` getter formats a debug message on every read, logged or not (~8 us of
-    the ~30 a TPDO cost the master at 265 Hz).
+    entries: canopen's ``.raw`` getter formats a debug message on every read, logged or not (bench_hil's
+    master_parts: 16 TPDOs read by ``.raw`` 175 us of CPU a cycle, by this callback 95 us).
     """
     sw, pos = pdo["Statusword"], pdo["Position actual value"]
 
@@ -258,7 +258,8 @@ class _SetpointPdo:
 
     The values are encoded by their object dictionary entries into canopen's own map
     (``PdoVariable.set_data``: what the ``.raw`` setter does, without formatting a debug message per
-    write), so ``node.rpdo[1]`` holds what went out last, as the stop's controlwords expect.
+    write; bench_hil's master_parts: 198 us of CPU a cycle for 16 drives by ``.raw``, 139 us by this), so
+    ``node.rpdo[1]`` holds what went out last, as the stop's controlwords expect.
     """
 
     def __init__(self, node) -> None:

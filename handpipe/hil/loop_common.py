@@ -319,8 +319,8 @@ def no_long_gc_pauses() -> Iterator[None]:
 def _freeze_setup() -> None:
     """Freeze what the loop set up (canopen's network and nodes with their object dictionaries, the bus
     threads' state) when :func:`no_long_gc_pauses` owns the freeze: left young, the first generation-1 pass
-    over it took 2.4-7 ms at about 1 s into a 265 Hz run of 16 drives (the worst late cycles of those runs),
-    and a full pass later could take tens. gc.freeze only moves lists: no pause of its own."""
+    over it took 2.4-7 ms at about 1 s into a 265 Hz run of 16 drives (the worst late cycles of those runs;
+    the full collection a replay starts with took 21-52 ms there). gc.freeze only moves lists: no pause."""
     if _FREEZE_OWNED.is_set():
         gc.freeze()
 

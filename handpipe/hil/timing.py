@@ -1,8 +1,8 @@
 """How a replay loop keeps time: a wait to a due time, and a real-time scheduling class for the loop.
 
-Measured in benchmarks/README.md (HIL): time.sleep wakes 40-110 us late here at the median (timer slack
-50 us, a VM's wake-up), and a busy host delays a waking thread by milliseconds under the ordinary
-scheduler.
+Measured in benchmarks/README.md (HIL): time.sleep wakes 68-136 us late here at the median (timer slack
+50 us, a VM's wake-up), a bus thread holding the GIL keeps a waking loop waiting up to the switch
+interval, and a busy host delays a waking thread by milliseconds under the ordinary scheduler.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ import time
 from typing import Iterator, Optional
 
 #: How long before a cycle is due [s] the loop stops sleeping and watches the clock: time.sleep wakes
-#: 40-110 us late here (median; timer slack 50 us, a VM's wake-up; benchmarks/README.md, HIL).
+#: 68-136 us late here (median; timer slack 50 us, a VM's wake-up; benchmarks/README.md, HIL).
 SPIN_S = 0.0002
 
 
@@ -36,8 +36,9 @@ def realtime(priority: Optional[int]) -> Iterator[dict]:
     """Run the calling thread under SCHED_FIFO at ``priority`` (1-99) inside the block; None: leave it as it is.
 
     Threads started inside the block inherit it (glibc's default): a replay's bus receive thread does. On a
-    shared host the ordinary scheduler lets a busy process delay a waking loop by milliseconds (bench_hil:
-    p99 jitter 160-300 % of a 265 Hz period beside other jobs; see benchmarks/README.md). Yields what was
+    shared host the ordinary scheduler lets a busy process delay a waking loop by milliseconds (bench_hil at
+    265 Hz beside other jobs: p99 jitter 60-134 % of the period, 0.0-0.8 % under SCHED_FIFO with the drives
+    in their own process; benchmarks/README.md, HIL). Yields what was
     got: {"policy", "priority"}, or {"priority", "error"} when the system refused (no privilege, no such
     policy): the run goes on under the ordinary scheduler then. The thread's old policy is restored after.
     """
