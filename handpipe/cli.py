@@ -216,6 +216,9 @@ def hil(
     log: str = typer.Option("bus.blf", "--log", help="Bus log file name; the suffix picks the format (.blf, .asc, .log, .csv)."),
     move_to_start: bool = typer.Option(False, "--move-to-start", help="Move each drive from where it is to the trajectory's "
                                        "first sample at its limits first, instead of refusing beyond loop.start_tolerance."),
+    realtime_priority: Optional[int] = typer.Option(None, "--realtime-priority", min=1, max=99,
+                                                    help="Run the loop under SCHED_FIFO at this priority, 1..99 (Linux, root "
+                                                    "or CAP_SYS_NICE); overrides the config's loop.realtime_priority."),
 ) -> None:
     """Replay a trajectory on the hand's drives over CAN (CiA 402), safely; a virtual bus gets simulated drives.
 
@@ -257,7 +260,7 @@ def hil(
     try:
         res = replay_with_simulated_drives(hw, times, targets, out_dir, mode="clamp" if clamp else "refuse",
                                            dry_run=dry_run, log_name=log, stop=stop, move_to_start=move_to_start,
-                                           record={"target": record})
+                                           record={"target": record}, realtime_priority=realtime_priority)
     except HardwareError:
         if clamp:  # a run that ended early still says what clamping changed
             _echo_clamp(out_dir / "hil.json")
@@ -274,6 +277,10 @@ def hil(
     c = s["cycle"]
     _echo(f"hil {res.reason}: {s['cycles_sent']} cycles in {s['ended_after_s']:.2f} s, period mean {c['mean_period_s'] * 1e3:.2f} ms, "
           f"p99 {c['p99_period_s'] * 1e3:.2f} ms, missed {c['missed_cycles']}; drives: {', '.join(set(s['final_states'].values()))}")
+    rt = s.get("realtime")
+    if rt:
+        _echo(f"  scheduler: {rt['policy']} priority {rt['priority']}" if "policy" in rt else
+              f"  scheduler: SCHED_FIFO priority {rt['priority']} refused ({rt['error']}): ran under the ordinary scheduler")
     for name, tr in s["tracking"].items():
         _echo(f"  {name:<10} tracking rms {tr['rms']:.3g}, max {tr['max']:.3g}")
     _echo(f"  log {out_dir / log}, {out_dir / 'feedback.parquet'}, {out_dir / 'hil.json'}")

@@ -276,6 +276,33 @@ def test_a_shipped_gripper_run_replays_on_the_virtual_bus_from_the_cli(shipped_r
     assert v <= 0.06 * (1 + 1e-9) and a <= 1.2 * (1 + 1e-9), (v, a)
 
 
+def test_the_config_s_realtime_priority_is_used_and_the_cli_says_what_the_system_granted(shipped_runs, tmp_path, capsys):
+    """loop.realtime_priority in the hardware config runs the replay under SCHED_FIFO (root here; without the
+    privilege hil.json and the CLI say it was refused and the run goes on), --realtime-priority overrides it,
+    and a priority outside 1..99 is refused at its line before anything runs."""
+    from handpipe.cli import main
+
+    (sim,) = [sim for exp, hw, sim in shipped_runs if exp.stem == "tendon_sweep" and hw.name == "sim_gripper.yaml"]
+    text = (HW / "sim_gripper.yaml").read_text().replace("../hands/", f"{ROOT / 'configs' / 'hands'}/")
+    assert "\nloop:\n  rate_hz:" in text
+    cfg = tmp_path / "rt.yaml"
+    cfg.write_text(text.replace("\nloop:\n", "\nloop:\n  realtime_priority: 7\n", 1))
+    assert main(["hil", str(cfg), str(sim), "-o", str(tmp_path / "a")]) == 0, capsys.readouterr().err
+    got = json.loads((tmp_path / "a" / "hil.json").read_text())
+    assert got["reason"] == "completed"
+    root = os.geteuid() == 0
+    assert got["realtime"] == {"policy": "SCHED_FIFO", "priority": 7} if root else "error" in got["realtime"], got["realtime"]
+    out = capsys.readouterr().out
+    assert ("scheduler: SCHED_FIFO priority 7" if root else "refused") in out, out
+    assert main(["hil", str(cfg), str(sim), "-o", str(tmp_path / "b"), "--realtime-priority", "3"]) == 0
+    assert json.loads((tmp_path / "b" / "hil.json").read_text())["realtime"]["priority"] == 3
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(text.replace("\nloop:\n", "\nloop:\n  realtime_priority: 0\n", 1))
+    issue = _issue_at(bad, "loop.realtime_priority")
+    line = next(k for k, l in enumerate(bad.read_text().splitlines(), 1) if "realtime_priority" in l)
+    assert issue.line == line and "greater than or equal to 1" in issue.message, (issue.line, issue.message)
+
+
 # --------------------------------------------------------------------------- DBC drives
 def _dbc_config(tmp_path: Path, dbc: Path, units_per_count: str = "1.0e-5", message: str = "SETPOINT_1") -> Path:
     lines = [

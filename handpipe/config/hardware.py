@@ -190,6 +190,11 @@ class LoopConfig(Model):
     """At the end: hold the last setpoint, move to 'rest_posture', or disable the drives."""
     rest_posture: Optional[Name] = Field(default=None, validate_default=True)
     """Posture of the hand to move to when on_end is rest (required then, not allowed otherwise)."""
+    realtime_priority: Optional[Annotated[int, Field(ge=1, le=99)]] = None
+    """Run the replay loop and its bus threads under SCHED_FIFO at this priority, 1..99 (Linux; root or
+    CAP_SYS_NICE; refused: the run goes on under the ordinary scheduler and says so). On a shared host the
+    ordinary scheduler let other processes delay a cycle by milliseconds (benchmarks/README.md, HIL).
+    Default: the ordinary scheduler. ``handpipe hil --realtime-priority`` overrides it."""
 
     @field_validator("rest_posture")
     @classmethod

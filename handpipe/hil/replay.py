@@ -70,7 +70,7 @@ def replay(
     ("start_mismatch") unless ``move_to_start``, which moves it there at its
     limits first. The way there is rate limited either way.
 
-    ``realtime_priority`` (1-99, Linux, root or CAP_SYS_NICE): the loop's thread, and the bus threads it
+    ``realtime_priority`` (1-99, Linux, root or CAP_SYS_NICE; default: the config's loop.realtime_priority): the loop's thread, and the bus threads it
     starts, run under SCHED_FIFO at that priority for the run, so other processes on the host cannot
     delay a cycle (:func:`handpipe.hil.timing.realtime`); hil.json's "realtime" says what was asked and got. Default: the
     ordinary scheduler, and no "realtime" entry.
@@ -124,6 +124,8 @@ def replay(
     if protocols not in ({"dbc"}, {"cia402"}):
         raise HardwareError("one run drives either CiA 402 or DBC drives; this config mixes them")
     loop = _run_dbc if protocols == {"dbc"} else _run
+    if realtime_priority is None:
+        realtime_priority = cfg.loop.realtime_priority
     with no_long_gc_pauses(), switch_interval(timing.SWITCH_INTERVAL_S), realtime(realtime_priority) as got:
         if realtime_priority is not None:
             extra["realtime"] = got
