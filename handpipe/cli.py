@@ -260,7 +260,9 @@ def hil(
     try:
         res = replay_with_simulated_drives(hw, times, targets, out_dir, mode="clamp" if clamp else "refuse",
                                            dry_run=dry_run, log_name=log, stop=stop, move_to_start=move_to_start,
-                                           record={"target": record}, realtime_priority=realtime_priority)
+                                           record={"target": record}, realtime_priority=realtime_priority,
+                                           on_start=lambda n: _echo(f"drives ready: replaying {n} cycles at {hw.config.loop.rate_hz:g} Hz "
+                                                                    "(Ctrl-C: stop ramp; twice: quick stop)"))
     except HardwareError:
         if clamp:  # a run that ended early still says what clamping changed
             _echo_clamp(out_dir / "hil.json")

@@ -285,7 +285,6 @@ ip route add 224.0.0.0/4 dev lo
 {py} -m handpipe hil-sim {tmp_path / 'udp.yaml'} > {tmp_path / 'sim.log'} 2>&1 &
 SIM=$!
 for i in $(seq 1 100); do grep -q "simulated drives" {tmp_path / 'sim.log'} && break; sleep 0.2; done
-sleep 0.3
 set +e
 timeout 40 {py} -m handpipe hil {tmp_path / 'udp.yaml'} {tmp_path / 'pull.csv'} -o {tmp_path / 'out'}
 RC=$?
@@ -590,10 +589,15 @@ def test_sigint_mid_run_is_a_controlled_stop(tmp_path):
     write_csv(build_trajectory(t, {"u": {"close": 0.02 * s**3 * (10 - 15 * s + 6 * s**2)}}, {}), tmp_path / "pull.csv")
     proc = subprocess.Popen([sys.executable, "-m", "handpipe", "hil", str(HW / "sim_gripper.yaml"), str(tmp_path / "pull.csv"),
                              "-o", str(tmp_path / "out")], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    # The CLI announces the simulated drives after installing its SIGINT handler: wait for that line.
+    # The CLI announces the simulated drives after installing its SIGINT handler, and "drives ready" once
+    # they are enabled and the cycles begin: the interrupt comes then (a condition, not a guessed time).
     first = proc.stdout.readline()
     assert "simulated CiA 402 drives" in first, first
-    time.sleep(1.5)  # enabling, then part of the 4 s replay
+    seen = [first]
+    while not seen[-1].startswith("drives ready"):
+        seen.append(proc.stdout.readline())
+        assert seen[-1], "".join(seen) + proc.stderr.read()  # (EOF: the CLI ended before replaying)
+    assert seen[-1].startswith("drives ready: replaying 401 cycles at 100 Hz"), seen[-1]
     proc.send_signal(signal.SIGINT)
     out, err = proc.communicate(timeout=30)
     assert proc.returncode == 1, out + err

@@ -49,7 +49,7 @@ class _Watch:
 
 
 def _run(hw: "Hardware", pre: "Preflight", out_dir: Path, bus: "Optional[can.BusABC]", log_path: Path, stop: threading.Event, enable_timeout_s: float, move_to_start: bool = False,
-         extra: Optional[Mapping[str, Any]] = None) -> ReplayResult:
+         extra: Optional[Mapping[str, Any]] = None, on_start: Optional[Callable[[int], None]] = None) -> ReplayResult:
     """The replay loop for CiA 402 drives: enable, then RPDO setpoints and a SYNC each cycle, TPDO feedback back."""
     import can
     import canopen
@@ -99,6 +99,8 @@ def _run(hw: "Hardware", pre: "Preflight", out_dir: Path, bus: "Optional[can.Bus
         stream, start = _plan_start(hw, pre, _actual_positions(drives, nodes), move_to_start)
         setpoint_pdos = {d.name: _SetpointPdo(nodes[d.name]) for d in drives}
         enable_operation = p402.controlword(p402.Command.ENABLE_OPERATION)
+        if on_start is not None:
+            on_start(stream.n)  # before the first cycle's clock starts (a print must not make it late)
         t0 = time.perf_counter()
         with watch.lock:  # a drive that has not beaten yet gets the timeout from now
             for d in drives:

@@ -19,7 +19,7 @@ from __future__ import annotations
 import threading
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Mapping, Optional
+from typing import TYPE_CHECKING, Any, Callable, Mapping, Optional
 
 from handpipe.errors import HardwareError
 from handpipe.hil.bus import SOCKETCAN_LAYOUT, BusMonitor
@@ -44,7 +44,7 @@ def _dbc_protocol(hw: "Hardware") -> "DbcProtocol":
 
 
 def _run_dbc(hw: "Hardware", pre: "Preflight", out_dir: Path, bus: "Optional[can.BusABC]", log_path: Path, stop: threading.Event, enable_timeout_s: float, move_to_start: bool = False,
-         extra: Optional[Mapping[str, Any]] = None) -> ReplayResult:
+         extra: Optional[Mapping[str, Any]] = None, on_start: Optional[Callable[[int], None]] = None) -> ReplayResult:
     """The replay loop for DBC drives: setpoint frames each cycle, feedback frames back."""
     import can
 
@@ -105,6 +105,8 @@ def _run_dbc(hw: "Hardware", pre: "Preflight", out_dir: Path, bus: "Optional[can
                 commanded[d.name].append(stream.setpoints[d.name][k])
                 measured[d.name].append(d.from_counts(snapshot[d.name][1].position))
 
+        if on_start is not None:
+            on_start(stream.n)  # before the first cycle's clock starts (a print must not make it late)
         end = _run_cycles(stream, time.perf_counter(), period, stop, monitor, bus, check, send_cycle)
         reason, detail = end.reason, end.detail
         at_rest = came_to_rest(reason)

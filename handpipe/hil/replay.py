@@ -22,7 +22,7 @@ import json
 import math
 import threading
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Mapping, NoReturn, Optional
+from typing import TYPE_CHECKING, Any, Callable, Mapping, NoReturn, Optional
 
 import numpy as np
 
@@ -58,6 +58,7 @@ def replay(
     move_to_start: bool = False,
     record: Optional[Mapping[str, Any]] = None,
     realtime_priority: Optional[int] = None,
+    on_start: Optional[Callable[[int], None]] = None,
 ) -> ReplayResult:
     """Replay ``targets`` (drive name -> SI values at ``times`` [s]) on the drives of ``hw``.
 
@@ -69,6 +70,9 @@ def replay(
     ``loop.start_tolerance`` [SI] from the first sample refuses the run
     ("start_mismatch") unless ``move_to_start``, which moves it there at its
     limits first. The way there is rate limited either way.
+
+    ``on_start(n)``: called once the drives are ready, just before the first of the ``n`` cycles (the
+    CLI says "replaying"; a stop request from then on gets the stop ramp).
 
     ``realtime_priority`` (1-99, Linux, root or CAP_SYS_NICE; default: the config's loop.realtime_priority): the loop's thread, and the bus threads it
     starts, run under SCHED_FIFO at that priority for the run, so other processes on the host cannot
@@ -129,7 +133,8 @@ def replay(
     with no_long_gc_pauses(), switch_interval(timing.SWITCH_INTERVAL_S), realtime(realtime_priority) as got:
         if realtime_priority is not None:
             extra["realtime"] = got
-        return loop(hw, pre, out_dir, bus, log_path, stop or threading.Event(), enable_timeout_s, move_to_start, extra)
+        return loop(hw, pre, out_dir, bus, log_path, stop or threading.Event(), enable_timeout_s, move_to_start, extra,
+                    on_start=on_start)
 
 
 #: Bus log formats (python-can's can.Logger picks the writer by suffix); BLF and CSV keep error frames' data.
