@@ -427,20 +427,6 @@ def sleep_overshoot(requested_s: float, n: int = 300) -> dict[str, float]:
 # --- running the cases in the right place --------------------------------------------------------------
 
 
-def netns_prefix() -> tuple[list[str], str]:
-    """How to run a command in a private network namespace with loopback multicast (as tests/test_hil_replay.py):
-    ``unshare --net`` as root, else ``unshare -r --net``; and why not, when neither works."""
-    if not shutil.which("unshare") or not shutil.which("ip"):
-        return [], "needs unshare (util-linux) and ip (iproute2)"
-    tried = []
-    for prefix in (["unshare", "--net"], ["unshare", "-r", "--net"]):
-        res = subprocess.run([*prefix, "ip", "link", "set", "lo", "up"], capture_output=True, text=True)
-        if res.returncode == 0:
-            return prefix, ""
-        tried.append(f"{' '.join(prefix)}: {res.stderr.strip() or res.returncode}")
-    return [], "no network namespace can be made here (" + "; ".join(tried) + ")"
-
-
 def _worker(case: str, rates: list[float], seconds: float, env: Optional[dict] = None, netns: Optional[list[str]] = None) -> list[dict]:
     """Run ``case`` at ``rates`` in a child interpreter (in a network namespace with ``netns``); its rows."""
     cmd = [sys.executable, str(Path(__file__).resolve()), "--worker", case, "--rates", ",".join(f"{r:g}" for r in rates),
@@ -514,6 +500,8 @@ def main(argv: list[str] | None = None) -> int:
     cases = [c for c in a.cases.split(",") if c]
     if a.against:
         cases.append("a")
+    from handpipe.hil.bus import netns_prefix
+
     netns, why = netns_prefix() if {"p", "P"} & set(cases) else ([], "")
     tmp = Path(tempfile.mkdtemp(prefix="handpipe-bench-hil-"))
     against_env = None

@@ -18,6 +18,7 @@ import pytest
 
 from handpipe.config.hardware import load_hardware
 from handpipe.errors import HardwareError
+from handpipe.hil.bus import netns_prefix
 from handpipe.hil.replay import replay, targets_from_trajectory
 from handpipe.hil.simdrive import run_drives
 
@@ -240,25 +241,9 @@ def test_hil_command_on_the_shipped_simulated_gripper(tmp_path, capsys):
     assert not (tmp_path / "out2" / "bus.blf").exists()
 
 
-def _netns_prefix() -> tuple[list[str], str]:
-    """How to run a command in a private network namespace here: ``unshare --net`` as root, else
-    ``unshare -r --net`` (a user namespace: unprivileged, as on an ordinary CI runner); and, when
-    neither works, why not (the skip reason)."""
-    import shutil
-    import subprocess
-
-    if not shutil.which("unshare") or not shutil.which("ip"):
-        return [], "needs unshare (util-linux) and ip (iproute2)"
-    tried = []
-    for prefix in (["unshare", "--net"], ["unshare", "-r", "--net"]):
-        res = subprocess.run([*prefix, "ip", "link", "set", "lo", "up"], capture_output=True, text=True)
-        if res.returncode == 0:
-            return prefix, ""
-        tried.append(f"{' '.join(prefix)}: {res.stderr.strip() or res.returncode}")
-    return [], "no network namespace can be made here (" + "; ".join(tried) + ")"
-
-
-NETNS, NETNS_WHY = _netns_prefix()
+# The cross-process tests run in a private network namespace (handpipe.hil.bus.netns_prefix), skipped only
+# where none can be made, saying why.
+NETNS, NETNS_WHY = netns_prefix()
 
 
 @pytest.mark.skipif(not NETNS, reason=NETNS_WHY or "no network namespace")

@@ -148,3 +148,22 @@ class BusMonitor:
                 self._events.append(event)
             if self._stop is None and stops:
                 self._stop = event
+
+
+def netns_prefix() -> tuple[list[str], str]:
+    """How to run a command in a private network namespace here (for udp_multicast between processes,
+    away from the host's network): ``unshare --net`` as root, else ``unshare -r --net`` (a user namespace:
+    unprivileged, as on an ordinary CI runner); and, when neither works, why not. Either way the prefix
+    is checked by bringing the namespace's loopback up."""
+    import shutil
+    import subprocess
+
+    if not shutil.which("unshare") or not shutil.which("ip"):
+        return [], "needs unshare (util-linux) and ip (iproute2)"
+    tried = []
+    for prefix in (["unshare", "--net"], ["unshare", "-r", "--net"]):
+        res = subprocess.run([*prefix, "ip", "link", "set", "lo", "up"], capture_output=True, text=True)
+        if res.returncode == 0:
+            return prefix, ""
+        tried.append(f"{' '.join(prefix)}: {res.stderr.strip() or res.returncode}")
+    return [], "no network namespace can be made here (" + "; ".join(tried) + ")"
