@@ -274,13 +274,13 @@ class PinocchioHand:
         (A: :meth:`supports`), and a straight tendon piece along the unit ``u`` through ``p``
         changes length by ``(u, p x u) . (v_j, w_j)`` per unit joint rate of every joint between
         its two ends. Below :attr:`SMALL_BATCH` postures Pinocchio's own FK is read out (fewer
-        numpy calls), from it the numpy pass of :meth:`_joint_frames`; the two agree to 1e-15
+        numpy calls), from there on the numpy pass of :meth:`_joint_frames`; the two agree to 1e-12
         (tests/test_backends.py)."""
         Q = np.atleast_2d(np.asarray(Q, dtype=float))
         n, fids = len(Q), tuple(int(f) for f in frame_ids)
-        cols, jids, local = self._twist_plan()
         if n < self.SMALL_BATCH:
             return self._placements_pinocchio(Q, fids)
+        cols, jids, local = self._twist_plan()
         G, p = self._joint_frames(Q)
         plan = self._frame_plan(fids)
         rot = np.empty((n, len(fids), 3, 3))
@@ -389,13 +389,12 @@ class PinocchioHand:
         times its own turn) | translation] (3 x 4; 3 x 1, the translation, where the rotation
         is the identity), whether it is revolute, its axis (in its
         turned frame), handpipe's column of its q (-1: not one of handpipe's joints, held at 0).
-        Also kept: each joint's turn (joint frame -> turned frame) and its axis in its own frame."""
+        Also kept: each joint's turn (joint frame -> turned frame)."""
         plan = self.__dict__.get("_plan")
         if plan is None:
             model = self.model
             col_of = {int(iq): k for k, iq in enumerate(self._q_index)}
             turn = [np.eye(3)]  # A_i: joint frame -> turned frame (z along the axis)
-            own_axis = [np.zeros(3)]
             joints = []
             for i in range(1, model.njoints):  # type: ignore[attr-defined]
                 jm = model.joints[i]  # type: ignore[attr-defined]
@@ -413,8 +412,7 @@ class PinocchioHand:
                     Ct = Ct[:, 3:]  # (3 x 1): the translation alone (6 of the human hand's 20 joints)
                 joints.append((parent, Ct, revolute, A.T @ axis, col_of.get(int(jm.idx_q), -1)))
                 turn.append(A)
-                own_axis.append(axis)
-            self.__dict__["_turn"], self.__dict__["_own_axis"] = turn, own_axis
+            self.__dict__["_turn"] = turn
             self.__dict__["_plan"] = plan = joints
         return plan
 
@@ -449,12 +447,6 @@ class PinocchioHand:
             local = np.array([joints[j - 1][3] for j in jids]).reshape(-1, 3)
             self.__dict__["_twist"] = plan = (rev, jids, local)
         return plan
-
-    def _axis_plan(self) -> np.ndarray:
-        """(n_joints, 3) each handpipe joint's axis in its own (Pinocchio) joint frame."""
-        _, jids, _ = self._twist_plan()
-        own = self.__dict__["_own_axis"]
-        return np.array([own[j] for j in jids]).reshape(-1, 3)
 
     def jacobian(self, q: npt.ArrayLike, frame: str) -> np.ndarray:
         """6 x n Jacobian of ``frame`` at ``q``: rows [v; w] in the hand-aligned frame at the frame's origin.
